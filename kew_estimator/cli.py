@@ -1,0 +1,59 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+The ``kew-estimator`` command: one entry point, one sub-command per job.
+
+Sub-commands import their module lazily so that ``reduce`` never pays for rclpy and
+``--help`` is instant.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import Optional, Sequence
+
+#: sub-command -> (module, one-line help)
+COMMANDS = {
+    'reduce': ('kew_estimator.reduce', 'replay a bag through the filter and write the results'),
+    'simulate': ('kew_estimator.sim.cli', 'simulate hover flights and write ICD bags + truth'),
+    'node': ('kew_estimator.node', 'run the live ROS 2 node (same as ros2 run ... node)'),
+    'play': ('kew_estimator.play', "publish a bag's input topics over DDS with their timing"),
+    'report': ('kew_estimator.report', 'write the post-flight HTML report of a reduction'),
+    'monitor': ('kew_estimator.monitor', 'serve the live monitor page for the test conductor'),
+}
+
+
+def _usage() -> str:
+    lines = ['usage: kew-estimator COMMAND [ARGS...]', '', 'commands:']
+    lines += [f'  {name:<10}{text}' for name, (_, text) in COMMANDS.items()]
+    lines += ['', "run 'kew-estimator COMMAND --help' for a command's options"]
+    return '\n'.join(lines)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """
+    Dispatch to a sub-command's ``main(argv)``.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments without the program name; ``sys.argv[1:]`` by default.
+
+    Returns
+    -------
+    int
+        Process exit status.
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ('-h', '--help'):
+        print(_usage())
+        return 0 if args else 2
+    name, rest = args[0], args[1:]
+    if name not in COMMANDS:
+        print(f'kew-estimator: unknown command {name!r}\n\n{_usage()}', file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    return int(module.main(rest) or 0)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

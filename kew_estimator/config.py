@@ -1,0 +1,576 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+Parameter file loading and validation (ICD section 6).
+
+One ROS 2 parameter file serves the live node and the offline commands. This module
+turns its ``kew_estimator.ros__parameters`` mapping (or the flat dotted-name mapping
+the node gets from ``rclpy``) into frozen dataclasses, refusing anything a careful
+engineer would refuse: a missing MUST key, a wrong type or length, or a physically
+impossible value. Every error names the key, e.g.
+``vehicle.inertia_initial: expected 3 numbers, got 2``.
+
+Filter-tuning keys live under ``filter`` and ``estimate`` and all have defaults that
+work for the ICD reference vehicle without editing; their units are given below and in
+``config/reference.yaml``.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+DIVERT_NAMES = ('dvt1', 'dvt2', 'dvt3', 'dvt4')
+ACS_NAMES = ('acs1', 'acs2', 'acs3', 'acs4')
+VALVE_NAMES = ACS_NAMES + DIVERT_NAMES
+#: In-plane misalignment angle of each divert thruster (ICD section 1).
+IN_PLANE = {1: 'dtheta1', 2: 'dpsi2', 3: 'dtheta3', 4: 'dpsi4'}
+ROLL_PLANE = {1: 'dphi1', 2: 'dphi2', 3: 'dphi3', 4: 'dphi4'}
+G0 = 9.80665
+
+
+class ParamError(ValueError):
+    """A parameter file was refused; the message names the key."""
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """
+    Vehicle mass properties and geometry (ICD section 6, ``vehicle``).
+
+    Attributes
+    ----------
+    mass_initial, mass_final : float
+        kg; ``mass_final == 0`` means not measured (inertia then stays constant).
+    inertia_initial, inertia_final : tuple of float
+        Principal moments Ix, Iy, Iz in kg m^2.
+    isp_divert, isp_acs : float
+        Specific impulse in s.
+    acs_roll_arm, acs_arm, divert_arm : float
+        Racs, Xacs and Rdvt in m.
+    acs_cant : float
+        phi_acs, angle of the ACS thrust vectors from the z axis, rad.
+    z_cg : float
+        m, used when z_cg is not estimated.
+    gravity : float
+        m/s^2, local gravity for the attitude/velocity record.
+    """
+
+    mass_initial: float
+    mass_final: float
+    inertia_initial: tuple[float, float, float]
+    inertia_final: tuple[float, float, float]
+    isp_divert: float
+    isp_acs: float
+    acs_roll_arm: float
+    acs_arm: float
+    acs_cant: float
+    divert_arm: float
+    z_cg: float
+    gravity: float
+
+    @property
+    def inertia_slope(self) -> tuple[float, float, float]:
+        """K per axis in kg m^2 / kg: zero when ``mass_final`` is not measured."""
+        if self.mass_final == 0.0:
+            return (0.0, 0.0, 0.0)
+        dm = self.mass_initial - self.mass_final
+        return tuple((a - b) / dm for a, b in zip(self.inertia_initial, self.inertia_final))
+
+
+@dataclass(frozen=True)
+class ThrusterParams:
+    """
+    Steady thrust and valve dynamics per family (ICD sections 3 and 6).
+
+    Attributes
+    ----------
+    divert_thrust, acs_thrust : tuple of float
+        Steady-state thrust F_ss in N of dvt1..dvt4 and acs1..acs4.
+    divert_on_delay, divert_off_delay, acs_on_delay, acs_off_delay : float
+        Command-to-valve delays in s.
+    divert_natural_frequency, acs_natural_frequency : float
+        omega_n of the second-order thrust response, rad/s.
+    divert_damping, acs_damping : float
+        zeta of the second-order thrust response (> 0).
+    """
+
+    divert_thrust: tuple[float, float, float, float]
+    divert_on_delay: float
+    divert_off_delay: float
+    divert_natural_frequency: float
+    divert_damping: float
+    acs_thrust: tuple[float, float, float, float]
+    acs_on_delay: float
+    acs_off_delay: float
+    acs_natural_frequency: float
+    acs_damping: float
+
+
+@dataclass(frozen=True)
+class IruParams:
+    """
+    Inertial reference unit (ICD sections 4 and 6, ``iru``).
+
+    Attributes
+    ----------
+    sample_period : float
+        T in s.
+    delay : float
+        IRU lag taken as a pure delay, s.
+    position : tuple of float
+        r_iru from the nominal c.g. in body axes, m.
+    gyro_noise, accel_noise : float
+        1-sigma per sample in rad/s and m/s^2; 0 means use the filter default.
+    """
+
+    sample_period: float
+    delay: float
+    position: tuple[float, float, float]
+    gyro_noise: float
+    accel_noise: float
+
+
+@dataclass(frozen=True)
+class InitialParams:
+    """Initial rates (rad/s) at the start of the first IRU interval, attitude (rad)."""
+
+    rates: tuple[float, float, float]
+    attitude: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class EstimateParams:
+    """
+    Which parameters are estimated (``estimate``).
+
+    Attributes
+    ----------
+    divert_thrusters : tuple of int
+        Divert thrusters (1..4) whose two misalignments are states.
+    z_cg : bool
+        Estimate z_cg too (it is second-order observable only; off by default).
+    """
+
+    divert_thrusters: tuple[int, ...] = (1,)
+    z_cg: bool = False
+
+
+@dataclass(frozen=True)
+class FilterParams:
+    """
+    Filter tuning (``filter``), all defaulted for the reference vehicle.
+
+    Process noises are square roots of continuous white-noise spectral densities, so
+    a random walk grows by ``noise * sqrt(dt)`` in ``dt`` seconds.
+
+    Attributes
+    ----------
+    rate_process_noise : float
+        rad/s^2/sqrt(Hz): unmodelled angular acceleration (ACS thrust errors).
+    cg_process_noise : float
+        m/sqrt(s) while a divert thruster fires.
+    cg_process_noise_off : float
+        m/sqrt(s) while none fires (the seed's reduced c.g. process noise).
+    misalignment_process_noise : float
+        rad/sqrt(s).
+    initial_rate_sigma, initial_cg_sigma, initial_misalignment_sigma : float
+        Prior 1-sigma of rates (rad/s), c.g. offsets (m), misalignments (rad).
+    initial_cg : tuple of float
+        Prior x_cg, y_cg, z_cg (m).
+    gyro_noise_default, accel_noise_default : float
+        1-sigma per sample used when ``iru.*_noise`` is 0 and the message gives none.
+    gyro_model_error, accel_model_error : float
+        1-sigma per sample added in quadrature for unmodelled effects (vibration,
+        quantisation, IRU dynamics that are not a pure delay), rad/s and m/s^2.
+    transition_accel_error : float
+        Extra accelerometer 1-sigma per sample, as a fraction of the change of divert
+        acceleration within the sample, for the IRU-lag approximation at transitions.
+    use_message_covariance : bool
+        Use the Imu message's diagonal variances when present and plausible.
+    freeze_misalignment : bool
+        Seed modification 1: misalignments estimated only while their thruster fires.
+    freeze_cg : bool
+        Seed modification 2: c.g. estimated only while a divert thruster fires.
+    adaptive_switching : bool
+        Seed modification 3: freeze c.g./misalignment estimation on timing mismatch.
+    switch_threshold : float
+        Timing-mismatch bound, as a fraction of the largest estimated divert thrust,
+        on the difference between accelerometer-implied and valve-model divert force.
+    switch_threshold_min : float
+        Lower bound of the timing-mismatch threshold, N.
+    thrust_on_fraction : float
+        A thruster produces thrust in an interval when its mean thrust exceeds this
+        fraction of its steady thrust.
+    gate_threshold : float
+        Mahalanobis (NIS) gate of one IRU sample; 0 disables gating.
+    jacobian_step : float
+        Central-difference half-steps are ``jacobian_step * max(|x_i|, scale_i)``.
+    max_gap : float
+        s; a gap between IRU samples longer than this resets the rate states.
+    reorder_window : float
+        s; live messages are released in stamp order after this window.
+    calibrate_isp : bool
+        Offline only: scale both Isp so that the integrated final mass is mass_final.
+    """
+
+    rate_process_noise: float = 0.05
+    cg_process_noise: float = 1.0e-4
+    cg_process_noise_off: float = 1.0e-6
+    misalignment_process_noise: float = 2.0e-4
+    initial_rate_sigma: float = 0.01
+    initial_cg_sigma: float = 0.02
+    initial_misalignment_sigma: float = 0.03
+    initial_cg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gyro_noise_default: float = 0.0005
+    accel_noise_default: float = 0.005
+    gyro_model_error: float = 0.0
+    accel_model_error: float = 0.0
+    transition_accel_error: float = 0.0
+    use_message_covariance: bool = True
+    freeze_misalignment: bool = True
+    freeze_cg: bool = True
+    adaptive_switching: bool = True
+    switch_threshold: float = 0.10
+    switch_threshold_min: float = 20.0
+    thrust_on_fraction: float = 0.02
+    gate_threshold: float = 0.0
+    jacobian_step: float = 1.0e-6
+    max_gap: float = 0.5
+    reorder_window: float = 0.05
+    calibrate_isp: bool = False
+
+
+@dataclass(frozen=True)
+class Params:
+    """Everything the estimator needs, validated."""
+
+    vehicle: VehicleParams
+    thrusters: ThrusterParams
+    iru: IruParams
+    initial: InitialParams
+    estimate: EstimateParams = field(default_factory=EstimateParams)
+    filter: FilterParams = field(default_factory=FilterParams)
+    #: sha256 of the file the parameters came from ('' when built in code)
+    source_sha256: str = ''
+    source_path: str = ''
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """Names of the filter states in order (ICD section 1)."""
+        names = ['p', 'q', 'r', 'x_cg', 'y_cg']
+        if self.estimate.z_cg:
+            names.append('z_cg')
+        for n in self.estimate.divert_thrusters:
+            names += [IN_PLANE[n], ROLL_PLANE[n]]
+        return tuple(names)
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """The estimated non-rate states (c.g. offsets and misalignments)."""
+        return self.state_names[3:]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the nested mapping (as in the file) of all values, defaults included."""
+        out = {}
+        for f in fields(self):
+            if f.name.startswith('source'):
+                continue
+            out[f.name] = asdict(getattr(self, f.name))
+        return out
+
+
+# --- schema ---------------------------------------------------------------------------
+# kind: 'pos' > 0, 'nonneg' >= 0, 'any' finite, 'bool', 'int' ; length: None for scalar
+
+_MUST: dict[str, dict[str, tuple[str, int | None]]] = {
+    'vehicle': {
+        'mass_initial': ('pos', None),
+        'mass_final': ('nonneg', None),
+        'inertia_initial': ('pos', 3),
+        'inertia_final': ('pos', 3),
+        'isp_divert': ('pos', None),
+        'isp_acs': ('pos', None),
+        'acs_roll_arm': ('pos', None),
+        'acs_arm': ('pos', None),
+        'acs_cant': ('any', None),
+        'divert_arm': ('pos', None),
+        'z_cg': ('any', None),
+        'gravity': ('nonneg', None),
+    },
+    'thrusters': {
+        'divert_thrust': ('nonneg', 4),
+        'divert_on_delay': ('nonneg', None),
+        'divert_off_delay': ('nonneg', None),
+        'divert_natural_frequency': ('pos', None),
+        'divert_damping': ('pos', None),
+        'acs_thrust': ('nonneg', 4),
+        'acs_on_delay': ('nonneg', None),
+        'acs_off_delay': ('nonneg', None),
+        'acs_natural_frequency': ('pos', None),
+        'acs_damping': ('pos', None),
+    },
+    'iru': {
+        'sample_period': ('pos', None),
+        'delay': ('nonneg', None),
+        'position': ('any', 3),
+        'gyro_noise': ('nonneg', None),
+        'accel_noise': ('nonneg', None),
+    },
+    'initial': {
+        'rates': ('any', 3),
+        'attitude': ('any', 3),
+    },
+}
+
+_FILTER_KINDS: dict[str, tuple[str, int | None]] = {
+    'rate_process_noise': ('nonneg', None),
+    'cg_process_noise': ('nonneg', None),
+    'cg_process_noise_off': ('nonneg', None),
+    'misalignment_process_noise': ('nonneg', None),
+    'initial_rate_sigma': ('pos', None),
+    'initial_cg_sigma': ('pos', None),
+    'initial_misalignment_sigma': ('pos', None),
+    'initial_cg': ('any', 3),
+    'gyro_noise_default': ('pos', None),
+    'accel_noise_default': ('pos', None),
+    'gyro_model_error': ('nonneg', None),
+    'accel_model_error': ('nonneg', None),
+    'transition_accel_error': ('nonneg', None),
+    'use_message_covariance': ('bool', None),
+    'freeze_misalignment': ('bool', None),
+    'freeze_cg': ('bool', None),
+    'adaptive_switching': ('bool', None),
+    'switch_threshold': ('pos', None),
+    'switch_threshold_min': ('nonneg', None),
+    'thrust_on_fraction': ('pos', None),
+    'gate_threshold': ('nonneg', None),
+    'jacobian_step': ('pos', None),
+    'max_gap': ('pos', None),
+    'reorder_window': ('nonneg', None),
+    'calibrate_isp': ('bool', None),
+}
+
+
+def _number(key: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ParamError(f'{key}: expected a number, got {type(v).__name__} {v!r}')
+    x = float(v)
+    if not math.isfinite(x):
+        raise ParamError(f'{key}: expected a finite number, got {v!r}')
+    return x
+
+
+def _check(key: str, v: Any, kind: str, length: int | None) -> Any:
+    if kind == 'bool':
+        if not isinstance(v, bool):
+            raise ParamError(f'{key}: expected true or false, got {v!r}')
+        return v
+    if length is not None:
+        if isinstance(v, (str, bytes)) or not hasattr(v, '__len__'):
+            raise ParamError(f'{key}: expected a list of {length} numbers, got {v!r}')
+        if len(v) != length:
+            raise ParamError(f'{key}: expected {length} numbers, got {len(v)}')
+        vals = tuple(_number(f'{key}[{i}]', e) for i, e in enumerate(v))
+        for i, x in enumerate(vals):
+            _bound(f'{key}[{i}]', x, kind)
+        return vals
+    x = _number(key, v)
+    _bound(key, x, kind)
+    return x
+
+
+def _bound(key: str, x: float, kind: str) -> None:
+    if kind == 'pos' and not x > 0.0:
+        raise ParamError(f'{key}: must be > 0, got {x!r}')
+    if kind == 'nonneg' and x < 0.0:
+        raise ParamError(f'{key}: must be >= 0, got {x!r}')
+
+
+def _section(root: Mapping[str, Any], name: str) -> Mapping[str, Any]:
+    sec = root.get(name, {})
+    if not isinstance(sec, Mapping):
+        raise ParamError(f'{name}: expected a mapping of keys, got {sec!r}')
+    return sec
+
+
+def nest(flat: Mapping[str, Any]) -> dict[str, Any]:
+    """
+    Turn dotted parameter names (``vehicle.mass_initial``) into nested mappings.
+
+    Parameters
+    ----------
+    flat : Mapping
+        Parameter name to value, as rclpy lists them.
+
+    Returns
+    -------
+    dict
+        Nested mapping as in the YAML file.
+    """
+    out: dict[str, Any] = {}
+    for key, value in flat.items():
+        parts = key.split('.')
+        cur = out
+        for p in parts[:-1]:
+            cur = cur.setdefault(p, {})
+            if not isinstance(cur, dict):
+                raise ParamError(f'{key}: conflicts with a scalar parameter')
+        cur[parts[-1]] = value
+    return out
+
+
+def params_from_mapping(root: Mapping[str, Any], *, source_sha256: str = '',
+                        source_path: str = '') -> Params:
+    """
+    Validate a nested parameter mapping and build :class:`Params`.
+
+    Parameters
+    ----------
+    root : Mapping
+        The ``ros__parameters`` mapping (sections ``vehicle``, ``thrusters``, ``iru``,
+        ``initial``, optional ``estimate`` and ``filter``).
+    source_sha256, source_path : str
+        Provenance recorded in the outputs.
+
+    Returns
+    -------
+    Params
+        The validated, frozen parameters.
+
+    Raises
+    ------
+    ParamError
+        Naming the first offending key.
+    """
+    if not isinstance(root, Mapping):
+        raise ParamError('ros__parameters: expected a mapping')
+    # 'node' holds the live node's own settings (validated by the node); use_sim_time is ROS's
+    known = set(_MUST) | {'estimate', 'filter', 'node', 'use_sim_time'}
+    for name in root:
+        if name not in known:
+            raise ParamError(f'{name}: unknown parameter section')
+    built: dict[str, Any] = {}
+    for sec_name, schema in _MUST.items():
+        sec = _section(root, sec_name)
+        vals = {}
+        for key, (kind, length) in schema.items():
+            full = f'{sec_name}.{key}'
+            if key not in sec:
+                raise ParamError(f'{full}: missing (required by the ICD)')
+            vals[key] = _check(full, sec[key], kind, length)
+        for key in sec:
+            if key not in schema:
+                raise ParamError(f'{sec_name}.{key}: unknown key')
+        built[sec_name] = vals
+
+    v = built['vehicle']
+    if v['mass_final'] != 0.0 and not v['mass_final'] < v['mass_initial']:
+        raise ParamError('vehicle.mass_final: must be 0 (not measured) or below '
+                         f'vehicle.mass_initial, got {v["mass_final"]!r}')
+    if not 0.0 <= v['acs_cant'] <= math.pi / 2:
+        raise ParamError(f'vehicle.acs_cant: must be within [0, pi/2] rad, got {v["acs_cant"]!r}')
+    thr = built['thrusters']
+    if max(thr['divert_thrust']) <= 0.0:
+        raise ParamError('thrusters.divert_thrust: at least one thruster must have thrust')
+    iru = built['iru']
+    if iru['delay'] >= 10 * iru['sample_period']:
+        raise ParamError(f'iru.delay: {iru["delay"]!r} s is implausible for a sample period '
+                         f'of {iru["sample_period"]!r} s')
+
+    est_sec = _section(root, 'estimate')
+    for key in est_sec:
+        if key not in ('divert_thrusters', 'z_cg'):
+            raise ParamError(f'estimate.{key}: unknown key')
+    dts = est_sec.get('divert_thrusters', [1])
+    if isinstance(dts, (str, bytes)) or not hasattr(dts, '__iter__'):
+        raise ParamError(f'estimate.divert_thrusters: expected a list of thruster numbers, '
+                         f'got {dts!r}')
+    dt_list = []
+    for i, n in enumerate(dts):
+        if isinstance(n, bool) or not isinstance(n, (int, float)) or n != int(n) \
+                or int(n) not in (1, 2, 3, 4):
+            raise ParamError(f'estimate.divert_thrusters[{i}]: expected 1, 2, 3 or 4, got {n!r}')
+        if int(n) in dt_list:
+            raise ParamError(f'estimate.divert_thrusters[{i}]: thruster {int(n)} listed twice')
+        if thr['divert_thrust'][int(n) - 1] <= 0.0:
+            raise ParamError(f'estimate.divert_thrusters[{i}]: thruster {int(n)} has zero '
+                             'thrust in thrusters.divert_thrust')
+        dt_list.append(int(n))
+    z_cg = est_sec.get('z_cg', False)
+    if not isinstance(z_cg, bool):
+        raise ParamError(f'estimate.z_cg: expected true or false, got {z_cg!r}')
+    estimate = EstimateParams(divert_thrusters=tuple(sorted(dt_list)), z_cg=z_cg)
+
+    filt_sec = _section(root, 'filter')
+    fvals = {}
+    for key, value in filt_sec.items():
+        if key not in _FILTER_KINDS:
+            raise ParamError(f'filter.{key}: unknown key')
+        kind, length = _FILTER_KINDS[key]
+        fvals[key] = _check(f'filter.{key}', value, kind, length)
+    filt = FilterParams(**fvals)
+    if filt.cg_process_noise_off > filt.cg_process_noise:
+        raise ParamError('filter.cg_process_noise_off: must not exceed filter.cg_process_noise')
+
+    return Params(
+        vehicle=VehicleParams(**v),
+        thrusters=ThrusterParams(**thr),
+        iru=IruParams(**iru),
+        initial=InitialParams(**built['initial']),
+        estimate=estimate,
+        filter=filt,
+        source_sha256=source_sha256,
+        source_path=source_path,
+    )
+
+
+def load_params(path: str | Path, node_name: str = 'kew_estimator') -> Params:
+    """
+    Load and validate a ROS 2 parameter file.
+
+    Parameters
+    ----------
+    path : str or Path
+        YAML file with ``<node_name>: ros__parameters: ...`` (``/**`` and
+        ``/<node_name>`` are accepted as the node key too, as ROS 2 does).
+    node_name : str
+        Node whose parameters are read.
+
+    Returns
+    -------
+    Params
+        The validated parameters.
+
+    Raises
+    ------
+    ParamError
+        When the file cannot be read or parsed, or a key is refused.
+    """
+    import yaml
+
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ParamError(f'{p}: cannot read parameter file ({exc.strerror})') from None
+    try:
+        doc = yaml.safe_load(raw)
+    except yaml.YAMLError as exc:
+        first = str(exc).splitlines()[0] if str(exc) else 'invalid YAML'
+        raise ParamError(f'{p}: not valid YAML ({first})') from None
+    if not isinstance(doc, Mapping):
+        raise ParamError(f'{p}: expected a mapping with a {node_name} key')
+    node = None
+    for key in (node_name, f'/{node_name}', '/**'):
+        if key in doc:
+            node = doc[key]
+            break
+    if node is None:
+        raise ParamError(f'{node_name}: no such node key in {p}')
+    if not isinstance(node, Mapping) or 'ros__parameters' not in node:
+        raise ParamError(f'{node_name}.ros__parameters: missing in {p}')
+    return params_from_mapping(node['ros__parameters'] or {},
+                               source_sha256=hashlib.sha256(raw).hexdigest(),
+                               source_path=str(p))
