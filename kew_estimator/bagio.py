@@ -1,0 +1,508 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+Read the input topics of a recorded bag as stamp-ordered core events (ICD sections 5, 7).
+
+Accepted: a rosbag2 directory (mcap or sqlite3 storage), a bare ``.mcap`` file, a
+rosbag2 mcap directory whose recorder was killed (no ``metadata.yaml``, or an mcap
+without its summary), and a ROS 1 ``.bag``. Complete bags are read with
+``rosbags.highlevel.AnyReader`` (default type store ROS 2 Jazzy; bags that embed their
+definitions, ROS 1 ones included, use those). Bare or unfinished mcap files are read
+record by record with the ``mcap`` library's stream reader, which yields everything up
+to the first damaged record.
+
+Only ``/kew/iru`` and ``/kew/valve_cmd`` are read, one message at a time: memory does
+not grow with the length of the flight. Bags log in arrival order, which is not stamp
+order, so events go through a :class:`~kew_estimator.ordering.ReorderBuffer` with an
+offline window of :data:`OFFLINE_REORDER_WINDOW` (1 s: far beyond any transport jitter,
+and holding only about 220 events). Events that arrive later still are yielded as they
+come, and the estimator counts them (``out_of_order`` / ``late``).
+
+Decoding: little-endian CDR ``Imu`` and ``JointState`` messages, which is what every
+ROS 2 recorder writes, are unpacked with precompiled ``struct`` layouts (about ten
+times faster than the generic deserialiser, checked against it in the tests); anything
+else goes through the bag's type store.
+
+Errors are :class:`BagError` with one line naming the bag: unreadable or corrupt, a
+missing input topic, a wrong message type. A bag that breaks off part-way yields all it
+could read, then raises :class:`BagTruncated`.
+"""
+from __future__ import annotations
+
+import struct
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, Optional
+
+from msg_adapters.inputs import AdapterError, imu_to_event, iru_event, joint_state_to_event, \
+    valve_event
+
+from .events import Event
+from .ordering import ReorderBuffer
+
+TOPIC_IRU = '/kew/iru'
+TOPIC_VALVE = '/kew/valve_cmd'
+INPUT_TOPICS = {TOPIC_IRU: 'sensor_msgs/msg/Imu', TOPIC_VALVE: 'sensor_msgs/msg/JointState'}
+#: s, reorder window of the offline reader
+OFFLINE_REORDER_WINDOW = 1.0
+_NS = 1_000_000_000
+
+
+class BagError(RuntimeError):
+    """A bag cannot be used; the message is one line naming the bag."""
+
+
+class BagTruncated(BagError):
+    """The bag broke off part-way; everything before the damage was yielded."""
+
+
+@dataclass
+class ReadStats:
+    """
+    What the reader saw.
+
+    Attributes
+    ----------
+    iru_messages, valve_messages : int
+        Messages read per input topic.
+    iru_rejected, valve_rejected : Counter
+        Messages that could not become events, by reason (``malformed``,
+        ``undecodable``, ``valve_length_mismatch``).
+    notes : Counter
+        Accepted samples with something to say (``bad_gyro_covariance``, ...).
+    late : int
+        Events that arrived after the reorder window (passed on to the estimator).
+    """
+
+    iru_messages: int = 0
+    valve_messages: int = 0
+    iru_rejected: Counter = field(default_factory=Counter)
+    valve_rejected: Counter = field(default_factory=Counter)
+    notes: Counter = field(default_factory=Counter)
+    late: int = 0
+
+
+# --- fast little-endian CDR decoding ---------------------------------------------------
+_U32 = struct.Struct('<I')
+_HDR = struct.Struct('<iII')        # sec, nanosec, frame_id length
+_IMU_TAIL = struct.Struct('<37d')   # orientation(4), cov(9), av(3), cov(9), la(3), cov(9)
+_CDR_LE = (b'\x00\x01\x00\x00', b'\x00\x01')
+
+
+def decode_imu_cdr(raw: bytes | memoryview) -> Optional[tuple]:
+    """
+    Unpack a little-endian CDR ``sensor_msgs/msg/Imu``.
+
+    Parameters
+    ----------
+    raw : bytes
+        Serialised message with its 4-byte encapsulation header.
+
+    Returns
+    -------
+    tuple or None
+        ``(t, rate, accel, gyro_cov, accel_cov)``, or None when the data is not plain
+        little-endian CDR of the expected size (use the generic decoder then).
+    """
+    if bytes(raw[:2]) != b'\x00\x01' or len(raw) < 16:
+        return None
+    sec, nsec, slen = _HDR.unpack_from(raw, 4)
+    pos = 12 + slen
+    pos = (pos + 7) & ~7
+    if len(raw) - 4 - pos < 296:
+        return None
+    v = _IMU_TAIL.unpack_from(raw, 4 + pos)
+    return ((sec * _NS + nsec) / _NS, v[13:16], v[25:28], v[16:25], v[28:37])
+
+
+def decode_joint_state_cdr(raw: bytes | memoryview) -> Optional[tuple]:
+    """
+    Unpack ``header.stamp``, ``name`` and ``position`` of a little-endian CDR JointState.
+
+    Parameters
+    ----------
+    raw : bytes
+        Serialised message with its 4-byte encapsulation header.
+
+    Returns
+    -------
+    tuple or None
+        ``(t, names, positions)``, or None when not plain little-endian CDR.
+    """
+    if bytes(raw[:2]) != b'\x00\x01' or len(raw) < 16:
+        return None
+    try:
+        body = memoryview(raw)[4:]
+        sec, nsec, slen = _HDR.unpack_from(body, 0)
+        pos = (12 + slen + 3) & ~3
+        (count,) = _U32.unpack_from(body, pos)
+        pos += 4
+        names = []
+        for _ in range(count):
+            pos = (pos + 3) & ~3
+            (n,) = _U32.unpack_from(body, pos)
+            names.append(bytes(body[pos + 4:pos + 3 + n]).decode())
+            pos += 4 + n
+        pos = (pos + 3) & ~3
+        (npos,) = _U32.unpack_from(body, pos)
+        pos = (pos + 4 + 7) & ~7
+        positions = struct.unpack_from(f'<{npos}d', body, pos) if npos else ()
+    except (struct.error, UnicodeDecodeError):
+        return None
+    return ((sec * _NS + nsec) / _NS, names, positions)
+
+
+# --- raw message sources ---------------------------------------------------------------
+RawSource = Iterator[tuple[str, int, Any]]   # topic, log time ns, raw bytes
+
+
+class _AnySource:
+    """Complete bags through rosbags' AnyReader."""
+
+    def __init__(self, path: Path, typestore: Any) -> None:
+        from rosbags.highlevel import AnyReader
+
+        self.reader = AnyReader([path], default_typestore=typestore)
+        self.reader.open()
+        self.is_cdr = self.reader.is2
+        self.typestore = self.reader.typestore
+        self.types: dict[str, str] = {}
+        self.counts: dict[str, int] = {}
+        self._conns = []
+        for c in self.reader.connections:
+            if c.topic in INPUT_TOPICS:
+                self._conns.append(c)
+                self.types.setdefault(c.topic, c.msgtype)
+                if c.msgtype != self.types[c.topic]:
+                    self.types[c.topic] = f'{self.types[c.topic]} and {c.msgtype}'
+                self.counts[c.topic] = self.counts.get(c.topic, 0) + c.msgcount
+        self.start_ns = self.reader.start_time if self.reader.message_count else 0
+        self.end_ns = self.reader.end_time if self.reader.message_count else 0
+
+    def messages(self, topics: frozenset[str]) -> RawSource:
+        conns = [c for c in self._conns if c.topic in topics]
+        if not conns:
+            return
+        for conn, ts, raw in self.reader.messages(connections=conns):
+            yield conn.topic, ts, raw
+
+    def close(self) -> None:
+        self.reader.close()
+
+
+class _McapStreamSource:
+    """Bare or unfinished mcap files, record by record."""
+
+    def __init__(self, files: list[Path], typestore: Any) -> None:
+        from mcap.stream_reader import StreamReader
+        from mcap.records import Channel, Message, Schema, Statistics
+
+        self._StreamReader = StreamReader
+        self._Channel, self._Message, self._Schema = Channel, Message, Schema
+        self.files = files
+        self.is_cdr = True
+        self.typestore = typestore
+        self.types: dict[str, str] = {}
+        self.counts: dict[str, int] = {}
+        self.start_ns = self.end_ns = 0
+        self._fh: Any = None
+        # a readable summary gives topics, types and counts up front; an unfinished file
+        # has none, and topics are then learnt while reading
+        self.summary_ok = True
+        for f in files:
+            summ = self._summary(f, Statistics)
+            if summ is None:
+                self.summary_ok = False
+                continue
+            stats, channels, schemas = summ
+            for ch in channels.values():
+                if ch.topic in INPUT_TOPICS:
+                    name = schemas[ch.schema_id].name if ch.schema_id in schemas else ''
+                    self.types.setdefault(ch.topic, name)
+                    self.counts[ch.topic] = self.counts.get(ch.topic, 0) + \
+                        stats.channel_message_counts.get(ch.id, 0)
+            if stats.message_count:
+                self.start_ns = min(self.start_ns or stats.message_start_time,
+                                    stats.message_start_time)
+                self.end_ns = max(self.end_ns, stats.message_end_time)
+
+    @staticmethod
+    def _summary(f: Path, statistics_type: type) -> Optional[tuple]:
+        from mcap.exceptions import McapError
+        from mcap.reader import make_reader
+
+        try:
+            with f.open('rb') as fh:
+                summ = make_reader(fh).get_summary()
+        except (McapError, OSError, ValueError, EOFError, struct.error):
+            return None
+        if summ is None or summ.statistics is None:
+            return None
+        return summ.statistics, summ.channels, summ.schemas
+
+    def messages(self, topics: frozenset[str]) -> RawSource:
+        Channel, Message, Schema = self._Channel, self._Message, self._Schema
+        for f in self.files:
+            channels: dict[int, str] = {}
+            with f.open('rb') as fh:
+                self._fh = fh
+                schemas: dict[int, str] = {}
+                for rec in self._StreamReader(fh, record_size_limit=1 << 30).records:
+                    if type(rec) is Message:
+                        topic = channels.get(rec.channel_id)
+                        if topic is not None:
+                            yield topic, rec.log_time, rec.data
+                    elif type(rec) is Channel:
+                        if rec.topic in INPUT_TOPICS:
+                            if rec.topic in topics:
+                                channels[rec.id] = rec.topic
+                            self.types.setdefault(rec.topic, schemas.get(rec.schema_id, ''))
+                    elif type(rec) is Schema:
+                        schemas[rec.id] = rec.name
+
+    def close(self) -> None:
+        pass
+
+
+def _open_source(path: Path, typestore: Any) -> Any:
+    from rosbags.highlevel import AnyReaderError
+
+    if not path.exists():
+        raise BagError(f'{path}: no such bag')
+    if path.is_dir() and not (path / 'metadata.yaml').exists():
+        files = sorted(path.glob('*.mcap'))
+        if files:   # the recorder was killed before writing metadata.yaml
+            return _McapStreamSource(files, typestore)
+        raise BagError(f'{path}: not a bag (no metadata.yaml and no .mcap file)')
+    if path.is_file() and path.suffix not in ('.bag', '.mcap'):
+        raise BagError(f'{path}: not a bag (expected a rosbag2 directory, .mcap or .bag)')
+    try:
+        return _AnySource(path, typestore)
+    except Exception as exc:  # noqa: BLE001 - storage back ends raise their own types
+        if isinstance(exc, (AnyReaderError, OSError, ValueError, KeyError, struct.error)):
+            files = [path] if path.is_file() else sorted(path.glob('*.mcap'))
+            files = [f for f in files if f.suffix == '.mcap' and _mcap_magic(f)]
+            if files:   # mcap files without a valid summary (unfinished): stream them
+                return _McapStreamSource(files, typestore)
+        raise BagError(f'{path}: unreadable bag ({_one_line(exc)})') from None
+
+
+def _mcap_magic(path: Path) -> bool:
+    try:
+        with path.open('rb') as fh:
+            return fh.read(8) == b'\x89MCAP0\r\n'
+    except OSError:
+        return False
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f'{type(exc).__name__}: {text[0]}' if text else type(exc).__name__
+
+
+class InputBag:
+    """
+    Stamp-ordered input events of one bag.
+
+    Parameters
+    ----------
+    path : str or Path
+        The bag (see the module docstring).
+    reorder_window : float
+        s, see :data:`OFFLINE_REORDER_WINDOW`.
+    typestore : rosbags Typestore, optional
+        Used for bags without embedded definitions; ROS 2 Jazzy by default.
+
+    Raises
+    ------
+    BagError
+        On opening: unreadable bag, missing input topic, wrong message type.
+
+    Examples
+    --------
+    >>> with InputBag('flight1') as bag:          # doctest: +SKIP
+    ...     for event in bag.events():
+    ...         estimator.process(event)
+    """
+
+    def __init__(self, path: str | Path, reorder_window: float = OFFLINE_REORDER_WINDOW,
+                 typestore: Any = None) -> None:
+        from rosbags.typesys import Stores, get_typestore
+
+        self.path = Path(path)
+        self.reorder_window = reorder_window
+        self.default_typestore = typestore or get_typestore(Stores.ROS2_JAZZY)
+        self.stats = ReadStats()
+        self.position_ns = 0
+        self._src = _open_source(self.path, self.default_typestore)
+        try:
+            self._check_topics()
+        except BaseException:
+            self.close()
+            raise
+
+    def _check_topics(self) -> None:
+        src = self._src
+        if isinstance(src, _McapStreamSource) and not src.summary_ok:
+            return   # topics are only known while streaming; checked in events()
+        self._check_types(final=True)
+
+    def _check_types(self, final: bool) -> None:
+        for topic, want in INPUT_TOPICS.items():
+            have = self._src.types.get(topic)
+            if have is None:
+                if final:
+                    raise BagError(f'{self.path}: missing input topic {topic}')
+                continue
+            if have and have != want:
+                raise BagError(f'{self.path}: {topic} has type {have}, expected {want}')
+
+    @property
+    def start_ns(self) -> int:
+        """Earliest log time, ns (0 when unknown)."""
+        return self._src.start_ns
+
+    @property
+    def end_ns(self) -> int:
+        """Latest log time, ns (0 when unknown)."""
+        return self._src.end_ns
+
+    @property
+    def message_counts(self) -> dict[str, int]:
+        """Messages per input topic from the bag's index (empty when unknown)."""
+        return dict(self._src.counts)
+
+    @property
+    def progress(self) -> float:
+        """Fraction of the bag's log-time span read so far (NaN when unknown)."""
+        span = self.end_ns - self.start_ns
+        if span <= 0:
+            return float('nan')
+        return min(max((self.position_ns - self.start_ns) / span, 0.0), 1.0)
+
+    def close(self) -> None:
+        """Release the bag's files."""
+        src, self._src = getattr(self, '_src', None), None
+        if src is not None:
+            src.close()
+
+    def __enter__(self) -> InputBag:
+        """Return self."""
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        """Close."""
+        self.close()
+
+    def _decoders(self) -> tuple[Callable[[Any], Optional[Event]],
+                                 Callable[[Any], Optional[Event]]]:
+        src = self._src
+        stats = self.stats
+        notes = stats.notes
+        ts = src.typestore
+        generic = (ts.deserialize_cdr if src.is_cdr else ts.deserialize_ros1)
+        fast = src.is_cdr and self._standard_layout(ts)
+
+        def iru(raw: Any) -> Optional[Event]:
+            stats.iru_messages += 1
+            try:
+                if fast:
+                    f = decode_imu_cdr(raw)
+                    if f is not None:
+                        return iru_event(f[0], f[1], f[2], f[3], f[4], None, notes)
+                msg = generic(raw, INPUT_TOPICS[TOPIC_IRU])
+                return imu_to_event(msg, None, notes)
+            except AdapterError as exc:
+                stats.iru_rejected[exc.reason] += 1
+            except Exception:  # noqa: BLE001 - any serde failure means the same thing
+                stats.iru_rejected['undecodable'] += 1
+            return None
+
+        def valve(raw: Any) -> Optional[Event]:
+            stats.valve_messages += 1
+            try:
+                if fast:
+                    f = decode_joint_state_cdr(raw)
+                    if f is not None:
+                        return valve_event(f[0], f[1], f[2])
+                msg = generic(raw, INPUT_TOPICS[TOPIC_VALVE])
+                return joint_state_to_event(msg)
+            except AdapterError as exc:
+                stats.valve_rejected[exc.reason] += 1
+            except Exception:  # noqa: BLE001
+                stats.valve_rejected['undecodable'] += 1
+            return None
+
+        return iru, valve
+
+    def _standard_layout(self, ts: Any) -> bool:
+        """Whether the bag's Imu/JointState definitions are the ones the fast path knows."""
+        from rosbags.typesys import Stores, get_typestore
+
+        ref = get_typestore(Stores.ROS2_JAZZY)
+        names = ('sensor_msgs/msg/Imu', 'sensor_msgs/msg/JointState', 'std_msgs/msg/Header',
+                 'builtin_interfaces/msg/Time', 'geometry_msgs/msg/Quaternion',
+                 'geometry_msgs/msg/Vector3')
+        try:
+            return all(ts.fielddefs[n] == ref.fielddefs[n] for n in names
+                       if n in ts.fielddefs)
+        except KeyError:
+            return False
+
+    def events(self, topics: Iterable[str] = tuple(INPUT_TOPICS)) -> Iterator[Event]:
+        """
+        Yield the input events in stamp order (late ones as they come).
+
+        Parameters
+        ----------
+        topics : iterable of str
+            Input topics to read (both by default).
+
+        Yields
+        ------
+        IruSample or ValveCommand
+            Events for the estimator.
+
+        Raises
+        ------
+        BagTruncated
+            After yielding everything readable, when the bag breaks off.
+        BagError
+            When a topic turns out to have the wrong type (unfinished mcap files).
+        """
+        iru, valve = self._decoders()
+        buf = ReorderBuffer(self.reorder_window)
+        stats = self.stats
+        src = self._src
+        streaming_check = isinstance(src, _McapStreamSource) and not src.summary_ok
+        checked: set[str] = set()
+        failure: Optional[BaseException] = None
+        it = src.messages(frozenset(topics))
+        while True:
+            try:
+                topic, ts, raw = next(it)
+            except StopIteration:
+                break
+            except Exception as exc:  # noqa: BLE001 - any storage failure ends the bag
+                failure = exc
+                break
+            self.position_ns = ts
+            if streaming_check and topic not in checked:
+                self._check_types(final=False)
+                checked.add(topic)
+            ev = iru(raw) if topic == TOPIC_IRU else valve(raw)
+            if ev is None:
+                continue
+            ready, late = buf.push(ev)
+            if ready:
+                yield from ready
+            if late:
+                stats.late += len(late)
+                yield from late
+        yield from buf.flush()
+        if streaming_check:
+            self._check_types(final=True)
+        if failure is not None:
+            raise BagTruncated(f'{self.path}: truncated or corrupt after '
+                               f'{stats.iru_messages + stats.valve_messages} input messages '
+                               f'({_one_line(failure)})')
