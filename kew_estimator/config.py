@@ -178,7 +178,7 @@ class FilterParams:
     initial_rate_sigma, initial_cg_sigma, initial_misalignment_sigma : float
         Prior 1-sigma of rates (rad/s), c.g. offsets (m), misalignments (rad).
     initial_cg : tuple of float
-        Prior x_cg, y_cg, z_cg (m).
+        Prior x_cg, y_cg (m); the prior of an estimated z_cg is ``vehicle.z_cg``.
     gyro_noise_default, accel_noise_default : float
         1-sigma per sample used when ``iru.*_noise`` is 0 and the message gives none.
     gyro_model_error, accel_model_error : float
@@ -222,7 +222,7 @@ class FilterParams:
     initial_rate_sigma: float = 0.01
     initial_cg_sigma: float = 0.02
     initial_misalignment_sigma: float = 0.03
-    initial_cg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    initial_cg: tuple[float, float] = (0.0, 0.0)
     gyro_noise_default: float = 0.0005
     accel_noise_default: float = 0.005
     gyro_model_error: float = 0.0
@@ -236,7 +236,7 @@ class FilterParams:
     switch_threshold_min: float = 20.0
     thrust_on_fraction: float = 0.02
     gate_threshold: float = 0.0
-    jacobian_step: float = 1.0e-6
+    jacobian_step: float = 1.0e-4
     max_gap: float = 0.5
     reorder_window: float = 0.05
     calibrate_isp: bool = False
@@ -332,7 +332,7 @@ _FILTER_KINDS: dict[str, tuple[str, int | None]] = {
     'initial_rate_sigma': ('pos', None),
     'initial_cg_sigma': ('pos', None),
     'initial_misalignment_sigma': ('pos', None),
-    'initial_cg': ('any', 3),
+    'initial_cg': ('any', 2),
     'gyro_noise_default': ('pos', None),
     'accel_noise_default': ('pos', None),
     'gyro_model_error': ('nonneg', None),

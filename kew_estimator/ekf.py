@@ -1,0 +1,222 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+Extended Kalman filter steps as pure functions.
+
+Textbook symbols (as filterpy uses them): state ``x``, covariance ``P``, transition
+Jacobian ``F``, process noise ``Q``, measurement Jacobian ``H``, measurement noise
+``R``, innovation ``y``, its covariance ``S`` and gain ``K``.
+
+The estimator's measurement is an IRU *interval mean*, a function of the state at the
+start of the interval, while the filter carries the state at its end. The update is
+therefore made on the start state and carried forward with the transition Jacobian,
+which is the stochastic-cloning form of the EKF for such measurements
+(:func:`update_then_predict`): with ``x1 = f(x0)``,
+
+    x0+ = x0 + K y,   P0+ = (I - K H) P (I - K H)^T + K R K^T     (Joseph form)
+    x1  = f(x0) + F (x0+ - x0),   P1 = F P0+ F^T + Q.
+"""
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+import numpy as np
+
+
+def central_difference(fun: Callable[[np.ndarray], np.ndarray], x: np.ndarray,
+                       steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Value and Jacobian of ``fun`` at ``x`` by central differences, in one batched call.
+
+    Parameters
+    ----------
+    fun : callable
+        Maps a batch of states, shape (B, n), to outputs, shape (B, m), row by row.
+    x : ndarray, shape (n,)
+        Point of linearisation.
+    steps : ndarray, shape (n,)
+        Half-step of each state.
+
+    Returns
+    -------
+    f0 : ndarray, shape (m,)
+        ``fun(x)``.
+    J : ndarray, shape (m, n)
+        ``d fun / d x``.
+    """
+    n = x.size
+    batch = np.empty((2 * n + 1, n))
+    batch[:] = x
+    idx = np.arange(n)
+    batch[1 + idx, idx] += steps
+    batch[1 + n + idx, idx] -= steps
+    out = fun(batch)
+    jac = (out[1:n + 1] - out[n + 1:]).T / (2.0 * steps)
+    return out[0], jac
+
+
+def symmetrize(P: np.ndarray) -> np.ndarray:
+    """Return ``(P + P^T) / 2``."""
+    return 0.5 * (P + P.T)
+
+
+def decouple(P: np.ndarray, inactive: np.ndarray) -> np.ndarray:
+    """
+    Zero the cross-covariances of the ``inactive`` states with every other state.
+
+    A block-diagonal part of a positive semi-definite matrix is positive semi-definite,
+    so this keeps ``P`` a valid covariance.
+
+    Parameters
+    ----------
+    P : ndarray, shape (n, n)
+        Covariance (not modified).
+    inactive : ndarray of bool, shape (n,)
+        States to decouple.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        The decoupled covariance.
+    """
+    if not inactive.any():
+        return P
+    diag = np.diag(P).copy()
+    out = P.copy()
+    out[inactive, :] = 0.0
+    out[:, inactive] = 0.0
+    out[inactive, inactive] = diag[inactive]
+    return out
+
+
+def innovation(z: np.ndarray, hx: np.ndarray, H: np.ndarray, P: np.ndarray,
+               R: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """
+    Innovation, its covariance and the normalised innovation squared.
+
+    Parameters
+    ----------
+    z, hx : ndarray, shape (m,)
+        Measurement and its prediction.
+    H : ndarray, shape (m, n)
+        Measurement Jacobian.
+    P : ndarray, shape (n, n)
+        Prior covariance.
+    R : ndarray, shape (m, m)
+        Measurement noise covariance.
+
+    Returns
+    -------
+    y : ndarray, shape (m,)
+        ``z - h(x)``.
+    S : ndarray, shape (m, m)
+        ``H P H^T + R``.
+    nis : float
+        ``y^T S^-1 y``.
+    """
+    y = z - hx
+    S = symmetrize(H @ P @ H.T + R)
+    nis = float(y @ np.linalg.solve(S, y))
+    return y, S, nis
+
+
+def joseph_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R: np.ndarray,
+                  S: np.ndarray, frozen: Optional[np.ndarray] = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """
+    Kalman update in Joseph form, optionally with some states held (Schmidt-Kalman).
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,)
+        Prior state.
+    P : ndarray, shape (n, n)
+        Prior covariance.
+    y : ndarray, shape (m,)
+        Innovation.
+    H : ndarray, shape (m, n)
+        Measurement Jacobian.
+    R, S : ndarray, shape (m, m)
+        Measurement noise and innovation covariances.
+    frozen : ndarray of bool, shape (n,), optional
+        States the update must not change: their gain rows are zeroed. Their
+        uncertainty still enters ``S`` (they are *considered*, not ignored).
+
+    Returns
+    -------
+    x, P : ndarray
+        Posterior state and covariance.
+    K : ndarray, shape (n, m)
+        The gain used.
+    """
+    K = np.linalg.solve(S, H @ P).T
+    if frozen is not None and frozen.any():
+        K[frozen, :] = 0.0
+    x_post = x + K @ y
+    # Joseph form: stays symmetric positive definite for any gain, including the
+    # suboptimal one with zeroed rows, where the short form (I - K H) P would not.
+    IKH = np.eye(x.size) - K @ H
+    P_post = symmetrize(IKH @ P @ IKH.T + K @ R @ K.T)
+    return x_post, P_post, K
+
+
+def predict(x1: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray,
+            dx0: Optional[np.ndarray] = None) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Carry a (possibly updated) start state across the interval.
+
+    Parameters
+    ----------
+    x1 : ndarray, shape (n,)
+        ``f(x0)``, the propagated linearisation point.
+    F : ndarray, shape (n, n)
+        Transition Jacobian at ``x0``.
+    P : ndarray, shape (n, n)
+        Covariance of the start state.
+    Q : ndarray, shape (n, n)
+        Process noise over the interval.
+    dx0 : ndarray, shape (n,), optional
+        Correction of the start state by the update, ``x0+ - x0``.
+
+    Returns
+    -------
+    x, P : ndarray
+        State and covariance at the end of the interval.
+    """
+    x = x1 if dx0 is None else x1 + F @ dx0
+    return x, symmetrize(F @ P @ F.T + Q)
+
+
+def update_then_predict(x0: np.ndarray, P0: np.ndarray, z: np.ndarray, hx: np.ndarray,
+                        H: np.ndarray, R: np.ndarray, x1: np.ndarray, F: np.ndarray,
+                        Q: np.ndarray, frozen: Optional[np.ndarray] = None
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """
+    One full step for an interval measurement (see the module docstring).
+
+    Parameters
+    ----------
+    x0, P0 : ndarray
+        State and covariance at the start of the interval.
+    z, hx : ndarray, shape (m,)
+        Measurement and its prediction from ``x0``.
+    H : ndarray, shape (m, n)
+        Jacobian of the prediction with respect to ``x0``.
+    R : ndarray, shape (m, m)
+        Measurement noise.
+    x1 : ndarray, shape (n,)
+        ``f(x0)``.
+    F : ndarray, shape (n, n)
+        Jacobian of ``f`` at ``x0``.
+    Q : ndarray, shape (n, n)
+        Process noise over the interval.
+    frozen : ndarray of bool, optional
+        States held by the update.
+
+    Returns
+    -------
+    x, P : ndarray
+        State and covariance at the end of the interval.
+    """
+    y, S, _ = innovation(z, hx, H, P0, R)
+    x0p, P0p, _ = joseph_update(x0, P0, y, H, R, S, frozen)
+    return predict(x1, F, P0p, Q, x0p - x0)

@@ -1,0 +1,472 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+The adaptive extended Kalman filter of the seed paper: events in, records out.
+
+:meth:`Estimator.process` is the one function the live node and the bag reducer both
+call, once per event, in header-stamp order. An IRU sample yields one
+:class:`~kew_estimator.events.Record`; a valve command updates the valve model.
+
+State: ``[p, q, r, x_cg, y_cg, (z_cg), misalignments of the configured divert
+thrusters]``. Process model: rigid-body rate dynamics driven by the valve-model
+thrusts, random walks for the parameters. Measurement: the IRU's interval means of
+rate and specific force over ``[t_k - T - delay, t_k - delay]`` (ICD section 4).
+
+The seed's three modifications, each switchable in the ``filter`` parameters, all live
+in :meth:`Estimator._activity` and :meth:`Estimator._step`:
+
+1. a divert thruster's misalignments are updated only on intervals in which it
+   produces thrust; otherwise (in particular at the end of each pulse) their
+   cross-covariances with every other state are reset to zero;
+2. the c.g. is updated only while a divert thruster fires, with reduced c.g. process
+   noise while none fires; cross-covariances reset likewise;
+3. adaptive switching: the divert force implied by the accelerometers is compared
+   with the valve-model prediction; beyond ``filter.switch_threshold`` a timing
+   mismatch is declared, c.g. and misalignments are frozen (cross-covariances reset)
+   and only the gyro rows update the rates on that sample.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Iterable, Optional
+
+import numpy as np
+
+from . import ekf
+from .config import DIVERT_NAMES, G0, IN_PLANE, Params, ROLL_PLANE, VALVE_NAMES
+from .events import Event, IruSample, Record, ValveCommand
+from .model import euler_321_rates, Geometry, inertial_to_body, interval_model
+from .model import IntervalInputs, MISALIGNMENT_NAMES, thrust_matrices
+from .valve import Valve, ValveDynamics
+
+#: Nominal body-axis direction of each divert thruster's force (ICD section 1).
+DIVERT_AXES = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0],
+                        [0.0, -1.0, 0.0]])
+#: Plausible bounds of message variances; outside them the configured noise is used.
+_VAR_BOUNDS = (1e-16, 1e4)
+MODES = ('active', 'off', 'frozen')
+
+
+@dataclass
+class EstimatorStats:
+    """
+    Counters of what the estimator did with its input.
+
+    Attributes
+    ----------
+    processed : int
+        IRU samples used (one Record each).
+    rejected : Counter
+        IRU samples not used, by reason.
+    valve_messages : int
+        Valve command events received.
+    valve_rejected : Counter
+        Valve command entries dropped (or applied late), by reason.
+    switches : list of (float, str)
+        Adaptive-switching events: estimate time and ``freeze`` or ``resume``.
+    mode_time : dict
+        Seconds of estimate time spent in each mode.
+    resets : list of (float, str)
+        Filter resets: time and reason (``gap``, ``clock_jump``).
+    message_covariance_ignored : int
+        IRU samples whose message variances were implausible (configured noise used).
+    """
+
+    processed: int = 0
+    rejected: Counter = field(default_factory=Counter)
+    valve_messages: int = 0
+    valve_rejected: Counter = field(default_factory=Counter)
+    switches: list = field(default_factory=list)
+    mode_time: dict = field(default_factory=lambda: {m: 0.0 for m in MODES})
+    resets: list = field(default_factory=list)
+    message_covariance_ignored: int = 0
+
+
+class Estimator:
+    """
+    Adaptive EKF for c.g. offsets and divert misalignments.
+
+    Parameters
+    ----------
+    params : Params
+        Validated parameters.
+    isp_scale : float
+        Common factor on both specific impulses (offline Isp calibration, ICD 2).
+    """
+
+    def __init__(self, params: Params, isp_scale: float = 1.0) -> None:
+        self.params = params
+        self.isp_scale = float(isp_scale)
+        self.state_names = params.state_names
+        self.parameter_names = params.parameter_names
+        self.n = len(self.state_names)
+        veh, thr, iru, flt = params.vehicle, params.thrusters, params.iru, params.filter
+        self.geo = Geometry(veh.acs_roll_arm, veh.acs_arm, veh.acs_cant, veh.divert_arm)
+        self.tm = thrust_matrices(self.geo)
+        self.r_iru = np.array(iru.position)
+        acs = ValveDynamics(thr.acs_on_delay, thr.acs_off_delay, thr.acs_natural_frequency,
+                            thr.acs_damping)
+        div = ValveDynamics(thr.divert_on_delay, thr.divert_off_delay,
+                            thr.divert_natural_frequency, thr.divert_damping)
+        self._valve_dyn = {name: (acs if name.startswith('acs') else div)
+                           for name in VALVE_NAMES}
+        self.f_ss = np.array(thr.acs_thrust + thr.divert_thrust)
+        self.inertia0 = np.array(veh.inertia_initial)
+        self.k_inertia = np.array(veh.inertia_slope)
+        # state layout
+        names = self.state_names
+        self.i_rates = np.arange(3)
+        self.i_cg = [names.index(s) for s in ('x_cg', 'y_cg', 'z_cg') if s in names]
+        self._cg_cols = [('x_cg', 'y_cg', 'z_cg').index(s) for s in ('x_cg', 'y_cg', 'z_cg')
+                         if s in names]
+        self._mis_state = [names.index(s) for s in MISALIGNMENT_NAMES if s in names]
+        self._mis_cols = [MISALIGNMENT_NAMES.index(s) for s in MISALIGNMENT_NAMES
+                          if s in names]
+        #: state indices of each estimated divert thruster's two misalignments
+        self.i_mis = {n: [names.index(IN_PLANE[n]), names.index(ROLL_PLANE[n])]
+                      for n in params.estimate.divert_thrusters}
+        # model input row [p, q, r, x_cg, y_cg, z_cg, 8 misalignments] = x @ embed + embed0
+        self._embed = np.zeros((self.n, 14))
+        self._embed[self.i_rates, self.i_rates] = 1.0
+        self._embed[self.i_cg, [3 + c for c in self._cg_cols]] = 1.0
+        self._embed[self._mis_state, [6 + c for c in self._mis_cols]] = 1.0
+        self._embed0 = np.zeros(14)
+        if not params.estimate.z_cg:
+            self._embed0[5] = veh.z_cg
+        scale = np.full(self.n, 0.01)
+        self._scale = scale
+        self._cg_fixed = np.array([0.0, 0.0, veh.z_cg])
+        self.stats = EstimatorStats()
+        self.last_record: Optional[Record] = None
+        self._reset_all()
+
+    # ------------------------------------------------------------------ set-up
+    def _reset_all(self) -> None:
+        """Forget everything but the configuration (start, or a clock jump)."""
+        p, flt = self.params, self.params.filter
+        self.valves = {name: Valve(self._valve_dyn[name]) for name in VALVE_NAMES}
+        x = np.zeros(self.n)
+        x[:3] = p.initial.rates
+        for i, col in zip(self.i_cg, self._cg_cols):
+            x[i] = flt.initial_cg[col] if col < 2 else p.vehicle.z_cg
+        sig = np.empty(self.n)
+        sig[:3] = flt.initial_rate_sigma
+        sig[self.i_cg] = flt.initial_cg_sigma
+        sig[self._mis_state] = flt.initial_misalignment_sigma
+        self.x = x
+        self.P = np.diag(sig ** 2)
+        self.t: Optional[float] = None        # filter time (estimate clock), s
+        self.last_stamp: Optional[float] = None
+        self.mass = p.vehicle.mass_initial
+        self.attitude = np.array(p.initial.attitude, dtype=float)
+        self.velocity = np.zeros(3)
+        self.position = np.zeros(3)
+        self._frozen = False
+        self._mode = 'off'
+
+    # ------------------------------------------------------------------ events
+    def process(self, event: Event) -> Optional[Record]:
+        """
+        Feed one event, in header-stamp order.
+
+        Parameters
+        ----------
+        event : IruSample or ValveCommand
+            The next input.
+
+        Returns
+        -------
+        Record or None
+            The estimate for an IRU sample that was used; None otherwise.
+        """
+        if isinstance(event, ValveCommand):
+            self._valve_command(event)
+            return None
+        return self._iru(event)
+
+    def _valve_command(self, ev: ValveCommand) -> None:
+        self.stats.valve_messages += 1
+        if not math.isfinite(ev.t):
+            self.stats.valve_rejected['non_finite'] += 1
+            return
+        for name, value in ev.commands:
+            valve = self.valves.get(name)
+            if valve is None:
+                self.stats.valve_rejected['unknown_name'] += 1
+                continue
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                self.stats.valve_rejected['non_finite'] += 1
+                continue
+            if not math.isfinite(value):
+                self.stats.valve_rejected['non_finite'] += 1
+                continue
+            if not 0.0 <= value <= 1.0:
+                self.stats.valve_rejected['out_of_range'] += 1
+                continue
+            if valve.t is not None and ev.t + min(valve.dyn.on_delay, valve.dyn.off_delay) \
+                    < valve.t:
+                # its effect would start in the already integrated past
+                self.stats.valve_rejected['late'] += 1
+            valve.set_command(ev.t, value >= 0.5)
+
+    def _iru(self, ev: IruSample) -> Optional[Record]:
+        stats, flt, T = self.stats, self.params.filter, self.params.iru.sample_period
+        z = np.array(ev.rate + ev.accel, dtype=float)
+        if z.shape != (6,) or not math.isfinite(ev.t) or not np.isfinite(z).all():
+            stats.rejected['non_finite'] += 1
+            return None
+        if self.last_stamp is not None:
+            if ev.t == self.last_stamp:
+                stats.rejected['duplicate'] += 1
+                return None
+            if ev.t < self.last_stamp:
+                if self.last_stamp - ev.t > max(flt.max_gap, 10 * T):
+                    # a clock jump backwards (looped bag, restarted bridge): start over
+                    stats.resets.append((ev.t, 'clock_jump'))
+                    self._reset_all()
+                else:
+                    stats.rejected['out_of_order'] += 1
+                    return None
+        t_end = ev.t - self.params.iru.delay
+        if self.t is None:
+            self._start(t_end - T)
+        elif t_end <= self.t + 0.5 * T:
+            # overlaps the interval already used (stamp far off the sample period)
+            stats.rejected['out_of_order'] += 1
+            return None
+        self.last_stamp = ev.t
+        t_start = max(t_end - T, self.t)
+        gap = t_start - self.t
+        if gap > flt.max_gap:
+            self._coast(t_start)
+            stats.resets.append((t_start, 'gap'))
+            self._reset_rates(z[:3])
+        elif gap > 0.0:
+            self._coast(t_start)
+        return self._step(t_start, t_end, z, ev)
+
+    # ------------------------------------------------------------------ filter
+    def _start(self, t0: float) -> None:
+        """Begin the record at ``t0`` (start of the first IRU interval)."""
+        for v in self.valves.values():
+            if v.t is None or v.t > t0:
+                v.t = t0
+            else:
+                v.advance(t0)
+        self.t = t0
+
+    def _reset_rates(self, rates: np.ndarray) -> None:
+        self.x[:3] = rates
+        inactive = np.zeros(self.n, dtype=bool)
+        inactive[:3] = True
+        self.P = ekf.decouple(self.P, inactive)
+        self.P[0:3, 0:3] = np.eye(3) * self.params.filter.initial_rate_sigma ** 2
+
+    def _inputs(self, t1: float) -> tuple[IntervalInputs, np.ndarray, np.ndarray, float]:
+        """Advance the valves and the mass to ``t1``; return the interval's inputs."""
+        dt = t1 - self.t
+        j0 = np.empty(8)
+        j1 = np.empty(8)
+        y0 = np.empty(8)
+        y1 = np.empty(8)
+        for i, name in enumerate(VALVE_NAMES):
+            j0[i], j1[i], y0[i], y1[i] = self.valves[name].advance(t1)
+        j0 *= self.f_ss
+        j1 *= self.f_ss
+        veh = self.params.vehicle
+        s = self.isp_scale
+        dm = -(j0[4:].sum() / (G0 * veh.isp_divert * s) + j0[:4].sum() / (G0 * veh.isp_acs * s))
+        m_mid = self.mass + 0.5 * dm
+        inertia = self.inertia0 + self.k_inertia * (m_mid - veh.mass_initial)
+        self.mass += dm
+        inp = IntervalInputs(dt, np.array((j0, j1)), m_mid, inertia)
+        return inp, y0 * self.f_ss, y1 * self.f_ss, dm
+
+    def _model(self, X: np.ndarray, inp: IntervalInputs) -> np.ndarray:
+        """Batched interval model: states (B, n) -> [x_end (n), h (6)] per row."""
+        w1, wm, fm, f_imp = interval_model(X @ self._embed + self._embed0, inp, self.r_iru,
+                                           self.tm)
+        self._f_imp = f_imp[0]
+        return np.concatenate((w1, X[:, 3:], wm, fm), axis=1)
+
+    def _coast(self, t1: float) -> None:
+        """Propagate without measurements to ``t1`` (gaps), in steps of at most T."""
+        T = self.params.iru.sample_period
+        while self.t < t1 - 1e-12:
+            tb = min(self.t + T, t1)
+            inp, _, _, _ = self._inputs(tb)
+            active = self._activity(inp)
+            f0, J = ekf.central_difference(lambda X: self._model(X, inp), self.x,
+                                           self._steps())
+            n = self.n
+            F = J[:n]
+            self.x, self.P = ekf.predict(f0[:n], F, self.P, self._Q(inp, active))
+            self._advance_record(self.x[:3], f0[:3], inp)
+            self.t = tb
+
+    def _steps(self) -> np.ndarray:
+        return self.params.filter.jacobian_step * np.maximum(np.abs(self.x), self._scale)
+
+    def _activity(self, inp: IntervalInputs) -> dict:
+        """Which thrusters produce thrust on this interval (seed modifications 1, 2)."""
+        frac = self.params.filter.thrust_on_fraction
+        f_ss_div = self.f_ss[4:]
+        firing = inp.div_j0 > frac * f_ss_div * inp.dt
+        return {'any_divert': bool(firing.any()), 'firing': firing}
+
+    def _Q(self, inp: IntervalInputs, act: dict) -> np.ndarray:
+        flt = self.params.filter
+        q = np.empty(self.n)
+        q[:3] = flt.rate_process_noise ** 2
+        q[self.i_cg] = (flt.cg_process_noise if act['any_divert'] or not flt.freeze_cg
+                        else flt.cg_process_noise_off) ** 2
+        q[self._mis_state] = flt.misalignment_process_noise ** 2
+        return np.diag(q * inp.dt)
+
+    def _R(self, ev: IruSample, inp: IntervalInputs, y0: np.ndarray,
+           y1: np.ndarray) -> np.ndarray:
+        iru, flt = self.params.iru, self.params.filter
+        gyro = np.full(3, (iru.gyro_noise or flt.gyro_noise_default) ** 2)
+        accel = np.full(3, (iru.accel_noise or flt.accel_noise_default) ** 2)
+        if flt.use_message_covariance:
+            for var, target in ((ev.gyro_var, gyro), (ev.accel_var, accel)):
+                if var is None:
+                    continue
+                v = np.asarray(var, dtype=float)
+                if v.shape == (3,) and np.all((v >= _VAR_BOUNDS[0]) & (v <= _VAR_BOUNDS[1])):
+                    target[:] = v
+                else:
+                    self.stats.message_covariance_ignored += 1
+        # unmodelled angular acceleration inside the interval moves the interval mean
+        gyro += flt.gyro_model_error ** 2 + flt.rate_process_noise ** 2 * inp.dt / 3.0
+        accel += flt.accel_model_error ** 2
+        if flt.transition_accel_error > 0.0:
+            dforce = (y1[4:] - y0[4:]) @ DIVERT_AXES
+            accel += (flt.transition_accel_error * dforce / inp.mass) ** 2
+        return np.diag(np.concatenate([gyro, accel]))
+
+    def _step(self, t0: float, t1: float, z: np.ndarray, ev: IruSample) -> Optional[Record]:
+        """Update with the interval measurement ``z`` and propagate to ``t1``."""
+        flt, n = self.params.filter, self.n
+        inp, y0, y1, _ = self._inputs(t1)
+        act = self._activity(inp)
+        x0 = self.x
+        f0, J = ekf.central_difference(lambda X: self._model(X, inp), x0, self._steps())
+        x1, F = f0[:n], J[:n]
+        hx, H = f0[n:], J[n:]
+        R = self._R(ev, inp, y0, y1)
+
+        # seed modification 3: accelerometer-implied divert force vs valve model
+        residual_force = inp.mass * (z[3:] - hx[3:])
+        div_pred = inp.div_j0 @ DIVERT_AXES / inp.dt
+        mismatch = float(np.linalg.norm(residual_force))
+        bound = max(flt.switch_threshold * float(self.f_ss[4:].max()), flt.switch_threshold_min)
+        frozen = flt.adaptive_switching and mismatch > bound
+        if frozen != self._frozen:
+            self.stats.switches.append((t1, 'freeze' if frozen else 'resume'))
+            self._frozen = frozen
+
+        # seed modifications 1 and 2: what the update may change on this interval
+        active = np.ones(n, dtype=bool)
+        if frozen or (flt.freeze_cg and not act['any_divert']):
+            active[self.i_cg] = False
+        for k, idx in self.i_mis.items():
+            if frozen or (flt.freeze_misalignment and not act['firing'][k - 1]):
+                active[idx] = False
+        inactive = ~active
+        P0 = ekf.decouple(self.P, inactive)
+
+        rows = slice(0, 3) if frozen else slice(0, 6)
+        y, S, nis = ekf.innovation(z[rows], hx[rows], H[rows], P0, R[rows, rows])
+        dof = y.size
+        if flt.gate_threshold > 0.0 and nis > flt.gate_threshold:
+            self.stats.rejected['gated'] += 1
+            self.x, self.P = ekf.predict(x1, F, P0, self._Q(inp, act))
+            self._advance_record(x0[:3], x1[:3], inp)
+            self.t = t1
+            return None
+        x0p, P0p, _ = ekf.joseph_update(x0, P0, y, H[rows], R[rows, rows], S, inactive)
+        P0p = ekf.decouple(P0p, inactive)
+        self.x, self.P = ekf.predict(x1, F, P0p, self._Q(inp, act), x0p - x0)
+        self._advance_record(x0p[:3], self.x[:3], inp)
+        self.t = t1
+
+        mode = 'frozen' if frozen else ('active' if active[3:].any() else 'off')
+        self._mode = mode
+        stats = self.stats
+        stats.processed += 1
+        stats.mode_time[mode] += inp.dt
+        S_full = np.full((6, 6), np.nan)
+        S_full[rows, rows] = S
+        innov = z - hx
+        rec = Record(
+            t=t1, stamp=ev.t, x=self.x.copy(), P=self.P.copy(), mode=mode, active=active,
+            innovation=innov, S=S_full, nis=nis, nis_dof=dof,
+            divert_predicted=div_pred, divert_implied=div_pred + residual_force,
+            mismatch=mismatch, switch_bound=bound, mass=self.mass,
+            inertia=self.inertia0 + self.k_inertia * (self.mass
+                                                      - self.params.vehicle.mass_initial),
+            attitude=self.attitude.copy(), velocity=self.velocity.copy(),
+            position=self.position.copy(),
+            thrust=inp.u[0] / inp.dt,
+        )
+        self.last_record = rec
+        return rec
+
+    def _advance_record(self, w0: np.ndarray, w1: np.ndarray, inp: IntervalInputs) -> None:
+        """Integrate attitude, velocity and position for the record (not estimated)."""
+        dt = inp.dt
+        w = 0.5 * (w0 + w1)
+        att = self.attitude
+        mid = att + 0.5 * dt * euler_321_rates(att[0], att[1], w)
+        self.attitude = att + dt * euler_321_rates(mid[0], mid[1], w)
+        f_imp = self._f_imp
+        T = inertial_to_body(*mid)
+        dv = T.T @ f_imp / inp.mass + np.array([0.0, 0.0, self.params.vehicle.gravity]) * dt
+        self.position = self.position + (self.velocity + 0.5 * dv) * dt
+        self.velocity = self.velocity + dv
+
+
+def isp_scale_from_commands(params: Params, commands: Iterable[ValveCommand], t_start: float,
+                            t_end: float) -> float:
+    """
+    Common Isp factor that makes the integrated mass at ``t_end`` equal ``mass_final``.
+
+    Parameters
+    ----------
+    params : Params
+        Parameters; ``vehicle.mass_final`` must be measured (> 0).
+    commands : iterable of ValveCommand
+        The flight's valve commands in stamp order.
+    t_start, t_end : float
+        Span of the record (start of the first and end of the last IRU interval), s.
+
+    Returns
+    -------
+    float
+        Factor on both Isp values (1.0 when the flight fired no thruster).
+    """
+    veh = params.vehicle
+    if veh.mass_final <= 0.0:
+        return 1.0
+    est = Estimator(params)
+    for ev in commands:
+        if ev.t > t_end:
+            break
+        est.process(ev)
+    impulse = np.zeros(8)
+    for i, name in enumerate(VALVE_NAMES):
+        v = est.valves[name]
+        v.t = min(t_start, v.t) if v.t is not None else t_start
+        impulse[i] = v.advance(t_end)[0]
+    impulse *= est.f_ss
+    used = impulse[4:].sum() / veh.isp_divert + impulse[:4].sum() / veh.isp_acs
+    if used <= 0.0:
+        return 1.0
+    return float(used / (G0 * (veh.mass_initial - veh.mass_final)))
+
+
+__all__ = ['Estimator', 'EstimatorStats', 'isp_scale_from_commands', 'DIVERT_NAMES']

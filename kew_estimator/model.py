@@ -1,0 +1,375 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+Rigid-body and IRU measurement model (ICD sections 2 and 4), as pure functions.
+
+Forces and moments of the four divert thrusters (thrust ``d1..d4``) and the four ACS
+thrusters (``a1..a4``) with the c.g. offset ``(x_cg, y_cg, z_cg)`` and the divert
+misalignments, in body axes::
+
+    Fx = -d1 dtheta1 - d2 dpsi2 + d3 dtheta3 + d4 dpsi4
+    Fy =  d2 - d4 + (a1 + a2 - a3 - a4) sin(phi_acs) + d1 dphi1 - d3 dphi3
+    Fz = -d1 + d3 + (-a1 + a2 + a3 - a4) cos(phi_acs) + d2 dphi2 - d4 dphi4
+    Mx = Racs (-a1 + a2 - a3 + a4) - y_cg Fz + z_cg Fy
+         - Rdvt (d1 dphi1 + d2 dphi2 + d3 dphi3 + d4 dphi4)
+    My = Xacs (-a1 + a2 + a3 - a4) cos(phi_acs) - z_cg Fx + x_cg Fz
+         - Rdvt (d1 dtheta1 + d3 dtheta3)
+    Mz = Xacs (-a1 - a2 + a3 + a4) sin(phi_acs) - x_cg Fy + y_cg Fx
+         - Rdvt (d2 dpsi2 + d4 dpsi4)
+
+Everything is linear in the thrusts for fixed parameters, so the same functions give
+force and moment *impulses* when fed thrust integrals (N s) instead of thrusts (N):
+:func:`interval_model` uses this to predict a whole IRU interval from the valve
+model's per-interval integrals, batched over many filter states at once (one call
+serves a whole central-difference Jacobian).
+
+All arrays broadcast: thrusts have a trailing axis of 4, parameters are arrays of any
+common shape (e.g. a batch of Jacobian columns).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+#: ICD order of the eight divert misalignments.
+MISALIGNMENT_NAMES = ('dtheta1', 'dphi1', 'dpsi2', 'dphi2', 'dtheta3', 'dphi3', 'dpsi4',
+                      'dphi4')
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """
+    Thruster geometry (ICD section 6 ``vehicle``).
+
+    Attributes
+    ----------
+    acs_roll_arm : float
+        Racs, m.
+    acs_arm : float
+        Xacs, m.
+    acs_cant : float
+        phi_acs, rad.
+    divert_arm : float
+        Rdvt, m.
+    """
+
+    acs_roll_arm: float
+    acs_arm: float
+    acs_cant: float
+    divert_arm: float
+
+
+def forces_moments(a: np.ndarray, d: np.ndarray, x_cg: np.ndarray, y_cg: np.ndarray,
+                   z_cg: np.ndarray, mis: np.ndarray,
+                   geo: Geometry) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Body-axis force and moment about the c.g. from all eight thrusters (ICD 2).
+
+    Parameters
+    ----------
+    a : ndarray, shape (..., 4)
+        ACS thrusts a1..a4, N (or impulses, N s).
+    d : ndarray, shape (..., 4)
+        Divert thrusts d1..d4, N (or impulses, N s).
+    x_cg, y_cg, z_cg : ndarray
+        c.g. offset from the nominal c.g., body axes, m.
+    mis : ndarray, shape (..., 8)
+        Misalignments in ICD order (:data:`MISALIGNMENT_NAMES`), rad.
+    geo : Geometry
+        Arms and cant.
+
+    Returns
+    -------
+    F, M : ndarray, shape (..., 3)
+        Force (N) and moment (N m), or their impulses when fed impulses.
+    """
+    a1, a2, a3, a4 = (a[..., i] for i in range(4))
+    d1, d2, d3, d4 = (d[..., i] for i in range(4))
+    dtheta1, dphi1, dpsi2, dphi2, dtheta3, dphi3, dpsi4, dphi4 = (
+        mis[..., i] for i in range(8))
+    s, c = np.sin(geo.acs_cant), np.cos(geo.acs_cant)
+    fx = -d1 * dtheta1 - d2 * dpsi2 + d3 * dtheta3 + d4 * dpsi4
+    fy = d2 - d4 + (a1 + a2 - a3 - a4) * s + d1 * dphi1 - d3 * dphi3
+    fz = -d1 + d3 + (-a1 + a2 + a3 - a4) * c + d2 * dphi2 - d4 * dphi4
+    r_dvt = geo.divert_arm
+    mx = (geo.acs_roll_arm * (-a1 + a2 - a3 + a4) - y_cg * fz + z_cg * fy
+          - r_dvt * (d1 * dphi1 + d2 * dphi2 + d3 * dphi3 + d4 * dphi4))
+    my = (geo.acs_arm * (-a1 + a2 + a3 - a4) * c - z_cg * fx + x_cg * fz
+          - r_dvt * (d1 * dtheta1 + d3 * dtheta3))
+    mz = (geo.acs_arm * (-a1 - a2 + a3 + a4) * s - x_cg * fy + y_cg * fx
+          - r_dvt * (d2 * dpsi2 + d4 * dpsi4))
+    return np.stack([fx, fy, fz], axis=-1), np.stack([mx, my, mz], axis=-1)
+
+
+_NEXT = np.array([1, 2, 0])
+_PREV = np.array([2, 0, 1])
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """
+    Cross product over the last axis (faster than ``np.cross`` for small arrays).
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (..., 3)
+        Broadcastable vectors.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+    """
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
+
+
+def gyroscopic(omega: np.ndarray, inertia: np.ndarray) -> np.ndarray:
+    """
+    Euler's gyroscopic angular acceleration ``((Iy - Iz) q r / Ix, ...)``.
+
+    Parameters
+    ----------
+    omega : ndarray, shape (..., 3)
+        Body rates p, q, r, rad/s.
+    inertia : ndarray, shape (3,)
+        Principal moments Ix, Iy, Iz, kg m^2.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        rad/s^2.
+    """
+    coef = (inertia[_NEXT] - inertia[_PREV]) / inertia
+    return coef * omega[..., _NEXT] * omega[..., _PREV]
+
+
+def rate_derivative(omega: np.ndarray, moment: np.ndarray, inertia: np.ndarray) -> np.ndarray:
+    """
+    Rigid-body rate dynamics ``p' = (Mx + (Iy - Iz) q r) / Ix`` etc. (ICD 2).
+
+    Parameters
+    ----------
+    omega : ndarray, shape (..., 3)
+        Body rates, rad/s.
+    moment : ndarray, shape (..., 3)
+        Moment about the c.g., N m.
+    inertia : ndarray, shape (3,)
+        Principal moments, kg m^2.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        Angular acceleration, rad/s^2.
+    """
+    return moment / inertia + gyroscopic(omega, inertia)
+
+
+def specific_force(force: np.ndarray, mass: float, omega_dot: np.ndarray, omega: np.ndarray,
+                   lever: np.ndarray) -> np.ndarray:
+    """
+    Specific force at the IRU, ``F/m + w' x l + w x (w x l)`` (ICD 2).
+
+    Parameters
+    ----------
+    force : ndarray, shape (..., 3)
+        Body-axis force, N.
+    mass : float
+        kg.
+    omega_dot, omega : ndarray, shape (..., 3)
+        Angular acceleration (rad/s^2) and rate (rad/s).
+    lever : ndarray, shape (..., 3)
+        ``r_iru - cg``, m.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        m/s^2.
+    """
+    # w x (w x l) = w (w . l) - l |w|^2
+    wl = (omega * lever).sum(axis=-1)[..., None]
+    ww = (omega * omega).sum(axis=-1)[..., None]
+    return force / mass + cross(omega_dot, lever) + omega * wl - lever * ww
+
+
+class ThrustMatrices(NamedTuple):
+    """
+    The bilinear structure of :func:`forces_moments` for one geometry.
+
+    With thrusts ``u = [a1..a4, d1..d4]`` and misalignments ``mis`` (ICD order),
+    ``[F, M0] = u @ C0 + sum_i d_i mis @ C1[i]`` and ``M = M0 + F x cg``, where ``M0`` is
+    the moment about the nominal c.g. The matrices are *extracted from*
+    :func:`forces_moments` by evaluating it on unit inputs, so the fast batched path
+    and the readable equations cannot drift apart.
+
+    Attributes
+    ----------
+    C0 : ndarray, shape (8, 6)
+        Thrust to [F, M0] with no misalignment.
+    C1 : ndarray, shape (4, 48)
+        Divert thrust i times misalignment m to [F, M0]: ``C1[i].reshape(8, 6)[m]``.
+    """
+
+    C0: np.ndarray
+    C1: np.ndarray
+
+
+def thrust_matrices(geo: Geometry) -> ThrustMatrices:
+    """
+    Extract :class:`ThrustMatrices` from :func:`forces_moments`.
+
+    Parameters
+    ----------
+    geo : Geometry
+        Thruster geometry.
+
+    Returns
+    -------
+    ThrustMatrices
+    """
+    zero = np.zeros(())
+    eye8 = np.eye(8)
+    f, m = forces_moments(eye8[:, :4], eye8[:, 4:], zero, zero, zero, np.zeros(8), geo)
+    c0 = np.concatenate([f, m], axis=-1)
+    c1 = np.zeros((4, 8, 6))
+    eye4 = np.eye(4)
+    for i in range(4):
+        f, m = forces_moments(np.zeros(4), eye4[i], zero, zero, zero, eye8, geo)
+        c1[i] = np.concatenate([f, m], axis=-1) - c0[4 + i]
+    return ThrustMatrices(c0, c1.reshape(4, 48))
+
+
+class IntervalInputs(NamedTuple):
+    """
+    What the valve and mass models say about one IRU interval (state independent).
+
+    Attributes
+    ----------
+    dt : float
+        Interval length, s.
+    u : ndarray, shape (2, 8)
+        Row 0: thrust impulses over the interval of acs1..4, dvt1..4 (N s);
+        row 1: ``integral (t1 - s) thrust(s) ds`` over the interval (N s^2).
+    mass : float
+        Mass at the middle of the interval, kg.
+    inertia : ndarray, shape (3,)
+        Inertia at the middle of the interval, kg m^2.
+    """
+
+    dt: float
+    u: np.ndarray
+    mass: float
+    inertia: np.ndarray
+
+    @property
+    def acs_j0(self) -> np.ndarray:
+        """ACS thrust impulses, N s."""
+        return self.u[0, :4]
+
+    @property
+    def div_j0(self) -> np.ndarray:
+        """Divert thrust impulses, N s."""
+        return self.u[0, 4:]
+
+
+def interval_model(z: np.ndarray, inp: IntervalInputs, r_iru: np.ndarray,
+                   tm: ThrustMatrices) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                np.ndarray]:
+    """
+    Propagate rates across one IRU interval and predict the IRU's interval means.
+
+    The rates obey ``w' = M/I + gyro(w)``; with the moment linear in the thrust, the
+    end rate and the interval-mean rate follow exactly from the thrust integrals
+    (``w1 = w0 + int M/I``, ``mean w = w0 + (1/T) int (t1 - s) M/I ds``), the small
+    gyroscopic term by the trapezoidal rule. The mean specific force is
+    ``int F ds / (m T) + ((w1 - w0)/T) x l + wm x (wm x l)`` with the lever
+    ``l = r_iru - cg`` and the mean rate ``wm`` (the last term is second order).
+
+    Parameters
+    ----------
+    z : ndarray, shape (B, 14)
+        Per row: rates p, q, r at the start of the interval (rad/s), the c.g. offset
+        x_cg, y_cg, z_cg (m) and the eight misalignments in ICD order (rad).
+    inp : IntervalInputs
+        Thrust integrals, mass and inertia of the interval.
+    r_iru : ndarray, shape (3,)
+        IRU position from the nominal c.g., m.
+    tm : ThrustMatrices
+        Force/moment structure of the geometry (:func:`thrust_matrices`).
+
+    Returns
+    -------
+    omega1 : ndarray, shape (B, 3)
+        Rates at the end of the interval, rad/s.
+    omega_mean : ndarray, shape (B, 3)
+        Mean rate over the interval, rad/s (the gyro measurement).
+    f_mean : ndarray, shape (B, 3)
+        Mean specific force at the IRU over the interval, m/s^2.
+    f_impulse : ndarray, shape (B, 3)
+        Force impulse over the interval, N s.
+    """
+    omega0, cg, mis = z[:, :3], z[:, 3:6], z[:, 6:]
+    u = inp.u
+    # [F, M0] of both thrust integrals for every row: (2, B, 6)
+    fm = (u @ tm.C0)[:, None, :] + mis @ (u[:, 4:] @ tm.C1).reshape(2, 8, 6)
+    mom = fm[:, :, 3:] + cross(fm[:, :, :3], cg)
+    f_imp = fm[0, :, :3]
+    inertia, dt = inp.inertia, inp.dt
+    g0 = gyroscopic(omega0, inertia)
+    w1_nogyro = omega0 + mom[0] / inertia
+    g1 = gyroscopic(w1_nogyro, inertia)
+    omega1 = w1_nogyro + (0.5 * dt) * (g0 + g1)
+    omega_mean = omega0 + mom[1] / (inertia * dt) + dt * (g0 / 3.0 + g1 / 6.0)
+    f_mean = specific_force(f_imp / dt, inp.mass, (omega1 - omega0) / dt, omega_mean,
+                            r_iru - cg)
+    return omega1, omega_mean, f_mean, f_imp
+
+
+def euler_321_rates(phi: float, theta: float, omega: np.ndarray) -> np.ndarray:
+    """
+    Euler-angle rates (phi', theta', psi') of the 3-2-1 sequence (ICD 2), rad/s.
+
+    Parameters
+    ----------
+    phi, theta : float
+        Roll and pitch, rad.
+    omega : ndarray, shape (3,)
+        Body rates, rad/s.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        rad/s.
+    """
+    p, q, r = omega
+    sp, cp = np.sin(phi), np.cos(phi)
+    ct = np.cos(theta)
+    return np.array([p + (q * sp + r * cp) * np.tan(theta), q * cp - r * sp,
+                     (q * sp + r * cp) / ct])
+
+
+def inertial_to_body(phi: float, theta: float, psi: float) -> np.ndarray:
+    """
+    Inertial-to-body matrix ``T = Rx(phi) Ry(theta) Rz(psi)`` (ICD 1).
+
+    Parameters
+    ----------
+    phi, theta, psi : float
+        Roll, pitch, yaw, rad.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+    """
+    sf, cf = np.sin(phi), np.cos(phi)
+    st, ct = np.sin(theta), np.cos(theta)
+    ss, cs = np.sin(psi), np.cos(psi)
+    return np.array([
+        [cs * ct, ss * ct, -st],
+        [-ss * cf + cs * st * sf, cs * cf + ss * st * sf, ct * sf],
+        [ss * sf + cs * st * cf, -cs * sf + ss * st * cf, ct * cf],
+    ])

@@ -1,0 +1,317 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+Thruster valve model: valve command history to thrust (ICD section 3).
+
+Each valve's command ``c(t)`` in {0, 1} is held between command messages. The delayed
+command ``u(t)`` is 1 on the union of the intervals ``[t_on + on_delay,
+t_off + off_delay)``; a pulse whose delayed end falls before its delayed start gives
+no thrust. The normalised thrust ``y`` obeys
+
+    y'' + 2 zeta omega_n y' + omega_n^2 y = omega_n^2 u(t),   y(0) = y'(0) = 0,
+
+and the thrust is ``F_ss * max(y, 0)``.
+
+The response is integrated *exactly*: on every piece of constant ``u`` the error
+``e = y - u`` is a sum of two exponentials ``c1 exp(l1 tau) + c2 exp(l2 tau)`` (complex
+conjugates when underdamped), so the thrust and its integrals over an IRU interval
+follow in closed form, with switching instants anywhere inside the interval and the
+clamp at zero handled by locating the zero crossings of ``y``. Nothing here depends on
+the filter state, so it runs once per IRU interval, not once per Jacobian column.
+"""
+from __future__ import annotations
+
+import bisect
+import cmath
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+#: Below these |e| and |e'|/omega_n a valve is taken to be at rest (y == u exactly).
+_REST = 1e-12
+
+
+@dataclass(frozen=True)
+class ValveDynamics:
+    """
+    Second-order response of one valve family.
+
+    Attributes
+    ----------
+    on_delay, off_delay : float
+        Command-to-valve delays, s.
+    natural_frequency : float
+        omega_n, rad/s.
+    damping : float
+        zeta (> 0). Exactly critical damping is evaluated at ``zeta = 1 - 1e-6``,
+        which changes the response by about 1e-6 of its amplitude.
+    """
+
+    on_delay: float
+    off_delay: float
+    natural_frequency: float
+    damping: float
+
+    def roots(self) -> tuple[complex, complex]:
+        """Return the characteristic roots ``l1, l2`` (1/s) of the response."""
+        wn, z = self.natural_frequency, self.damping
+        if abs(z - 1.0) < 1e-6:
+            z = 1.0 - 1e-6
+        disc = cmath.sqrt(complex(z * z - 1.0, 0.0))
+        return wn * (-z + disc), wn * (-z - disc)
+
+
+def _coeffs(e0: float, v0: float, l1: complex, l2: complex) -> tuple[complex, complex]:
+    """Return ``c1, c2`` with ``e(tau) = c1 exp(l1 tau) + c2 exp(l2 tau)``."""
+    c1 = (v0 - l2 * e0) / (l1 - l2)
+    return c1, e0 - c1
+
+
+def _e(tau: float, c1: complex, c2: complex, l1: complex, l2: complex) -> float:
+    return (c1 * cmath.exp(l1 * tau) + c2 * cmath.exp(l2 * tau)).real
+
+
+def _prim(tau: float, c: complex, lam: complex) -> tuple[complex, complex]:
+    """Antiderivatives of ``c exp(lam tau)`` and ``tau c exp(lam tau)`` at ``tau``."""
+    ex = c * cmath.exp(lam * tau)
+    return ex / lam, ex * (tau / lam - 1.0 / (lam * lam))
+
+
+def _piece(a: float, b: float, u: float, c1: complex, c2: complex, l1: complex,
+           l2: complex) -> tuple[float, float]:
+    """Return the integrals of ``y`` and ``tau * y`` over ``[a, b]`` (no clamp)."""
+    pa1, qa1 = _prim(a, c1, l1)
+    pb1, qb1 = _prim(b, c1, l1)
+    pa2, qa2 = _prim(a, c2, l2)
+    pb2, qb2 = _prim(b, c2, l2)
+    i0 = u * (b - a) + (pb1 - pa1 + pb2 - pa2).real
+    i1 = u * 0.5 * (b * b - a * a) + (qb1 - qa1 + qb2 - qa2).real
+    return i0, i1
+
+
+def _zero_crossings(tau_s: float, u: float, c1: complex, c2: complex, l1: complex,
+                    l2: complex, underdamped: bool) -> list[float]:
+    """Zero crossings of ``y = u + e(tau)`` inside ``(0, tau_s)``, sorted."""
+    if u == 0.0:
+        if underdamped:
+            # e = 2|c1| exp(Re(l1) tau) cos(Im(l1) tau + arg c1): zeros are periodic.
+            wd = l1.imag
+            if abs(c1) == 0.0:
+                return []
+            phase = cmath.phase(c1)
+            k0 = math.ceil((phase - 0.5 * math.pi) / math.pi)
+            out = []
+            k = k0
+            while True:
+                tau = (0.5 * math.pi + k * math.pi - phase) / wd
+                if tau >= tau_s:
+                    break
+                if tau > 0.0:
+                    out.append(tau)
+                k += 1
+            return out
+        # overdamped: c1 e^{l1 t} = -c2 e^{l2 t} has at most one root
+        if c1.real == 0.0:
+            return []
+        ratio = -c2.real / c1.real
+        if ratio <= 0.0:
+            return []
+        tau = math.log(ratio) / (l1.real - l2.real)
+        return [tau] if 0.0 < tau < tau_s else []
+    # u == 1: |e| <= |c1| + |c2| for tau >= 0, so y > 0 unless that bound reaches 1
+    if abs(c1) + abs(c2) < 1.0:
+        return []
+    wn = abs(l1) if underdamped else max(abs(l1.real), abs(l2.real))
+    n = max(8, int(math.ceil(tau_s * wn / 0.5)))
+    out = []
+    prev_t, prev_y = 0.0, u + _e(0.0, c1, c2, l1, l2)
+    for i in range(1, n + 1):
+        t = tau_s * i / n
+        yv = u + _e(t, c1, c2, l1, l2)
+        if (prev_y > 0.0) != (yv > 0.0):
+            lo, hi, ylo = prev_t, t, prev_y
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                ym = u + _e(mid, c1, c2, l1, l2)
+                if (ym > 0.0) == (ylo > 0.0):
+                    lo, ylo = mid, ym
+                else:
+                    hi = mid
+                if hi - lo < 1e-15:
+                    break
+            out.append(0.5 * (lo + hi))
+        prev_t, prev_y = t, yv
+    return out
+
+
+def segment_response(y0: float, v0: float, u: float, tau_s: float,
+                     dyn: ValveDynamics) -> tuple[float, float, float, float]:
+    """
+    Exact response of one valve over a piece of constant delayed command.
+
+    Parameters
+    ----------
+    y0, v0 : float
+        Normalised thrust and its rate (1/s) at the start of the piece.
+    u : float
+        Delayed command on the piece, 0.0 or 1.0.
+    tau_s : float
+        Duration of the piece, s (>= 0).
+    dyn : ValveDynamics
+        The valve family's response.
+
+    Returns
+    -------
+    y1, v1 : float
+        State at the end of the piece.
+    i0 : float
+        Integral of ``max(y, 0)`` over the piece, s.
+    i1 : float
+        Integral of ``tau * max(y, 0)`` over the piece (tau from its start), s^2.
+    """
+    if tau_s <= 0.0:
+        return y0, v0, 0.0, 0.0
+    e0 = y0 - u
+    wn = dyn.natural_frequency
+    if abs(e0) < _REST and abs(v0) < _REST * wn:
+        return u, 0.0, u * tau_s, 0.5 * u * tau_s * tau_s
+    l1, l2 = dyn.roots()
+    underdamped = l1.imag != 0.0
+    c1, c2 = _coeffs(e0, v0, l1, l2)
+    ex1, ex2 = cmath.exp(l1 * tau_s), cmath.exp(l2 * tau_s)
+    e1 = (c1 * ex1 + c2 * ex2).real
+    v1 = (c1 * l1 * ex1 + c2 * l2 * ex2).real
+    if abs(e1) < _REST and abs(v1) < _REST * wn:
+        e1, v1 = 0.0, 0.0
+    cuts = [0.0] + _zero_crossings(tau_s, u, c1, c2, l1, l2, underdamped) + [tau_s]
+    i0 = i1 = 0.0
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        if b <= a:
+            continue
+        mid = 0.5 * (a + b)
+        if u + _e(mid, c1, c2, l1, l2) > 0.0:
+            p0, p1 = _piece(a, b, u, c1, c2, l1, l2)
+            i0 += p0
+            i1 += p1
+    return u + e1, v1, i0, i1
+
+
+class Valve:
+    """
+    One valve: command history, delayed pulses and response state.
+
+    Commands must be applied in time order; a command older than the time the valve
+    has already been integrated to cannot change the past and is applied from the
+    valve's current time on (the caller counts it as late).
+
+    Parameters
+    ----------
+    dyn : ValveDynamics
+        The valve family's delays and response.
+    """
+
+    def __init__(self, dyn: ValveDynamics) -> None:
+        self.dyn = dyn
+        self.command = False
+        self.y = 0.0
+        self.v = 0.0
+        self.t: Optional[float] = None
+        # delayed pulses [start, end) in start order; end is inf while the valve is open
+        self._starts: list[float] = []
+        self._ends: list[float] = []
+
+    def set_command(self, t: float, is_open: bool) -> None:
+        """
+        Apply a command taking effect at the valve driver at time ``t`` (s).
+
+        Parameters
+        ----------
+        t : float
+            Command time, s.
+        is_open : bool
+            True to open, False to close.
+        """
+        if is_open == self.command:
+            return
+        self.command = is_open
+        if is_open:
+            self._starts.append(t + self.dyn.on_delay)
+            self._ends.append(math.inf)
+        else:
+            end = t + self.dyn.off_delay
+            if end <= self._starts[-1]:
+                # the delayed close falls before the delayed open: no thrust at all
+                self._starts.pop()
+                self._ends.pop()
+            else:
+                self._ends[-1] = end
+
+    def delayed_command(self, t: float) -> float:
+        """Return ``u(t)``, the delayed command (union of the pulses) at ``t``."""
+        for s, e in zip(self._starts, self._ends):
+            if s <= t < e:
+                return 1.0
+        return 0.0
+
+    def _pieces(self, t0: float, t1: float) -> list[tuple[float, float, float]]:
+        """Split ``[t0, t1]`` into pieces ``(a, b, u)`` of constant delayed command."""
+        edges = {t0, t1}
+        for s, e in zip(self._starts, self._ends):
+            if e <= t0 or s >= t1:
+                continue
+            if s > t0:
+                edges.add(s)
+            if e < t1:
+                edges.add(e)
+        cuts = sorted(edges)
+        return [(a, b, self.delayed_command(0.5 * (a + b)))
+                for a, b in zip(cuts[:-1], cuts[1:])]
+
+    def advance(self, t1: float) -> tuple[float, float, float, float]:
+        """
+        Integrate the response from the valve's time to ``t1``.
+
+        Parameters
+        ----------
+        t1 : float
+            New valve time, s.
+
+        Returns
+        -------
+        j0 : float
+            Integral of ``max(y, 0)`` over the span, s (multiply by F_ss for N s).
+        j1 : float
+            Integral of ``(t1 - s) max(y, 0) ds`` over the span, s^2.
+        y0, y1 : float
+            Normalised thrust ``max(y, 0)`` at the start and at the end of the span.
+        """
+        if self.t is None:
+            self.t = t1
+        t0 = self.t
+        y_start = max(self.y, 0.0)
+        if t1 <= t0:
+            return 0.0, 0.0, y_start, y_start
+        if self.v == 0.0:
+            # fast paths: at rest closed with no pulse ahead, or at rest fully open
+            # inside one pulse (segment_response snaps settled valves to rest exactly)
+            if self.y == 0.0 and (not self._starts or self._starts[0] >= t1):
+                self.t = t1
+                return 0.0, 0.0, 0.0, 0.0
+            if self.y == 1.0 and self._starts and self._starts[0] <= t0 \
+                    and self._ends[0] >= t1 and len(self._starts) == 1:
+                self.t = t1
+                span = t1 - t0
+                return span, 0.5 * span * span, 1.0, 1.0
+        j0 = j1 = 0.0
+        y, v = self.y, self.v
+        for a, b, u in self._pieces(t0, t1):
+            y, v, i0, i1 = segment_response(y, v, u, b - a, self.dyn)
+            # integral of (t1 - s) y ds over [a, b] with s = a + tau
+            j0 += i0
+            j1 += (t1 - a) * i0 - i1
+        self.y, self.v, self.t = y, v, t1
+        # pulses that ended before t1 can no longer matter
+        k = bisect.bisect_right(self._ends, t1)
+        if k:
+            del self._starts[:k]
+            del self._ends[:k]
+        return j0, j1, y_start, max(y, 0.0)
