@@ -1,0 +1,758 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+The live ROS 2 node ``kew_estimator`` (``ros2 run kew_estimator node``).
+
+A thin shell around the same core the offline reducer runs: DDS messages become events
+(:mod:`msg_adapters`), a :class:`kew_estimator.ordering.ReorderBuffer` releases them in
+header-stamp order after ``filter.reorder_window`` seconds, the single
+:class:`kew_estimator.estimator.Estimator` turns each IRU sample into a record, and the
+record becomes the ICD section 5 messages. Fed the same messages in the same arrival
+order, the node therefore publishes what ``kew-estimator reduce`` writes.
+
+Release is driven by newer arrivals; when the input stops, a timer releases the tail
+once no message has arrived for a full window (checked on two successive ticks, so a
+node that was descheduled takes its queued messages before it decides the input has
+stopped). A message older than one already released is *late*: counted and dropped.
+
+Parameters come from the ICD parameter file (``--ros-args --params-file F``) and are
+validated by :func:`kew_estimator.config.params_from_mapping`, exactly as offline; a
+refused file stops start-up with one error line naming the key. Node-only settings live
+under ``node`` (see :class:`NodeSettings`).
+
+Diagnostics (1 Hz by default): the filter status of
+:func:`kew_estimator.diagnostics.filter_status`, with the input-health values of this
+node added, and a ``kew_estimator: inputs`` status that is WARN while the valve topic is
+silent (rates are still estimated, c.g. and misalignments are not) and ERROR while no
+IRU sample arrives.
+"""
+from __future__ import annotations
+
+import collections
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, Optional, Sequence
+
+NODE_NAME = 'kew_estimator'
+TOPIC_IRU = '/kew/iru'
+TOPIC_VALVE = '/kew/valve_cmd'
+T_IMU = 'sensor_msgs/msg/Imu'
+T_JOINT_STATE = 'sensor_msgs/msg/JointState'
+#: Messages kept in the DDS history of each input before the executor takes them.
+INPUT_DEPTH = 1000
+#: Latencies kept for the percentiles in the diagnostics.
+LATENCY_SAMPLES = 2000
+
+
+class NodeError(RuntimeError):
+    """The node cannot start; the message names the key or file."""
+
+
+@dataclass(frozen=True)
+class NodeSettings:
+    """
+    The node's own settings (parameter section ``node``, ignored offline).
+
+    Attributes
+    ----------
+    record_bag : str
+        When not empty, a rosbag2 (mcap) directory to create, holding every input
+        message as received (log time = receipt time) and every output.
+    diagnostics_period : float
+        s between ``/diagnostics`` messages (ICD: at most 1 s).
+    input_timeout : float
+        s without a message after which an input counts as silent.
+    iru_reliable : bool
+        Subscribe to ``/kew/iru`` reliably (only reliable publishers then connect);
+        by default best effort, which both kinds of publisher reach.
+    warn_period : float
+        s between repeated warnings of one kind (throttling).
+    """
+
+    record_bag: str = ''
+    diagnostics_period: float = 1.0
+    input_timeout: float = 2.0
+    iru_reliable: bool = False
+    warn_period: float = 5.0
+
+
+def node_settings(section: Any) -> NodeSettings:
+    """
+    Validate the ``node`` parameter section.
+
+    Parameters
+    ----------
+    section : Mapping or None
+        ``node`` keys to values.
+
+    Returns
+    -------
+    NodeSettings
+        The settings.
+
+    Raises
+    ------
+    kew_estimator.config.ParamError
+        Naming the offending key.
+    """
+    from kew_estimator.config import ParamError
+
+    if section is None:
+        return NodeSettings()
+    if not hasattr(section, 'items'):
+        raise ParamError(f'node: expected a mapping of keys, got {section!r}')
+    vals: dict[str, Any] = {}
+    for key, value in section.items():
+        full = f'node.{key}'
+        if key == 'record_bag':
+            if not isinstance(value, str):
+                raise ParamError(f'{full}: expected a path string, got {value!r}')
+        elif key in ('diagnostics_period', 'input_timeout', 'warn_period'):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or not value > 0.0:
+                raise ParamError(f'{full}: expected a number > 0, got {value!r}')
+            if key == 'diagnostics_period' and value > 1.0:
+                raise ParamError(f'{full}: the ICD needs diagnostics at least every 1 s, '
+                                 f'got {value!r}')
+            value = float(value)
+        elif key == 'iru_reliable':
+            if not isinstance(value, bool):
+                raise ParamError(f'{full}: expected true or false, got {value!r}')
+        else:
+            raise ParamError(f'{full}: unknown key')
+        vals[key] = value
+    return NodeSettings(**vals)
+
+
+class _Throttle:
+    """Log a kind of warning at most once per period, saying how many were suppressed."""
+
+    def __init__(self, logger: Any, period: float) -> None:
+        self._logger = logger
+        self._period = period
+        self._last: dict[str, float] = {}
+        self._suppressed: collections.Counter = collections.Counter()
+
+    def warn(self, kind: str, text: str) -> None:
+        now = time.monotonic()
+        last = self._last.get(kind)
+        if last is not None and now - last < self._period:
+            self._suppressed[kind] += 1
+            return
+        n = self._suppressed.pop(kind, 0)
+        self._last[kind] = now
+        more = f' ({n} more since the last warning of this kind)' if n else ''
+        self._logger.warning(f'{text}{more}')
+
+
+class _RateMeter:
+    """Message rate over the last ``span`` seconds of receipt times (perf_counter s)."""
+
+    def __init__(self, span: float = 5.0) -> None:
+        self._span = span
+        self._times: collections.deque = collections.deque()
+        self.count = 0
+        self.first: Optional[float] = None
+        self.last: Optional[float] = None
+
+    def tick(self, t: float) -> None:
+        """Count one message received at ``t``."""
+        self._times.append(t)
+        self.count += 1
+        if self.first is None:
+            self.first = t
+        self.last = t
+        self._trim(t)
+
+    def _trim(self, now: float) -> None:
+        while self._times and self._times[0] < now - self._span:
+            self._times.popleft()
+
+    def rate(self, now: float) -> float:
+        """Return messages per second over the span (shorter right after the first)."""
+        self._trim(now)
+        if self.first is None:
+            return 0.0
+        elapsed = min(self._span, now - self.first)
+        return len(self._times) / elapsed if elapsed > 0.0 else 0.0
+
+
+def _percentiles(values: Sequence[float]) -> tuple[float, float]:
+    """Return p50 and p99 of ``values`` (NaN when empty)."""
+    if not values:
+        return math.nan, math.nan
+    import numpy as np
+
+    p50, p99 = np.percentile(np.asarray(values, dtype=float), [50.0, 99.0])
+    return float(p50), float(p99)
+
+
+class Recorder:
+    """
+    Record raw CDR messages into a rosbag2 mcap bag (``node.record_bag``).
+
+    Parameters
+    ----------
+    path : str
+        Bag directory to create; it must not exist yet.
+    """
+
+    def __init__(self, path: str) -> None:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import Stores, get_typestore
+
+        if os.path.exists(path):
+            raise NodeError(f'node.record_bag: {path} exists already; give a new path')
+        self.path = path
+        self._typestore = get_typestore(Stores.ROS2_JAZZY)
+        self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self._conns: dict[str, Any] = {}
+        self.written = 0
+        self.errors = 0
+
+    def add(self, topic: str, msgtype: str) -> None:
+        """Declare a topic and its type (before its first message)."""
+        if topic not in self._conns:
+            self._conns[topic] = self._writer.add_connection(topic, msgtype,
+                                                             typestore=self._typestore)
+
+    @property
+    def types(self) -> Any:
+        """The rosbags type map (name to class) the recorded outputs are built from."""
+        return self._typestore.types
+
+    def write(self, topic: str, data: bytes, log_ns: int) -> None:
+        """Write one serialised message with log time ``log_ns``."""
+        self._writer.write(self._conns[topic], int(log_ns), data)
+        self.written += 1
+
+    def write_message(self, topic: str, msg: Any, log_ns: int) -> None:
+        """
+        Serialise a rosbags message and write it.
+
+        ``rclpy.serialization.serialize_message`` reports 8 bytes more than the CDR of
+        some types (``JointState`` in Jazzy), which strict readers refuse, so outputs are
+        recorded as the reducer writes them: built from the rosbags types.
+        """
+        conn = self._conns[topic]
+        self.write(topic, self._typestore.serialize_cdr(msg, conn.msgtype), log_ns)
+
+    def close(self) -> None:
+        """Finish the bag (idempotent)."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+
+def _type_name(msg_cls: type) -> str:
+    """Return ``pkg/msg/Name`` of an rclpy message class."""
+    return f'{msg_cls.__module__.split(".")[0]}/msg/{msg_cls.__name__}'
+
+
+def _params_files(args: Sequence[str]) -> list[str]:
+    """Return the ``--params-file`` arguments of a ROS command line."""
+    out = []
+    for i, a in enumerate(args):
+        if a == '--params-file' and i + 1 < len(args):
+            out.append(args[i + 1])
+    return out
+
+
+def _ros_param_value(value: Any) -> Any:
+    """Turn an rclpy parameter value (arrays may be ``array.array``) into plain Python."""
+    if hasattr(value, 'tolist'):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return list(value)
+    return value
+
+
+def _flatten(nested: Any, prefix: str = '') -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in nested.items():
+        name = f'{prefix}{k}'
+        if isinstance(v, dict):
+            out.update(_flatten(v, name + '.'))
+        else:
+            out[name] = v
+    return out
+
+
+def _make_node_class() -> type:
+    """Define the rclpy node class (rclpy is imported only when the node runs)."""
+    from rclpy.node import Node
+
+    class KewEstimatorNode(Node):
+        """
+        The live estimator node.
+
+        Raises
+        ------
+        kew_estimator.config.ParamError
+            From the constructor when the parameters are refused.
+        NodeError
+            When the record bag cannot be created.
+        """
+
+        def __init__(self) -> None:
+            super().__init__(NODE_NAME)
+            self._recorder: Optional[Recorder] = None
+            self.buffer = None
+
+        def start(self, argv: Sequence[str] = ()) -> None:
+            """
+            Validate the parameters, then create the core, topics and timers.
+
+            Parameters
+            ----------
+            argv : sequence of str
+                The ROS command line (for the provenance of ``--params-file``).
+            """
+            self.params, self.settings = self._load_parameters(argv)
+            self._setup()
+
+        # --- parameters ----------------------------------------------------------------
+
+        def _load_parameters(self, argv: Sequence[str]) -> tuple[Any, NodeSettings]:
+            import hashlib
+
+            from kew_estimator.config import nest, params_from_mapping
+
+            overrides = getattr(self, '_parameter_overrides', {})
+            flat = {name: _ros_param_value(p.value) for name, p in overrides.items()}
+            nested = nest(flat)
+            files = _params_files(argv)
+            sha = ''
+            if len(files) == 1:
+                try:
+                    with open(files[0], 'rb') as fh:
+                        sha = hashlib.sha256(fh.read()).hexdigest()
+                except OSError:
+                    pass
+            params = params_from_mapping(nested, source_sha256=sha,
+                                         source_path=files[0] if len(files) == 1 else '')
+            settings = node_settings(nested.get('node'))
+            self._declare(params, settings, overrides)
+            return params, settings
+
+        def _declare(self, params: Any, settings: NodeSettings, overrides: dict) -> None:
+            """Declare every parameter with its validated value, read-only."""
+            from dataclasses import asdict
+
+            from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+
+            try:
+                from kew_estimator import config as _config
+                kinds: dict[str, tuple] = {}
+                for sec, schema in getattr(_config, '_MUST', {}).items():
+                    kinds.update({f'{sec}.{k}': v for k, v in schema.items()})
+                kinds.update({f'filter.{k}': v
+                              for k, v in getattr(_config, '_FILTER_KINDS', {}).items()})
+            except Exception:  # ranges are informational only
+                kinds = {}
+            values = _flatten(params.to_dict())
+            values.update(_flatten({'node': asdict(settings)}))
+            for name, value in values.items():
+                if isinstance(value, tuple):
+                    value = list(value)
+                if isinstance(value, list) and not value:
+                    continue   # rclpy cannot hold an empty array of unknown type
+                desc = ParameterDescriptor(
+                    name=name, read_only=True, dynamic_typing=True,
+                    description='validated at start-up like the offline reducer does; '
+                                'restart the node to change it')
+                kind = kinds.get(name, (None, None))
+                if isinstance(value, float) and kind[1] is None and kind[0] in ('pos', 'nonneg'):
+                    desc.floating_point_range = [FloatingPointRange(
+                        from_value=0.0, to_value=math.inf, step=0.0)]
+                self.declare_parameter(name, value, desc, ignore_override=True)
+
+        # --- set-up --------------------------------------------------------------------
+
+        def _setup(self) -> None:
+            from diagnostic_msgs.msg import DiagnosticArray
+            from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
+                                   ReliabilityPolicy)
+            from sensor_msgs.msg import Imu, JointState
+
+            from kew_estimator.diagnostics import NisMonitor
+            from kew_estimator.estimator import Estimator
+            from kew_estimator.ordering import ReorderBuffer
+            from msg_adapters import EstimateMessages, import_types
+
+            self._Imu = Imu
+            self._JointState = JointState
+            self.estimator = Estimator(self.params)
+            self.window = float(self.params.filter.reorder_window)
+            self.buffer = ReorderBuffer(self.window)
+            self._types = import_types()
+            self._builder = EstimateMessages(self.params, self._types)
+            self._throttle = _Throttle(self.get_logger(), self.settings.warn_period)
+
+            reliable = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=INPUT_DEPTH,
+                                  reliability=ReliabilityPolicy.RELIABLE,
+                                  durability=DurabilityPolicy.VOLATILE)
+            # sensor-data profile (best effort, volatile) with a deep history, so that a
+            # busy executor does not lose samples a best-effort publisher already sent
+            best_effort = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=INPUT_DEPTH,
+                                     reliability=ReliabilityPolicy.BEST_EFFORT,
+                                     durability=DurabilityPolicy.VOLATILE)
+            out_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                                 reliability=ReliabilityPolicy.RELIABLE)
+
+            self._pubs: dict[str, Any] = {}
+            for topic, tname in self._builder.topics():
+                self._pubs[topic] = self.create_publisher(self._types[tname], topic, out_qos)
+            self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+
+            path = self.settings.record_bag
+            if path:
+                self._recorder = Recorder(path)
+                self._recorder.add(TOPIC_IRU, T_IMU)
+                self._recorder.add(TOPIC_VALVE, T_JOINT_STATE)
+                for topic, tname in self._builder.topics():
+                    self._recorder.add(topic, tname)
+                self._recorder.add('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
+                self._rec_builder = EstimateMessages(self.params, self._recorder.types)
+
+            # counters and meters for the input-health diagnostics
+            self.adapter_rejected: collections.Counter = collections.Counter()
+            self.notes: collections.Counter = collections.Counter()
+            self.late: collections.Counter = collections.Counter()
+            self.errors: collections.Counter = collections.Counter()
+            self.iru_rate = _RateMeter()
+            self.valve_rate = _RateMeter()
+            self.latency: collections.deque = collections.deque(maxlen=LATENCY_SAMPLES)
+            self.processing: collections.deque = collections.deque(maxlen=LATENCY_SAMPLES)
+            self.published = 0
+            self.nis_monitor = NisMonitor()
+            self._arrivals = 0
+            self._arrivals_at_tick = -1
+            self._last_arrival = time.monotonic()
+            self._start = time.monotonic()
+
+            self.create_subscription(Imu, TOPIC_IRU, self._on_iru,
+                                     reliable if self.settings.iru_reliable else best_effort,
+                                     raw=True)
+            self.create_subscription(JointState, TOPIC_VALVE, self._on_valve, reliable,
+                                     raw=True)
+            tick = min(max(self.window / 2.0, 0.01), 0.1)
+            self._release_timer = self.create_timer(tick, self._on_release_timer)
+            self._diag_timer = self.create_timer(self.settings.diagnostics_period,
+                                                 self._on_diagnostics)
+            self.get_logger().info(
+                f'estimating {", ".join(self.params.state_names)}; reorder window '
+                f'{self.window:g} s' + (f'; recording to {path}' if path else ''))
+
+        # --- input ---------------------------------------------------------------------
+
+        def _record(self, topic: str, data: bytes) -> None:
+            if self._recorder is None:
+                return
+            try:
+                self._recorder.write(topic, data, self.get_clock().now().nanoseconds)
+            except Exception as exc:  # a full disk must not stop the estimator
+                self._recorder.errors += 1
+                self._throttle.warn('record', f'node.record_bag: write failed ({exc})')
+
+        def _on_iru(self, data: bytes) -> None:
+            receipt = time.perf_counter()
+            self._arrival(receipt)
+            self.iru_rate.tick(receipt)
+            self._record(TOPIC_IRU, data)
+            try:
+                from rclpy.serialization import deserialize_message
+
+                from msg_adapters import AdapterError, imu_to_event
+                try:
+                    event = imu_to_event(deserialize_message(data, self._Imu),
+                                         receipt=receipt, notes=self.notes)
+                except AdapterError as exc:
+                    self.adapter_rejected[f'iru_{exc.reason}'] += 1
+                    self._throttle.warn('iru_adapter', f'{TOPIC_IRU}: sample rejected ({exc})')
+                    return
+                self._push(event, receipt)
+            except Exception as exc:  # never die on one message
+                self.errors['iru'] += 1
+                self._throttle.warn('iru_error', f'{TOPIC_IRU}: message dropped ({exc!r})')
+
+        def _on_valve(self, data: bytes) -> None:
+            receipt = time.perf_counter()
+            self._arrival(receipt)
+            self.valve_rate.tick(receipt)
+            self._record(TOPIC_VALVE, data)
+            try:
+                from rclpy.serialization import deserialize_message
+
+                from msg_adapters import AdapterError, joint_state_to_event
+                try:
+                    event = joint_state_to_event(deserialize_message(data, self._JointState),
+                                                 receipt=receipt)
+                except AdapterError as exc:
+                    self.adapter_rejected[f'valve_{exc.reason}'] += 1
+                    self._throttle.warn('valve_adapter',
+                                        f'{TOPIC_VALVE}: command rejected ({exc})')
+                    return
+                self._push(event, receipt)
+            except Exception as exc:  # never die on one message
+                self.errors['valve'] += 1
+                self._throttle.warn('valve_error', f'{TOPIC_VALVE}: message dropped ({exc!r})')
+
+        def _arrival(self, receipt: float) -> None:
+            self._arrivals += 1
+            self._last_arrival = time.monotonic()
+
+        # --- ordering ------------------------------------------------------------------
+
+        def _push(self, event: Any, trigger: float) -> None:
+            released, late = self.buffer.push(event)
+            for ev in late:
+                kind = 'iru' if hasattr(ev, 'rate') else 'valve'
+                self.late[kind] += 1
+                topic = TOPIC_IRU if kind == 'iru' else TOPIC_VALVE
+                self._throttle.warn(f'late_{kind}', f'{topic}: message stamped {ev.t:.6f} '
+                                    'arrived after later ones were processed (reorder '
+                                    f'window {self.window:g} s); dropped')
+                # the estimator counts it as the reducer's does (and uses none of it)
+                self._process(ev, trigger)
+            for ev in released:
+                self._process(ev, trigger)
+
+        def _on_release_timer(self) -> None:
+            # Flush only after a whole tick without arrivals seen by two ticks: a node that
+            # was descheduled takes its queued messages before deciding the input stopped.
+            idle = self._arrivals == self._arrivals_at_tick
+            self._arrivals_at_tick = self._arrivals
+            if idle and time.monotonic() - self._last_arrival >= self.window:
+                self.flush()
+
+        def flush(self) -> None:
+            """Release and process everything still held in the reorder buffer."""
+            try:
+                released = self.buffer.flush()
+            except Exception as exc:
+                self.errors['flush'] += 1
+                self._throttle.warn('flush', f'reorder buffer flush failed ({exc!r})')
+                return
+            now = time.perf_counter()
+            for ev in released:
+                self._process(ev, now)
+
+        def _process(self, event: Any, trigger: float) -> None:
+            try:
+                record = self.estimator.process(event)
+            except Exception as exc:  # a core bug must not take the node down
+                self.errors['estimator'] += 1
+                self._throttle.warn('estimator', f'estimator failed on the event stamped '
+                                    f'{getattr(event, "t", math.nan):.6f} ({exc!r}); dropped')
+                return
+            if record is None:
+                return
+            self.nis_monitor.update(record)
+            self._publish_record(record)
+            done = time.perf_counter()
+            receipt = getattr(event, 'receipt', None)
+            if receipt is not None:
+                self.latency.append(done - receipt)
+                self.processing.append(done - max(trigger, receipt))
+
+        def _publish_record(self, record: Any) -> None:
+            try:
+                msgs = self._builder.build(record)
+            except Exception as exc:
+                self.errors['output'] += 1
+                self._throttle.warn('output', f'cannot build the outputs of the sample '
+                                    f'stamped {record.stamp:.6f} ({exc!r})')
+                return
+            for topic, msg in msgs:
+                try:
+                    self._pubs[topic].publish(msg)
+                except Exception as exc:  # e.g. the context was shut down meanwhile
+                    self.errors['publish'] += 1
+                    self._throttle.warn('publish', f'{topic}: publish failed ({exc!r})')
+            self.published += 1
+            if self._recorder is not None:
+                try:
+                    now = self.get_clock().now().nanoseconds
+                    for topic, msg in self._rec_builder.build(record):
+                        self._recorder.write_message(topic, msg, now)
+                except Exception as exc:
+                    self._recorder.errors += 1
+                    self._throttle.warn('record', f'node.record_bag: write failed ({exc!r})')
+
+        # --- diagnostics ---------------------------------------------------------------
+
+        def input_values(self) -> list[tuple[str, str]]:
+            """Input-health key/values added to the filter status."""
+            now = time.perf_counter()
+            p50, p99 = _percentiles(self.latency)
+            q50, q99 = _percentiles(self.processing)
+            core = getattr(getattr(self.estimator, 'stats', None), 'rejected', {}) or {}
+            vals = [
+                ('iru_rate_hz', f'{self.iru_rate.rate(now):.1f}'),
+                ('valve_rate_hz', f'{self.valve_rate.rate(now):.1f}'),
+                ('iru_received', str(self.iru_rate.count)),
+                ('valve_received', str(self.valve_rate.count)),
+                ('late_iru', str(self.late['iru'])),
+                ('late_valve', str(self.late['valve'])),
+                ('reorder_window_s', f'{self.window:g}'),
+                ('reorder_held', str(len(self.buffer))),
+                ('reorder_max_held', str(self.buffer.max_size)),
+                ('latency_p50_ms', f'{p50 * 1e3:.3f}'),
+                ('latency_p99_ms', f'{p99 * 1e3:.3f}'),
+                ('processing_latency_p50_ms', f'{q50 * 1e3:.3f}'),
+                ('processing_latency_p99_ms', f'{q99 * 1e3:.3f}'),
+                ('published_records', str(self.published)),
+            ]
+            vals += [(f'rejected_adapter_{k}', str(n)) for k, n in sorted(
+                self.adapter_rejected.items())]
+            vals += [(f'rejected_core_{k}', str(n)) for k, n in sorted(dict(core).items())]
+            vals += [(f'note_{k}', str(n)) for k, n in sorted(self.notes.items())]
+            vals += [(f'error_{k}', str(n)) for k, n in sorted(self.errors.items())]
+            if self._recorder is not None:
+                vals += [('record_bag', self._recorder.path),
+                         ('record_errors', str(self._recorder.errors))]
+            return vals
+
+        def inputs_status(self) -> Any:
+            """Return the ``kew_estimator: inputs`` status (0 OK, 1 WARN, 2 ERROR)."""
+            from kew_estimator.diagnostics import Status
+
+            now = time.perf_counter()
+            timeout = self.settings.input_timeout
+            up = time.monotonic() - self._start
+            iru_age = math.inf if self.iru_rate.last is None else now - self.iru_rate.last
+            valve_age = math.inf if self.valve_rate.last is None else now - self.valve_rate.last
+            if iru_age > timeout:
+                level = 2
+                text = (f'no IRU sample on {TOPIC_IRU} for {iru_age:.1f} s'
+                        if math.isfinite(iru_age) else f'no IRU sample on {TOPIC_IRU} yet')
+            elif valve_age > timeout:
+                level = 1
+                text = (f'no valve command on {TOPIC_VALVE} for {min(valve_age, up):.1f} s: '
+                        'body rates are estimated, c.g. and misalignments are not')
+            else:
+                level, text = 0, 'IRU samples and valve commands arriving'
+            late = self.late['iru'] + self.late['valve']
+            bad = sum(self.adapter_rejected.values()) + sum(self.errors.values())
+            if level == 0 and (late or bad):
+                text += f' ({late} late, {bad} malformed or failed so far)'
+            keep = ('iru_rate_hz', 'valve_rate_hz', 'iru_received', 'valve_received',
+                    'late_iru', 'late_valve', 'reorder_window_s')
+            vals = [('iru_age_s', f'{iru_age:.3f}'), ('valve_age_s', f'{valve_age:.3f}')]
+            vals += [(k, v) for k, v in self.input_values()
+                     if k in keep or k.startswith(('rejected_adapter_', 'error_'))]
+            return Status(level=level, name='kew_estimator: inputs', message=text,
+                          values=vals)
+
+        def _on_diagnostics(self) -> None:
+            from msg_adapters import diagnostics_to_msg
+
+            try:
+                statuses = self.statuses()
+                t = self.get_clock().now().nanoseconds
+                self._diag_pub.publish(diagnostics_to_msg(statuses, t * 1e-9, self._types))
+                if self._recorder is not None:
+                    self._recorder.write_message(
+                        '/diagnostics',
+                        diagnostics_to_msg(statuses, t * 1e-9, self._recorder.types), t)
+            except Exception as exc:
+                self.errors['diagnostics'] += 1
+                self._throttle.warn('diagnostics', f'/diagnostics failed ({exc!r})')
+
+        def statuses(self) -> list:
+            """Return the filter status and the inputs status."""
+            from kew_estimator.diagnostics import filter_status
+
+            inputs = self.inputs_status()
+            record = getattr(self.estimator, 'last_record', None)
+            filt = filter_status(self.estimator, record, extra=dict(self.input_values()),
+                                 nis_monitor=self.nis_monitor,
+                                 valve_seen=self.valve_rate.count > 0,
+                                 warnings=[inputs.message] if inputs.level else [])
+            return [filt, inputs]
+
+        # --- shutdown ------------------------------------------------------------------
+
+        def close(self) -> None:
+            """Flush the reorder buffer and close the record bag (idempotent)."""
+            if getattr(self, 'buffer', None) is not None:
+                self.flush()
+            if self._recorder is not None:
+                try:
+                    self._recorder.close()
+                except Exception as exc:
+                    self.get_logger().error(f'node.record_bag: cannot close ({exc})')
+                self._recorder = None
+
+    return KewEstimatorNode
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """
+    Run the node until SIGINT or SIGTERM.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments without the program name (``--ros-args ...``); ``sys.argv[1:]``
+        by default.
+
+    Returns
+    -------
+    int
+        0 after a clean shutdown, 1 when start-up was refused (one error line).
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from kew_estimator.config import ParamError
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    try:
+        rclpy.init(args=[NODE_NAME] + args)
+    except Exception as exc:
+        print(f'{NODE_NAME}: {_init_error(exc, args)}', file=sys.stderr)
+        return 1
+    node = None
+    status = 0
+    try:
+        node = _make_node_class()()
+        node.start(args)
+        rclpy.spin(node)
+    except (ParamError, NodeError) as exc:
+        logger = node.get_logger() if node is not None else rclpy.logging.get_logger(NODE_NAME)
+        logger.error(f'refusing to start: {exc}')
+        status = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+def _init_error(exc: Exception, args: Sequence[str]) -> str:
+    """One line for an rclpy.init failure, naming the key when our loader can."""
+    from kew_estimator.config import ParamError, load_params
+
+    for path in _params_files(args):
+        try:
+            load_params(path, NODE_NAME)
+        except ParamError as perr:
+            return f'refusing to start: {perr}'
+    text = ' '.join(str(exc).split())
+    if 'Sequence should be of same type' in text:
+        return ('refusing to start: ROS 2 cannot read the parameter file: a list mixes '
+                'integers and floats (write every element as a float, e.g. 1557.0): '
+                + text)
+    return f'cannot start ROS 2: {text}'
+
+
+if __name__ == '__main__':
+    sys.exit(main())
