@@ -86,7 +86,7 @@ class ReorderBuffer:
             ``ready`` in stamp order and ``late`` (this event, when it is late).
         """
         t = event.t
-        if not (t >= self.last_released) or t == math.inf:  # NaN, -inf, late or +inf
+        if not (t >= self.last_released and -math.inf < t < math.inf):  # late or non-finite
             self.late_count += 1
             return Release([], [event])
         # valve commands sort before IRU samples of the same stamp

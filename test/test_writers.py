@@ -1,0 +1,113 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""Output writers: CSV layout, MCAP readable by rosbags, atomic replacement."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from kew_estimator.config import params_from_mapping
+from kew_estimator.diagnostics import Status
+from kew_estimator.events import Record
+from kew_estimator.writers import csv_columns, Outputs
+
+sys.path.insert(0, os.path.dirname(__file__))
+from test_adapters import REFERENCE  # noqa: E402
+
+PARAMS = params_from_mapping(REFERENCE)
+NAMES = PARAMS.state_names
+
+
+def record(k: int, n: int = len(NAMES)) -> Record:
+    t = 1.7e9 + 0.01 * k
+    S = np.full((6, 6), np.nan)
+    S[:3, :3] = np.eye(3) * 1e-6
+    return Record(t=t, stamp=t + 0.002, x=np.full(n, 1e-3 * k), P=np.eye(n) * 1e-6,
+                  mode='active', active=np.ones(n, bool), innovation=np.zeros(6), S=S,
+                  nis=1.0, nis_dof=3, divert_predicted=np.zeros(3),
+                  divert_implied=np.zeros(3), mismatch=0.0, switch_bound=20.0, mass=100.0,
+                  inertia=np.array([2.5, 20.0, 20.5]), attitude=np.zeros(3),
+                  velocity=np.zeros(3), position=np.zeros(3), thrust=np.zeros(8))
+
+
+def write(out, rows: int, commit: bool = True) -> Outputs:
+    o = Outputs(out, PARAMS, NAMES)
+    for k in range(rows):
+        o.write_record(record(k))
+        if k % 100 == 0:
+            o.write_diagnostics([Status(level=0, message='ok')], record(k).t)
+    if commit:
+        o.commit({'final': {}, 'rows': rows})
+    return o
+
+
+def test_csv_columns_and_rows(tmp_path):
+    write(tmp_path, 250)
+    with (tmp_path / 'estimates.csv').open(newline='') as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 250
+    assert list(rows[0]) == csv_columns(NAMES)
+    for s in NAMES:
+        assert f'sigma_{s}' in rows[0]
+    assert float(rows[7]['t']) == record(7).t      # the input clock keeps every digit
+    assert float(rows[7]['x_cg']) == pytest.approx(7e-3)
+    assert float(rows[7]['sigma_dphi2']) == pytest.approx(1e-3)
+    assert rows[0]['mode'] == 'active' and rows[0]['innov_sigma_fx'] == 'nan'
+
+
+def test_mcap_is_one_ros2_file_readable_by_rosbags(tmp_path):
+    write(tmp_path, 250)
+    path = tmp_path / 'estimates.mcap'
+    assert path.is_file() and path.read_bytes()[:8] == b'\x89MCAP0\r\n'
+    with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+        types = {c.topic: c.msgtype for c in r.connections}
+        conns = [c for c in r.connections if c.topic == '/kew/estimate/cg']
+        first = next(r.messages(connections=conns))
+        msg = r.deserialize(first[2], 'geometry_msgs/msg/PointStamped')
+    assert counts['/kew/estimate/cg'] == 250 and counts['/diagnostics'] == 3
+    assert types['/kew/estimate/misalignment/dvt2'] == 'geometry_msgs/msg/Vector3Stamped'
+    assert first[1] == int(round(record(0).t * 1e9))
+    assert msg.header.frame_id == 'kew_body'
+
+
+def test_uncommitted_outputs_leave_previous_ones_intact(tmp_path):
+    write(tmp_path, 10)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    o = write(tmp_path, 500, commit=False)
+    o.abort()
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
+def test_kill_mid_reduction_leaves_previous_outputs(tmp_path):
+    write(tmp_path, 10)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    script = textwrap.dedent(f'''
+        import os, sys
+        sys.path.insert(0, {os.path.dirname(__file__)!r})
+        from test_writers import write
+        o = write({str(tmp_path)!r}, 3000, commit=False)
+        o._csv_file.fh.flush()
+        os.kill(os.getpid(), 9)
+    ''')
+    proc = subprocess.run([sys.executable, '-c', script], capture_output=True)
+    assert proc.returncode == -9, proc.stderr.decode()
+    after = {p.name: p.read_bytes() for p in tmp_path.iterdir() if not p.name.startswith('.')}
+    assert after == before
+    leftovers = [p for p in tmp_path.iterdir() if p.name.startswith('.')]
+    assert leftovers and all(p.name.endswith('.tmp') for p in leftovers)
+
+
+def test_summary_json_is_strict(tmp_path):
+    o = write(tmp_path, 3, commit=False)
+    o.commit({'a': float('nan'), 'b': np.float64(2.0), 'c': np.arange(2)})
+    assert json.loads((tmp_path / 'summary.json').read_text()) == {'a': None, 'b': 2.0,
+                                                                   'c': [0, 1]}
