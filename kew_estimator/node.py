@@ -695,6 +695,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """
     Run the node until SIGINT or SIGTERM.
 
+    The shape of the ROS 2 demos' ``main()`` (init, spin, destroy, try_shutdown), with
+    one change: SIGINT and SIGTERM are handled here rather than by rclpy. rclpy's own
+    handler shuts the context down *and* raises ``KeyboardInterrupt`` a moment later,
+    which can land in the middle of the clean-up; here a signal only stops the spin
+    loop, so the tail of the reorder buffer is still processed and published, the
+    record bag is closed, and the exit status is 0. ``KeyboardInterrupt`` and
+    ``ExternalShutdownException`` (context shut down elsewhere) end it cleanly too.
+
     Parameters
     ----------
     argv : sequence of str, optional
@@ -706,23 +714,44 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     int
         0 after a clean shutdown, 1 when start-up was refused (one error line).
     """
+    import signal
+
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
     from kew_estimator.config import ParamError
 
     args = list(sys.argv[1:] if argv is None else argv)
+    # rcl refuses a list that mixes integers and floats ([1557, 1557.0]), which the
+    # reducer accepts: hand rcl a copy with such lists written as floats
+    ros_args, temps = _coerce_mixed_lists(args)
     try:
-        rclpy.init(args=[NODE_NAME] + args)
+        rclpy.init(args=[NODE_NAME] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:
         print(f'{NODE_NAME}: {_init_error(exc, args)}', file=sys.stderr)
         return 1
+    finally:
+        for path in temps:
+            os.unlink(path)
+
+    stop: list[int] = []
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop.append(signum)
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
+    executor = None
     status = 0
     try:
         node = _make_node_class()()
         node.start(args)
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        # the node's timers wake the wait at least every 0.1 s, so a signal is seen soon
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (ParamError, NodeError) as exc:
         logger = node.get_logger() if node is not None else rclpy.logging.get_logger(NODE_NAME)
         logger.error(f'refusing to start: {exc}')
@@ -731,9 +760,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         pass
     finally:
         if node is not None:
-            node.close()
-            node.destroy_node()
+            try:
+                node.close()
+            finally:
+                if executor is not None:
+                    executor.shutdown(timeout_sec=1.0)
+                node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return status
 
 
@@ -746,12 +781,102 @@ def _init_error(exc: Exception, args: Sequence[str]) -> str:
             load_params(path, NODE_NAME)
         except ParamError as perr:
             return f'refusing to start: {perr}'
+    import re
+
     text = ' '.join(str(exc).split())
     if 'Sequence should be of same type' in text:
-        return ('refusing to start: ROS 2 cannot read the parameter file: a list mixes '
-                'integers and floats (write every element as a float, e.g. 1557.0): '
-                + text)
+        found = re.search(r'line_num (\d+)', text)
+        files = _params_files(args)
+        key = None
+        if found and len(files) == 1:
+            key = _key_at_line(files[0], int(found.group(1)))
+        return (f'refusing to start: {key or files[0] if files else "parameter file"}: a list '
+                'mixes integers and floats, which ROS 2 parameters cannot hold (write every '
+                'element as a float, e.g. 1557.0)')
     return f'cannot start ROS 2: {text}'
+
+
+def _coerce_mixed_lists(args: Sequence[str]) -> tuple[list[str], list[str]]:
+    """
+    Replace parameter files holding lists of mixed ints and floats by float copies.
+
+    Parameters
+    ----------
+    args : sequence of str
+        The ROS command line.
+
+    Returns
+    -------
+    args : list of str
+        The command line, ``--params-file`` arguments pointing at copies where needed.
+    temps : list of str
+        Copies to delete once rcl has read them.
+    """
+    import tempfile
+
+    import yaml
+
+    def fix(node: Any) -> tuple[Any, bool]:
+        if isinstance(node, dict):
+            changed = False
+            out = {}
+            for k, v in node.items():
+                out[k], c = fix(v)
+                changed |= c
+            return out, changed
+        if isinstance(node, list):
+            kinds = {type(v) for v in node}
+            if kinds == {int, float}:
+                return [float(v) for v in node], True
+        return node, False
+
+    out, temps = list(args), []
+    for i, a in enumerate(args[:-1]):
+        if a != '--params-file':
+            continue
+        try:
+            with open(args[i + 1], 'rb') as fh:
+                doc, changed = fix(yaml.safe_load(fh))
+        except Exception:
+            continue   # rcl reports unreadable files itself
+        if changed:
+            fd, path = tempfile.mkstemp(prefix='kew_estimator_params_', suffix='.yaml')
+            with os.fdopen(fd, 'w') as fh:
+                yaml.safe_dump(doc, fh)
+            out[i + 1] = path
+            temps.append(path)
+    return out, temps
+
+
+def _key_at_line(path: str, line: int) -> Optional[str]:
+    """Return the dotted parameter name whose value spans 1-based ``line`` of a YAML file."""
+    import yaml
+
+    try:
+        with open(path, 'rb') as fh:
+            root = yaml.compose(fh)
+    except Exception:
+        return None
+    best: Optional[str] = None
+
+    def walk(node: Any, prefix: str) -> None:
+        nonlocal best
+        if not isinstance(node, yaml.MappingNode):
+            return
+        for k, v in node.value:
+            name = f'{prefix}{k.value}'
+            # rcl counts lines from 1 and may report the line after a flow sequence
+            if k.start_mark.line + 1 <= line <= v.end_mark.line + 1:
+                if isinstance(v, yaml.MappingNode):
+                    walk(v, name + '.')
+                else:
+                    best = name
+    walk(root, '')
+    if best is not None:
+        parts = best.split('.')
+        if len(parts) > 2 and parts[1] == 'ros__parameters':
+            best = '.'.join(parts[2:])
+    return best
 
 
 if __name__ == '__main__':
