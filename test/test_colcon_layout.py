@@ -1,0 +1,117 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+The package as colcon installs it, and what ``ros2 run kew_estimator node`` looks up.
+
+A copy of the source tree is built with ``colcon build`` in a temporary workspace.
+``ros2 run`` finds the package prefix through the ament index
+(``AMENT_PREFIX_PATH``) and runs ``<prefix>/lib/kew_estimator/node``; the test does the
+same and checks that the node answers on DDS, and that the install holds the package
+manifest and parameter files, with no ``node`` on any ``bin/`` directory.
+"""
+from __future__ import annotations
+
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from test_node import Probe, REPO, ros_env, TIMEOUT
+
+COLCON = Path(sys.executable).parent / 'colcon'
+IGNORE = shutil.ignore_patterns('.venv', '.git', '*.egg-info', 'build', 'install', 'log',
+                                '__pycache__', '.pytest_cache', '.hypothesis', 'out')
+
+
+@pytest.fixture(scope='module')
+def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Build a copy of the repository with colcon; return the workspace."""
+    if not COLCON.exists():
+        pytest.skip(f'colcon not installed beside {sys.executable}')
+    ws = tmp_path_factory.mktemp('ws')
+    src = ws / 'src' / 'kew_estimator'
+    shutil.copytree(REPO, src, ignore=IGNORE)
+    if not (src / 'README.md').exists():
+        # setup.py installs README.md; until the tree has one, the copy gets a stub
+        (src / 'README.md').write_text('# kew_estimator\n')
+    env = dict(os.environ)
+    env['PATH'] = f'{Path(sys.executable).parent}{os.pathsep}{env.get("PATH", "")}'
+    proc = subprocess.run([str(COLCON), 'build', '--base-paths', 'src', '--event-handlers',
+                           'console_direct-'], cwd=ws, env=env, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
+    return ws
+
+
+def _install_env(ws: Path, domain: int) -> dict[str, str]:
+    """Environment as ``source install/setup.bash`` would give it (for this package)."""
+    prefix = ws / 'install' / 'kew_estimator'
+    site = prefix / 'lib' / f'python{sys.version_info.major}.{sys.version_info.minor}' \
+        / 'site-packages'
+    env = ros_env(domain)
+    env['AMENT_PREFIX_PATH'] = str(prefix)
+    env['PYTHONPATH'] = str(site)
+    # the executable's '#!/usr/bin/env python3' must find the interpreter with rclpy
+    env['PATH'] = f'{Path(sys.executable).parent}{os.pathsep}{env.get("PATH", "")}'
+    return env
+
+
+def test_install_layout(workspace: Path) -> None:
+    """Manifest, parameter files and the ros2-run executable where ament expects them."""
+    prefix = workspace / 'install' / 'kew_estimator'
+    env = _install_env(workspace, 0)
+    code = ('import ament_index_python as a, kew_estimator;'
+            'print(a.get_package_prefix("kew_estimator"));'
+            'print(a.get_package_share_directory("kew_estimator"));'
+            'print(kew_estimator.__file__)')
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
+                         text=True, timeout=TIMEOUT, cwd=workspace)
+    assert out.returncode == 0, out.stderr
+    got_prefix, share, module = out.stdout.split()
+    assert Path(got_prefix) == prefix
+    assert (Path(share) / 'package.xml').is_file()
+    assert sorted(p.name for p in (Path(share) / 'config').glob('*.yaml'))
+    assert (Path(share) / 'config' / 'reference.yaml').is_file()
+    # the installed package is the one imported, not the source tree
+    assert Path(module).is_relative_to(prefix)
+    node = prefix / 'lib' / 'kew_estimator' / 'node'
+    assert node.is_file() and os.access(node, os.X_OK)
+    # a 'node' on PATH would shadow Node.js: neither colcon nor pip may put one in a bin/
+    assert not [str(p) for p in workspace.glob('install/**/bin/node')]
+    venv_node = Path(sys.executable).parent / 'node'
+    assert not (venv_node.exists() and 'kew_estimator' in venv_node.read_text(errors='ignore'))
+
+
+def test_ros2_run_executable_answers(workspace: Path) -> None:
+    """``<prefix>/lib/kew_estimator/node`` starts, publishes /diagnostics, exits 0 on SIGINT."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    domain = random.SystemRandom().randint(1, 200)
+    prefix = workspace / 'install' / 'kew_estimator'
+    params = prefix / 'share' / 'kew_estimator' / 'config' / 'reference.yaml'
+    log = workspace / 'node.log'
+    with open(log, 'wb') as fh:
+        proc = subprocess.Popen([str(prefix / 'lib' / 'kew_estimator' / 'node'), '--ros-args',
+                                 '--params-file', str(params)],
+                                env=_install_env(workspace, domain), stdout=fh,
+                                stderr=subprocess.STDOUT, cwd=str(workspace))
+        probe = Probe(domain)
+        try:
+            diags = probe.subscribe('/diagnostics', DiagnosticArray)
+            ok = probe.spin_until(lambda: len(diags) > 0)
+        finally:
+            probe.close()
+            proc.send_signal(signal.SIGINT)
+            try:
+                rc = proc.wait(timeout=TIMEOUT)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                rc = proc.wait()
+    text = log.read_text(errors='replace')
+    assert ok, text
+    assert any(s.name == 'kew_estimator: filter' for s in diags[0].status)
+    assert rc == 0, text
