@@ -1,0 +1,249 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+Rigid-body model of the validation simulator (ICD sections 1 and 2).
+
+Forces and moments are the ICD's, applied with the true c.g. offset and the true
+misalignments of all four divert and all four ACS thrusters. They are linear in the
+eight thrusts, so they are precomputed as two 3x8 matrices (thrusts ordered
+``acs1..acs4, dvt1..dvt4``):
+
+    F = A_F @ thrust,   M = A_M @ thrust.
+
+Attitude is a unit quaternion ``q = [w, x, y, z]`` rotating body vectors into the
+inertial frame (``R(q) = T^T`` of ICD section 1), ``q' = q (x) [0, w_body] / 2``.
+Rates follow Euler's equations with the gyroscopic terms; like the ICD (and the
+estimator) the variable-mass term ``I' w`` is neglected. The rotational state is
+integrated with classical RK4 in scalar Python: the only nonlinearity (gyroscopic
+coupling) is cheap and the moments and inertias at the stage times are precomputed,
+vectorised, from the exact thrust histories.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from kew_estimator.config import Params
+
+
+def force_moment_matrices(params: Params, cg: Sequence[float],
+                          in_plane: Sequence[float], roll_plane: Sequence[float]
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Build A_F and A_M of the ICD force and moment equations.
+
+    Parameters
+    ----------
+    params : Params
+        Vehicle geometry (``acs_roll_arm``, ``acs_arm``, ``acs_cant``, ``divert_arm``).
+    cg : sequence of 3 float
+        True c.g. offset (x_cg, y_cg, z_cg) from the nominal c.g., m.
+    in_plane : sequence of 4 float
+        dtheta1, dpsi2, dtheta3, dpsi4, rad.
+    roll_plane : sequence of 4 float
+        dphi1, dphi2, dphi3, dphi4, rad.
+
+    Returns
+    -------
+    A_F : ndarray, shape (3, 8)
+        Body force per newton of each thrust (acs1..4, dvt1..4).
+    A_M : ndarray, shape (3, 8)
+        Body moment about the true c.g. per newton of each thrust, m.
+    """
+    v = params.vehicle
+    s, c = math.sin(v.acs_cant), math.cos(v.acs_cant)
+    xcg, ycg, zcg = (float(x) for x in cg)
+    dt1, dp2, dt3, dp4 = (float(x) for x in in_plane)
+    df1, df2, df3, df4 = (float(x) for x in roll_plane)
+    A_F = np.zeros((3, 8))
+    # ACS (bow-tie): Fy = (a1 + a2 - a3 - a4) sin(cant), Fz = (-a1 + a2 + a3 - a4) cos(cant)
+    A_F[1, 0:4] = np.array([1.0, 1.0, -1.0, -1.0]) * s
+    A_F[2, 0:4] = np.array([-1.0, 1.0, 1.0, -1.0]) * c
+    # divert, with misalignments
+    A_F[0, 4:8] = [-dt1, -dp2, dt3, dp4]
+    A_F[1, 4:8] = [df1, 1.0, -df3, -1.0]
+    A_F[2, 4:8] = [-1.0, df2, 1.0, -df4]
+    A_M = np.zeros((3, 8))
+    A_M[0, 0:4] = v.acs_roll_arm * np.array([-1.0, 1.0, -1.0, 1.0])
+    A_M[1, 0:4] = v.acs_arm * c * np.array([-1.0, 1.0, 1.0, -1.0])
+    A_M[2, 0:4] = v.acs_arm * s * np.array([-1.0, -1.0, 1.0, 1.0])
+    A_M[0, 4:8] = -v.divert_arm * np.array([df1, df2, df3, df4])
+    A_M[1, 4:8] = -v.divert_arm * np.array([dt1, 0.0, dt3, 0.0])
+    A_M[2, 4:8] = -v.divert_arm * np.array([0.0, dp2, 0.0, dp4])
+    # c.g. terms: Mx += -ycg Fz + zcg Fy, My += -zcg Fx + xcg Fz, Mz += -xcg Fy + ycg Fx
+    A_M[0] += -ycg * A_F[2] + zcg * A_F[1]
+    A_M[1] += -zcg * A_F[0] + xcg * A_F[2]
+    A_M[2] += -xcg * A_F[1] + ycg * A_F[0]
+    return A_F, A_M
+
+
+def euler_to_quat(phi: float, theta: float, psi: float) -> np.ndarray:
+    """
+    Quaternion of 3-2-1 Euler angles (ICD section 1).
+
+    Parameters
+    ----------
+    phi, theta, psi : float
+        Roll, pitch, yaw, rad.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        [w, x, y, z], body-to-inertial.
+    """
+    cf, sf = math.cos(phi / 2), math.sin(phi / 2)
+    ct, st = math.cos(theta / 2), math.sin(theta / 2)
+    cp, sp = math.cos(psi / 2), math.sin(psi / 2)
+    return np.array([cp * ct * cf + sp * st * sf,
+                     cp * ct * sf - sp * st * cf,
+                     cp * st * cf + sp * ct * sf,
+                     sp * ct * cf - cp * st * sf])
+
+
+def quat_to_euler(q: np.ndarray) -> np.ndarray:
+    """
+    3-2-1 Euler angles of body-to-inertial quaternions.
+
+    Parameters
+    ----------
+    q : ndarray, shape (..., 4)
+        [w, x, y, z].
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        phi, theta, psi in rad.
+    """
+    w, x, y, z = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
+    phi = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    theta = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    psi = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([phi, theta, psi], axis=-1)
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """
+    Body-to-inertial rotation matrices ``R = T^T``.
+
+    Parameters
+    ----------
+    q : ndarray, shape (..., 4)
+        [w, x, y, z], not necessarily normalised.
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        R with ``v_inertial = R @ v_body``.
+    """
+    q = np.asarray(q, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    R = np.empty(q.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - w * z)
+    R[..., 0, 2] = 2 * (x * z + w * y)
+    R[..., 1, 0] = 2 * (x * y + w * z)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - w * x)
+    R[..., 2, 0] = 2 * (x * z - w * y)
+    R[..., 2, 1] = 2 * (y * z + w * x)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def integrate_rotation(t: np.ndarray, M_node: np.ndarray, M_mid: np.ndarray,
+                       I_node: np.ndarray, I_mid: np.ndarray, w0: Sequence[float],
+                       q0: Sequence[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """
+    Integrate Euler's equations and the quaternion with RK4 over given nodes.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n + 1,)
+        Node times, s (steps may differ: they are split at switching instants).
+    M_node, M_mid : ndarray, shape (n + 1, 3) and (n, 3)
+        Body moments about the c.g. at the nodes and step mid-points, N m.
+    I_node, I_mid : ndarray, shape (n + 1, 3) and (n, 3)
+        Principal inertias at the nodes and mid-points, kg m^2.
+    w0 : sequence of 3 float
+        Body rates at ``t[0]``, rad/s.
+    q0 : sequence of 4 float
+        Attitude quaternion at ``t[0]``.
+
+    Returns
+    -------
+    w : ndarray, shape (n + 1, 3)
+        Body rates at the nodes, rad/s.
+    wdot : ndarray, shape (n + 1, 3)
+        Angular accelerations at the nodes, rad/s^2.
+    q : ndarray, shape (n + 1, 4)
+        Unit quaternions at the nodes.
+    """
+    hs = np.diff(t).tolist()
+    Mn = M_node.tolist()
+    Mm = M_mid.tolist()
+    In = I_node.tolist()
+    Im = I_mid.tolist()
+    p, qr, r = (float(x) for x in w0)
+    a, b, c, d = (float(x) for x in q0)
+    n = len(hs)
+    W = [(p, qr, r)] * (n + 1)
+    WD = [None] * (n + 1)
+    Q = [(a, b, c, d)] * (n + 1)
+
+    def rates(p: float, q: float, r: float, M: list, Iv: list) -> tuple[float, float, float]:
+        Ix, Iy, Iz = Iv
+        return ((M[0] + (Iy - Iz) * q * r) / Ix,
+                (M[1] + (Iz - Ix) * r * p) / Iy,
+                (M[2] + (Ix - Iy) * p * q) / Iz)
+
+    for j in range(n):
+        h = hs[j]
+        h2 = 0.5 * h
+        # stage 1
+        k1p, k1q, k1r = rates(p, qr, r, Mn[j], In[j])
+        WD[j] = (k1p, k1q, k1r)
+        l1a = 0.5 * (-b * p - c * qr - d * r)
+        l1b = 0.5 * (a * p + c * r - d * qr)
+        l1c = 0.5 * (a * qr - b * r + d * p)
+        l1d = 0.5 * (a * r + b * qr - c * p)
+        # stage 2
+        p2, q2, r2 = p + h2 * k1p, qr + h2 * k1q, r + h2 * k1r
+        a2, b2, c2, d2 = a + h2 * l1a, b + h2 * l1b, c + h2 * l1c, d + h2 * l1d
+        k2p, k2q, k2r = rates(p2, q2, r2, Mm[j], Im[j])
+        l2a = 0.5 * (-b2 * p2 - c2 * q2 - d2 * r2)
+        l2b = 0.5 * (a2 * p2 + c2 * r2 - d2 * q2)
+        l2c = 0.5 * (a2 * q2 - b2 * r2 + d2 * p2)
+        l2d = 0.5 * (a2 * r2 + b2 * q2 - c2 * p2)
+        # stage 3
+        p3, q3, r3 = p + h2 * k2p, qr + h2 * k2q, r + h2 * k2r
+        a3, b3, c3, d3 = a + h2 * l2a, b + h2 * l2b, c + h2 * l2c, d + h2 * l2d
+        k3p, k3q, k3r = rates(p3, q3, r3, Mm[j], Im[j])
+        l3a = 0.5 * (-b3 * p3 - c3 * q3 - d3 * r3)
+        l3b = 0.5 * (a3 * p3 + c3 * r3 - d3 * q3)
+        l3c = 0.5 * (a3 * q3 - b3 * r3 + d3 * p3)
+        l3d = 0.5 * (a3 * r3 + b3 * q3 - c3 * p3)
+        # stage 4
+        p4, q4, r4 = p + h * k3p, qr + h * k3q, r + h * k3r
+        a4, b4, c4, d4 = a + h * l3a, b + h * l3b, c + h * l3c, d + h * l3d
+        k4p, k4q, k4r = rates(p4, q4, r4, Mn[j + 1], In[j + 1])
+        l4a = 0.5 * (-b4 * p4 - c4 * q4 - d4 * r4)
+        l4b = 0.5 * (a4 * p4 + c4 * r4 - d4 * q4)
+        l4c = 0.5 * (a4 * q4 - b4 * r4 + d4 * p4)
+        l4d = 0.5 * (a4 * r4 + b4 * q4 - c4 * p4)
+        h6 = h / 6.0
+        p += h6 * (k1p + 2 * (k2p + k3p) + k4p)
+        qr += h6 * (k1q + 2 * (k2q + k3q) + k4q)
+        r += h6 * (k1r + 2 * (k2r + k3r) + k4r)
+        a += h6 * (l1a + 2 * (l2a + l3a) + l4a)
+        b += h6 * (l1b + 2 * (l2b + l3b) + l4b)
+        c += h6 * (l1c + 2 * (l2c + l3c) + l4c)
+        d += h6 * (l1d + 2 * (l2d + l3d) + l4d)
+        # RK4 does not preserve the norm; renormalising each step keeps it exact
+        nrm = 1.0 / math.sqrt(a * a + b * b + c * c + d * d)
+        a, b, c, d = a * nrm, b * nrm, c * nrm, d * nrm
+        W[j + 1] = (p, qr, r)
+        Q[j + 1] = (a, b, c, d)
+    WD[n] = rates(p, qr, r, Mn[n], In[n])
+    return np.array(W), np.array(WD), np.array(Q)
