@@ -184,9 +184,12 @@ class FilterParams:
     gyro_model_error, accel_model_error : float
         1-sigma per sample added in quadrature for unmodelled effects (vibration,
         quantisation, IRU dynamics that are not a pure delay), rad/s and m/s^2.
-    transition_accel_error : float
-        Extra accelerometer 1-sigma per sample, as a fraction of the change of divert
-        acceleration within the sample, for the IRU-lag approximation at transitions.
+    lag_model_error : float
+        Scale of the measurement-noise allowance for the IRU lag not being a pure delay:
+        1.0 allows, per sample, half the difference a first-order lag of time constant
+        ``iru.delay`` makes at a step inside the sample (``0.5 tau/T`` of a specific-force
+        step, ``0.5 tau^2/T`` of an angular-acceleration step), also on the next
+        sample; 0 trusts the pure-delay model exactly.
     use_message_covariance : bool
         Use the Imu message's diagonal variances when present and plausible.
     freeze_misalignment : bool
@@ -227,7 +230,7 @@ class FilterParams:
     accel_noise_default: float = 0.005
     gyro_model_error: float = 0.0
     accel_model_error: float = 0.0
-    transition_accel_error: float = 0.0
+    lag_model_error: float = 1.0
     use_message_covariance: bool = True
     freeze_misalignment: bool = True
     freeze_cg: bool = True
@@ -337,7 +340,7 @@ _FILTER_KINDS: dict[str, tuple[str, int | None]] = {
     'accel_noise_default': ('pos', None),
     'gyro_model_error': ('nonneg', None),
     'accel_model_error': ('nonneg', None),
-    'transition_accel_error': ('nonneg', None),
+    'lag_model_error': ('nonneg', None),
     'use_message_covariance': ('bool', None),
     'freeze_misalignment': ('bool', None),
     'freeze_cg': ('bool', None),

@@ -101,7 +101,7 @@ class Estimator:
         self.state_names = params.state_names
         self.parameter_names = params.parameter_names
         self.n = len(self.state_names)
-        veh, thr, iru, flt = params.vehicle, params.thrusters, params.iru, params.filter
+        veh, thr, iru = params.vehicle, params.thrusters, params.iru
         self.geo = Geometry(veh.acs_roll_arm, veh.acs_arm, veh.acs_cant, veh.divert_arm)
         self.tm = thrust_matrices(self.geo)
         self.r_iru = np.array(iru.position)
@@ -144,7 +144,8 @@ class Estimator:
     # ------------------------------------------------------------------ set-up
     def _reset_all(self) -> None:
         """Forget everything but the configuration (start, or a clock jump)."""
-        p, flt = self.params, self.params.filter
+        p = self.params
+        flt = p.filter
         self.valves = {name: Valve(self._valve_dyn[name]) for name in VALVE_NAMES}
         x = np.zeros(self.n)
         x[:3] = p.initial.rates
@@ -164,6 +165,7 @@ class Estimator:
         self.position = np.zeros(3)
         self._frozen = False
         self._mode = 'off'
+        self._lag_prev = np.zeros(6)
 
     # ------------------------------------------------------------------ events
     def process(self, event: Event) -> Optional[Record]:
@@ -299,16 +301,43 @@ class Estimator:
             tb = min(self.t + T, t1)
             inp, _, _, _ = self._inputs(tb)
             active = self._activity(inp)
-            f0, J = ekf.central_difference(lambda X: self._model(X, inp), self.x,
-                                           self._steps())
-            n = self.n
-            F = J[:n]
-            self.x, self.P = ekf.predict(f0[:n], F, self.P, self._Q(inp, active))
-            self._advance_record(self.x[:3], f0[:3], inp)
+            x1, F, _, _ = self._linearize(self.x, inp)
+            w0 = self.x[:3]
+            self.x, self.P = ekf.predict(x1, F, self.P, self._Q(inp, active))
+            self._advance_record(w0, self.x[:3], inp)
             self.t = tb
 
-    def _steps(self) -> np.ndarray:
-        return self.params.filter.jacobian_step * np.maximum(np.abs(self.x), self._scale)
+    def _linearize(self, x0: np.ndarray, inp: IntervalInputs
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Propagated state, transition Jacobian, predicted measurement and its Jacobian.
+
+        Central differences (as the seed), all columns in one batched model call.
+
+        Parameters
+        ----------
+        x0 : ndarray, shape (n,)
+            State at the start of the interval.
+        inp : IntervalInputs
+            The interval's thrust integrals, mass and inertia.
+
+        Returns
+        -------
+        x1 : ndarray, shape (n,)
+            State at the end of the interval.
+        F : ndarray, shape (n, n)
+            d x1 / d x0.
+        hx : ndarray, shape (6,)
+            Predicted IRU interval means [p, q, r, fx, fy, fz].
+        H : ndarray, shape (6, n)
+            d hx / d x0.
+        """
+        n = self.n
+        f0, J = ekf.central_difference(lambda X: self._model(X, inp), x0, self._steps(x0))
+        return f0[:n], J[:n], f0[n:], J[n:]
+
+    def _steps(self, x: np.ndarray) -> np.ndarray:
+        return self.params.filter.jacobian_step * np.maximum(np.abs(x), self._scale)
 
     def _activity(self, inp: IntervalInputs) -> dict:
         """Which thrusters produce thrust on this interval (seed modifications 1, 2)."""
@@ -343,9 +372,21 @@ class Estimator:
         # unmodelled angular acceleration inside the interval moves the interval mean
         gyro += flt.gyro_model_error ** 2 + flt.rate_process_noise ** 2 * inp.dt / 3.0
         accel += flt.accel_model_error ** 2
-        if flt.transition_accel_error > 0.0:
-            dforce = (y1[4:] - y0[4:]) @ DIVERT_AXES
-            accel += (flt.transition_accel_error * dforce / inp.mass) ** 2
+        if flt.lag_model_error > 0.0:
+            # The IRU lag is modelled as a pure delay; a real (e.g. first-order) lag of
+            # the same delay gives interval means off by ~(tau/T) of any step of the
+            # specific force inside the interval and ~(tau^2/T) of any step of the
+            # angular acceleration, the remainder showing in the next sample.
+            tau = self.params.iru.delay
+            dfm = (y1 - y0) @ self.tm.C0                  # step of [F, M0] across it
+            dwdot = dfm[3:] / inp.inertia
+            df = dfm[:3] / inp.mass + np.cross(dwdot, self.r_iru)
+            c = 0.5 * flt.lag_model_error
+            lag_a = (c * tau / inp.dt * df) ** 2
+            lag_g = (c * tau * tau / inp.dt * dwdot) ** 2
+            accel += lag_a + self._lag_prev[3:]
+            gyro += lag_g + self._lag_prev[:3]
+            self._lag_prev = np.concatenate([lag_g, lag_a])
         return np.diag(np.concatenate([gyro, accel]))
 
     def _step(self, t0: float, t1: float, z: np.ndarray, ev: IruSample) -> Optional[Record]:
@@ -354,9 +395,7 @@ class Estimator:
         inp, y0, y1, _ = self._inputs(t1)
         act = self._activity(inp)
         x0 = self.x
-        f0, J = ekf.central_difference(lambda X: self._model(X, inp), x0, self._steps())
-        x1, F = f0[:n], J[:n]
-        hx, H = f0[n:], J[n:]
+        x1, F, hx, H = self._linearize(x0, inp)
         R = self._R(ev, inp, y0, y1)
 
         # seed modification 3: accelerometer-implied divert force vs valve model

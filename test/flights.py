@@ -1,0 +1,122 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+Small flights generated with the estimator's *own* model, for core property tests.
+
+These check the filter machinery (exact self-consistency, covariance algebra, resets)
+independently of the validation simulator, which checks the model itself.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+
+from kew_estimator.config import G0, Params, VALVE_NAMES
+from kew_estimator.events import IruSample, ValveCommand
+from kew_estimator.model import Geometry, interval_model, IntervalInputs, thrust_matrices
+from kew_estimator.valve import Valve, ValveDynamics
+
+TRUTH = {'x_cg': 0.005, 'y_cg': 0.003, 'dtheta1': 0.01, 'dphi1': 0.01}
+
+
+def self_flight(params: Params, duration: float = 3.0, seed: int = 0, noise: bool = False,
+                truth: Optional[dict] = None, t0: float = 1000.0,
+                jitter: float = 0.0) -> list:
+    """
+    Events of a hover-like flight through the estimator's model, in stamp order.
+
+    Parameters
+    ----------
+    params : Params
+        Vehicle parameters.
+    duration : float
+        s.
+    seed : int
+        Random seed (divert pulse widths, noise).
+    noise : bool
+        Add white IRU noise of the configured 1-sigma.
+    truth : dict, optional
+        True parameter values by state name (default :data:`TRUTH`).
+    t0 : float
+        Stamp of the first IRU sample, s.
+    jitter : float
+        Uniform random error (s) of the true divert valve timing, unknown to the filter.
+
+    Returns
+    -------
+    list of IruSample and ValveCommand
+    """
+    truth = dict(TRUTH if truth is None else truth)
+    rng = np.random.default_rng(seed)
+    thr, veh, iru = params.thrusters, params.vehicle, params.iru
+    tm = thrust_matrices(Geometry(veh.acs_roll_arm, veh.acs_arm, veh.acs_cant,
+                                  veh.divert_arm))
+    acs = ValveDynamics(thr.acs_on_delay, thr.acs_off_delay, thr.acs_natural_frequency,
+                        thr.acs_damping)
+    div = ValveDynamics(thr.divert_on_delay, thr.divert_off_delay,
+                        thr.divert_natural_frequency, thr.divert_damping)
+    valves = [Valve(acs if n.startswith('acs') else div) for n in VALVE_NAMES]
+    fss = np.array(thr.acs_thrust + thr.divert_thrust)
+    T, delay = iru.sample_period, iru.delay
+    z = np.zeros(14)
+    z[:3] = params.initial.rates
+    z[3:6] = truth.get('x_cg', 0.0), truth.get('y_cg', 0.0), veh.z_cg
+    names = ('dtheta1', 'dphi1', 'dpsi2', 'dphi2', 'dtheta3', 'dphi3', 'dpsi4', 'dphi4')
+    z[6:] = [truth.get(n, 0.0) for n in names]
+    mass = veh.mass_initial
+    k_i = np.array(veh.inertia_slope)
+    i0 = np.array(veh.inertia_initial)
+    r_iru = np.array(iru.position)
+    cmd = np.zeros(8, dtype=bool)
+    events: list = []
+    start = t0 - delay - T
+    for v in valves:
+        v.t = start
+    width = 3
+    for k in range(int(round(duration / T))):
+        ta = start + k * T
+        new = cmd.copy()
+        w = z[:3]
+        new[:4] = False
+        # bang-bang rate damping through the bow-tie distribution
+        if w[1] < -0.01:
+            new[[1, 2]] = True
+        elif w[1] > 0.01:
+            new[[0, 3]] = True
+        if w[2] < -0.01:
+            new[[2, 3]] = True
+        elif w[2] > 0.01:
+            new[[0, 1]] = True
+        if w[0] < -0.02:
+            new[[1, 3]] = True
+        elif w[0] > 0.02:
+            new[[0, 2]] = True
+        if k % 5 == 0:
+            new[4] = rng.random() < 0.8
+            width = int(rng.integers(2, 5))
+        if k % 5 == width:
+            new[4] = False
+        tc = ta + 0.0031
+        changed = [(VALVE_NAMES[i], 1.0 if new[i] else 0.0) for i in range(8)
+                   if new[i] != cmd[i] or k == 0]
+        for name, val in changed:
+            i = VALVE_NAMES.index(name)
+            err = rng.uniform(-jitter, jitter) if (jitter and i >= 4) else 0.0
+            valves[i].set_command(tc + err, val >= 0.5)
+        if changed:
+            events.append(ValveCommand(tc, tuple(changed)))
+        cmd = new
+        tb = ta + T
+        j = np.array([valves[i].advance(tb)[:2] for i in range(8)]).T * fss
+        dm = -(j[0, 4:].sum() / (G0 * veh.isp_divert) + j[0, :4].sum() / (G0 * veh.isp_acs))
+        m_mid = mass + 0.5 * dm
+        inp = IntervalInputs(T, j, m_mid, i0 + k_i * (m_mid - veh.mass_initial))
+        w1, wm, fm, _ = interval_model(z[None], inp, r_iru, tm)
+        meas_w, meas_f = wm[0].copy(), fm[0].copy()
+        if noise:
+            meas_w += rng.normal(0.0, iru.gyro_noise, 3)
+            meas_f += rng.normal(0.0, iru.accel_noise, 3)
+        events.append(IruSample(tb + delay, tuple(meas_w), tuple(meas_f)))
+        z[:3] = w1[0]
+        mass += dm
+    return events
