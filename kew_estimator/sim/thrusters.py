@@ -327,7 +327,7 @@ class ValveBank:
             out[sel] = np.sum(f * mask, axis=1)
         return out
 
-    def crossings(self, t: np.ndarray, y: np.ndarray, min_slope: float = 2.0) -> np.ndarray:
+    def crossings(self, t: np.ndarray, y: np.ndarray, min_slope: float = 0.01) -> np.ndarray:
         """
         Zero crossings of the clamped thrusts between consecutive sample times.
 
@@ -348,8 +348,8 @@ class ValveBank:
         ndarray
             Crossing times, s.
         """
-        pos = y > 0.0
-        k, v = np.nonzero(pos[:-1] != pos[1:])
+        # strict sign changes: y == 0 exactly is a valve at rest, whose kink is a node
+        k, v = np.nonzero(y[:-1] * y[1:] < 0.0)
         if k.size == 0:
             return np.empty(0)
         lo, hi = t[k], t[k + 1]
