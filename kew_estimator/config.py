@@ -218,7 +218,7 @@ class FilterParams:
         Offline only: scale both Isp so that the integrated final mass is mass_final.
     """
 
-    rate_process_noise: float = 0.05
+    rate_process_noise: float = 0.01
     cg_process_noise: float = 1.0e-4
     cg_process_noise_off: float = 1.0e-6
     misalignment_process_noise: float = 2.0e-4
@@ -228,8 +228,8 @@ class FilterParams:
     initial_cg: tuple[float, float] = (0.0, 0.0)
     gyro_noise_default: float = 0.0005
     accel_noise_default: float = 0.005
-    gyro_model_error: float = 0.0
-    accel_model_error: float = 0.0
+    gyro_model_error: float = 0.002
+    accel_model_error: float = 0.01
     lag_model_error: float = 1.0
     use_message_covariance: bool = True
     freeze_misalignment: bool = True

@@ -21,7 +21,7 @@ TRUTH = {'x_cg': 0.005, 'y_cg': 0.003, 'dtheta1': 0.01, 'dphi1': 0.01}
 
 def self_flight(params: Params, duration: float = 3.0, seed: int = 0, noise: bool = False,
                 truth: Optional[dict] = None, t0: float = 1000.0,
-                jitter: float = 0.0) -> list:
+                jitter: float = 0.0, divert_probability: float = 0.8) -> list:
     """
     Events of a hover-like flight through the estimator's model, in stamp order.
 
@@ -41,6 +41,8 @@ def self_flight(params: Params, duration: float = 3.0, seed: int = 0, noise: boo
         Stamp of the first IRU sample, s.
     jitter : float
         Uniform random error (s) of the true divert valve timing, unknown to the filter.
+    divert_probability : float
+        Chance that divert 1 fires in a 50-ms frame.
 
     Returns
     -------
@@ -92,7 +94,7 @@ def self_flight(params: Params, duration: float = 3.0, seed: int = 0, noise: boo
         elif w[0] > 0.02:
             new[[0, 2]] = True
         if k % 5 == 0:
-            new[4] = rng.random() < 0.8
+            new[4] = rng.random() < divert_probability
             width = int(rng.integers(2, 5))
         if k % 5 == width:
             new[4] = False

@@ -1,0 +1,199 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""Properties of the adaptive EKF: covariance algebra, the seed's modifications, inputs."""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from filterpy.kalman import ExtendedKalmanFilter
+
+from flights import self_flight, TRUTH
+from kew_estimator import ekf, estimator as estimator_module
+from kew_estimator.config import load_params
+from kew_estimator.estimator import Estimator
+from kew_estimator.events import IruSample, ValveCommand
+from pathlib import Path
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'reference.yaml'
+
+
+@pytest.fixture(scope='module')
+def params():
+    return load_params(CONFIG)
+
+
+def _with_filter(params, **kw):
+    return replace(params, filter=replace(params.filter, **kw))
+
+
+def _run(params, events):
+    est = Estimator(params)
+    recs = [r for r in (est.process(e) for e in events) if r is not None]
+    return est, recs
+
+
+@pytest.fixture(scope='module')
+def noisy(params):
+    ev = self_flight(params, duration=3.0, seed=4, noise=True)
+    return ev, _run(params, ev)
+
+
+def test_covariance_stays_symmetric_positive_definite(noisy):
+    _, (_, recs) = noisy
+    for r in recs:
+        assert np.array_equal(r.P, r.P.T)
+        assert np.linalg.eigvalsh(r.P).min() > 0.0
+
+
+def test_misalignment_decoupled_and_held_while_thruster_off(params, noisy):
+    _, (est, recs) = noisy
+    idx = est.i_mis[1]
+    others = [i for i in range(est.n) if i not in idx]
+    off = [k for k, r in enumerate(recs) if r.thrust[4] < 1e-9 and k > 0]
+    assert len(off) > 10
+    for k in off:
+        r, prev = recs[k], recs[k - 1]
+        assert not r.active[idx].any()
+        np.testing.assert_array_equal(r.x[idx], prev.x[idx])
+        # reset at the end of the pulse: no cross-covariance with rates or c.g. at the
+        # start of the interval; the transition recreates only what ACS thrust couples
+        assert np.abs(r.P[np.ix_(idx, others)]).max() < 1e-3 * np.sqrt(
+            np.outer(np.diag(r.P)[idx], np.diag(r.P)[others])).max()
+
+
+def test_cg_held_while_no_divert_fires(params):
+    ev = self_flight(params, duration=1.0, seed=2, divert_probability=0.0)
+    est, recs = _run(params, ev)
+    assert {r.mode for r in recs} == {'off'}
+    x0 = np.array(params.filter.initial_cg)
+    for r in recs:
+        np.testing.assert_array_equal(r.x[3:5], x0)
+
+
+def test_freezing_off_updates_everything(params):
+    p = _with_filter(params, freeze_cg=False, freeze_misalignment=False,
+                     adaptive_switching=False)
+    ev = self_flight(params, duration=1.0, seed=2)
+    _, recs = _run(p, ev)
+    assert all(r.active.all() for r in recs)
+
+
+def test_zero_noise_self_consistent_flight_is_tracked(params):
+    _, recs = _run(params, self_flight(params, duration=4.0, seed=1))
+    x = recs[-1].x
+    for i, name in enumerate(params.state_names[3:], 3):
+        assert x[i] == pytest.approx(TRUTH[name], rel=0.01), name
+
+
+def _fp_update(x, P, y, H, R, S, frozen=None):
+    assert frozen is None or not frozen.any()
+    kf = ExtendedKalmanFilter(dim_x=x.size, dim_z=y.size)
+    kf.x, kf.P = x.copy(), P.copy()
+    kf.update(y, HJacobian=lambda _: H, Hx=lambda _: np.zeros(y.size), R=R)
+    return kf.x, kf.P, kf.K
+
+
+def _fp_predict(x1, F, P, Q, dx0=None):
+    kf = ExtendedKalmanFilter(dim_x=x1.size, dim_z=1)
+    kf.x = np.zeros(x1.size) if dx0 is None else dx0.copy()
+    kf.P, kf.F, kf.Q, kf.B = P.copy(), F, Q, np.eye(x1.size)
+    kf.predict(u=x1)
+    return kf.x, kf.P
+
+
+def test_update_and_predict_agree_with_filterpy(params, monkeypatch):
+    """With the seed's modifications off, the core's EKF is filterpy's EKF."""
+    p = _with_filter(params, freeze_cg=False, freeze_misalignment=False,
+                     adaptive_switching=False)
+    ev = self_flight(params, duration=1.5, seed=3, noise=True)
+    _, ours = _run(p, ev)
+    monkeypatch.setattr(estimator_module.ekf, 'joseph_update', _fp_update)
+    monkeypatch.setattr(estimator_module.ekf, 'predict', _fp_predict)
+    _, theirs = _run(p, ev)
+    assert len(ours) == len(theirs)
+    for a, b in zip(ours, theirs):
+        np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a.P, b.P, rtol=1e-9, atol=1e-15)
+
+
+def test_central_difference_jacobian_matches_analytic():
+    A = np.array([[1.0, 2.0], [0.5, -1.0], [3.0, 0.0]])
+
+    def f(X):
+        return X @ A.T + (X[:, :1] * X[:, 1:2]) * np.array([1.0, 0.0, 2.0])
+
+    x = np.array([0.3, -0.7])
+    f0, J = ekf.central_difference(f, x, np.full(2, 1e-5))
+    expected = A + np.outer([1.0, 0.0, 2.0], [x[1], x[0]])
+    np.testing.assert_allclose(J, expected, atol=1e-9)
+    np.testing.assert_allclose(f0, f(x[None])[0])
+
+
+def test_joseph_update_with_held_states_stays_positive_definite():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        n, m = 7, 6
+        L = rng.normal(size=(n, n))
+        P = L @ L.T + 1e-6 * np.eye(n)
+        H = rng.normal(size=(m, n))
+        R = np.diag(rng.uniform(0.1, 2.0, m))
+        frozen = rng.random(n) < 0.4
+        P = ekf.decouple(P, frozen)
+        y, S, _ = ekf.innovation(rng.normal(size=m), np.zeros(m), H, P, R)
+        _, Pp, K = ekf.joseph_update(np.zeros(n), P, y, H, R, S, frozen)
+        Pp = ekf.decouple(Pp, frozen)
+        assert np.all(K[frozen] == 0.0)
+        assert np.linalg.eigvalsh(Pp).min() > 0.0
+        # held states keep their variance
+        np.testing.assert_allclose(np.diag(Pp)[frozen], np.diag(P)[frozen])
+
+
+def test_rejections_are_counted_by_reason(params):
+    ev = self_flight(params, duration=0.5, seed=1)
+    irus = [e for e in ev if isinstance(e, IruSample)]
+    est = Estimator(params)
+    for e in ev[:20]:
+        est.process(e)
+    last = est.last_stamp
+    assert est.process(IruSample(last, (0.0,) * 3, (0.0,) * 3)) is None          # duplicate
+    assert est.process(IruSample(last - 0.005, (0.0,) * 3, (0.0,) * 3)) is None  # older
+    assert est.process(IruSample(last + 0.01, (np.nan, 0, 0), (0.0,) * 3)) is None
+    est.process(ValveCommand(last, (('acs9', 1.0), ('dvt1', 7.0), ('acs1', np.inf))))
+    assert est.stats.rejected == {'duplicate': 1, 'out_of_order': 1, 'non_finite': 1}
+    assert est.stats.valve_rejected == {'unknown_name': 1, 'out_of_range': 1,
+                                        'non_finite': 1}
+    assert len(irus) > 20
+
+
+def test_gap_is_coasted_and_clock_jump_resets(params):
+    ev = self_flight(params, duration=2.0, seed=1)
+    irus = [e for e in ev if isinstance(e, IruSample)]
+    t_cut = irus[60].t
+    gapped = [e for e in ev if not (isinstance(e, IruSample) and t_cut < e.t < t_cut + 0.2)]
+    est, recs = _run(params, gapped)
+    assert len(recs) == sum(isinstance(e, IruSample) for e in gapped) < len(irus) - 15
+    k = next(i for i, r in enumerate(recs) if r.stamp > t_cut)
+    # the covariance of the rates grows honestly across the 200-ms gap: the first
+    # sample after it is predicted with a much wider innovation covariance
+    assert recs[k].S[1, 1] > 3 * recs[k - 1].S[1, 1]
+    assert recs[k].P[1, 1] > recs[k - 1].P[1, 1]
+    assert all(np.linalg.eigvalsh(r.P).min() > 0 for r in recs)
+    # a clock jump back by more than max_gap restarts the filter
+    est.process(IruSample(irus[0].t, irus[0].rate, irus[0].accel))
+    assert est.stats.resets[-1][1] == 'clock_jump'
+
+
+def test_timing_mismatch_freezes_and_is_counted(params):
+    ev = self_flight(params, duration=2.0, seed=5, jitter=0.008)
+    est, recs = _run(params, ev)
+    frozen = [r for r in recs if r.mode == 'frozen']
+    assert frozen, 'an 8-ms divert timing jitter must trip the adaptive switching'
+    assert all(r.mismatch > r.switch_bound for r in frozen)
+    assert len(est.stats.switches) >= 2 * len(
+        [1 for a, b in zip(recs, recs[1:]) if a.mode != 'frozen' and b.mode == 'frozen'])
+    for k, r in enumerate(recs[1:], 1):
+        if r.mode == 'frozen':
+            np.testing.assert_array_equal(r.x[3:], recs[k - 1].x[3:])
+            assert r.nis_dof == 3
+    off = _with_filter(params, adaptive_switching=False)
+    est_off, recs_off = _run(off, ev)
+    assert not est_off.stats.switches and all(r.mode != 'frozen' for r in recs_off)
