@@ -131,8 +131,16 @@ def truth_dict(result: SimResult) -> dict:
     """
     from kew_estimator.config import VALVE_NAMES
 
+    from dataclasses import asdict
+
+    from kew_estimator.sim.iru import default_vibration
+
     opt = result.options
     alt = -result.position[:, 2]
+    options = opt.to_dict()
+    if opt.vibration and opt.vibration_modes is None:
+        # record the modes actually flown, not just 'default'
+        options['vibration_modes'] = [asdict(m) for m in default_vibration(result.params)]
     return {
         'case': opt.case,
         'seed': opt.seed,
@@ -148,7 +156,7 @@ def truth_dict(result: SimResult) -> dict:
         'altitude_range': [float(alt.min()), float(alt.max())],
         'params_sha256': result.params.source_sha256,
         'params_path': result.params.source_path,
-        'options': opt.to_dict(),
+        'options': options,
     }
 
 
