@@ -1,0 +1,83 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+Accuracy against the independent validation simulator (issue acceptance numbers).
+
+- the shipped case bags, reduced end to end through ``kew-estimator reduce``: final
+  x_cg, y_cg, dtheta1, dphi1 within 10 % of truth (case 3: 15 %), truth inside 3 sigma;
+- the exact-model, zero-noise case within 1 %;
+- with +-8 ms divert timing jitter unknown to the filter, adaptive switching on gives
+  at most half the final error of switching off, on the same data.
+"""
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kew_estimator.config import load_params
+from kew_estimator.estimator import Estimator
+from kew_estimator.events import IruSample, ValveCommand
+from kew_estimator.reduce import main as reduce_main
+from kew_estimator.sim.flight import SimOptions, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / 'config' / 'reference.yaml'
+PARAMS = ('x_cg', 'y_cg', 'dtheta1', 'dphi1')
+
+
+def sim_events(result) -> list:
+    """Core events of a simulated flight in stamp order (valve first at equal stamps)."""
+    ev = [(r.stamp_ns, 1, IruSample(r.stamp_ns * 1e-9, tuple(r.rate), tuple(r.accel)))
+          for r in result.iru]
+    ev += [(c.stamp_ns, 0, ValveCommand(c.stamp_ns * 1e-9, tuple(zip(c.names, c.positions))))
+           for c in result.commands]
+    ev.sort(key=lambda e: (e[0], e[1]))
+    return [e[2] for e in ev]
+
+
+def final(params, events):
+    est = Estimator(params)
+    rec = None
+    for e in events:
+        rec = est.process(e) or rec
+    return rec, est
+
+
+@pytest.mark.parametrize('case, tol', [('1', 0.10), ('2', 0.10), ('3', 0.15)])
+def test_shipped_case_bags(case, tol, tmp_path):
+    bag = ROOT / 'bags' / f'case{case}'
+    truth = json.loads((ROOT / 'bags' / f'case{case}.truth.json').read_text())['states']
+    assert reduce_main([str(bag), '--params', str(CONFIG), '--out', str(tmp_path),
+                        '--quiet', '--no-progress']) == 0
+    summary = json.loads((tmp_path / 'summary.json').read_text())
+    for name in PARAMS:
+        est, sig = summary['final'][name], summary['sigma'][name]
+        assert abs(est - truth[name]) <= tol * abs(truth[name]), (name, est, truth[name])
+        assert abs(est - truth[name]) <= 3 * sig, (name, est, sig, truth[name])
+
+
+def test_exact_model_zero_noise_within_one_percent():
+    params = load_params(CONFIG)
+    res = simulate(params, SimOptions.for_case('exact', duration=10.0, seed=1))
+    rec, _ = final(params, sim_events(res))
+    truth = res.truth.states()
+    for name in PARAMS:
+        i = params.state_names.index(name)
+        assert rec.x[i] == pytest.approx(truth[name], rel=0.01), name
+
+
+def test_adaptive_switching_halves_error_under_timing_jitter():
+    params = load_params(CONFIG)
+    off = replace(params, filter=replace(params.filter, adaptive_switching=False))
+    res = simulate(params, SimOptions.for_case('2', duration=10.0, seed=1, divert_jitter=0.008))
+    events = sim_events(res)
+    truth = res.truth.states()
+    errors = []
+    for p in (params, off):
+        rec, est = final(p, events)
+        rel = [(rec.x[p.state_names.index(n)] - truth[n]) / truth[n] for n in PARAMS]
+        errors.append(float(np.sqrt(np.mean(np.square(rel)))))
+        if p is params:
+            assert est.stats.switches and est.stats.mode_time['frozen'] > 0.5
+    assert errors[0] <= 0.5 * errors[1], errors
