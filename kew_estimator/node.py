@@ -69,6 +69,9 @@ class NodeSettings:
         by default best effort, which both kinds of publisher reach.
     warn_period : float
         s between repeated warnings of one kind (throttling).
+    executor : str
+        ``events`` (rclpy's C++ events executor) or ``single``
+        (``SingleThreadedExecutor``); see :func:`_executor`.
     """
 
     record_bag: str = ''
@@ -76,6 +79,7 @@ class NodeSettings:
     input_timeout: float = 2.0
     iru_reliable: bool = False
     warn_period: float = 5.0
+    executor: str = 'events'
 
 
 def node_settings(section: Any) -> NodeSettings:
@@ -117,6 +121,9 @@ def node_settings(section: Any) -> NodeSettings:
                 raise ParamError(f'{full}: the ICD needs diagnostics at least every 1 s, '
                                  f'got {value!r}')
             value = float(value)
+        elif key == 'executor':
+            if value not in ('events', 'single'):
+                raise ParamError(f"{full}: expected 'events' or 'single', got {value!r}")
         elif key == 'iru_reliable':
             if not isinstance(value, bool):
                 raise ParamError(f'{full}: expected true or false, got {value!r}')
@@ -284,6 +291,11 @@ def _flatten(nested: Any, prefix: str = '') -> dict[str, Any]:
 def _make_node_class() -> type:
     """Define the rclpy node class (rclpy is imported only when the node runs)."""
     from rclpy.node import Node
+    from rclpy.serialization import deserialize_message
+
+    from kew_estimator.bagio import decode_imu_cdr, decode_joint_state_cdr
+    from msg_adapters import (AdapterError, imu_to_event, iru_event, joint_state_to_event,
+                              valve_event)
 
     class KewEstimatorNode(Node):
         """
@@ -464,12 +476,14 @@ def _make_node_class() -> type:
             self.iru_rate.tick(receipt)
             self._record(TOPIC_IRU, data)
             try:
-                from rclpy.serialization import deserialize_message
-
-                from msg_adapters import AdapterError, imu_to_event
                 try:
-                    event = imu_to_event(deserialize_message(data, self._Imu),
-                                         receipt=receipt, notes=self.notes)
+                    # the reducer's decoder: the same bytes become the same event
+                    f = decode_imu_cdr(data)
+                    if f is not None:
+                        event = iru_event(f[0], f[1], f[2], f[3], f[4], receipt, self.notes)
+                    else:
+                        event = imu_to_event(deserialize_message(data, self._Imu),
+                                             receipt=receipt, notes=self.notes)
                 except AdapterError as exc:
                     self.adapter_rejected[f'iru_{exc.reason}'] += 1
                     self._throttle.warn('iru_adapter', f'{TOPIC_IRU}: sample rejected ({exc})')
@@ -485,12 +499,13 @@ def _make_node_class() -> type:
             self.valve_rate.tick(receipt)
             self._record(TOPIC_VALVE, data)
             try:
-                from rclpy.serialization import deserialize_message
-
-                from msg_adapters import AdapterError, joint_state_to_event
                 try:
-                    event = joint_state_to_event(deserialize_message(data, self._JointState),
-                                                 receipt=receipt)
+                    f = decode_joint_state_cdr(data)
+                    if f is not None:
+                        event = valve_event(f[0], f[1], f[2], receipt)
+                    else:
+                        event = joint_state_to_event(
+                            deserialize_message(data, self._JointState), receipt=receipt)
                 except AdapterError as exc:
                     self.adapter_rejected[f'valve_{exc.reason}'] += 1
                     self._throttle.warn('valve_adapter',
@@ -568,8 +583,12 @@ def _make_node_class() -> type:
                                     f'stamped {record.stamp:.6f} ({exc!r})')
                 return
             for topic, msg in msgs:
+                pub = self._pubs[topic]
                 try:
-                    self._pubs[topic].publish(msg)
+                    # the C-side conversion and DDS write are a third of the work per
+                    # sample: skip topics nobody subscribes to (the record bag has them all)
+                    if pub.get_subscription_count():
+                        pub.publish(msg)
                 except Exception as exc:  # e.g. the context was shut down meanwhile
                     self.errors['publish'] += 1
                     self._throttle.warn('publish', f'{topic}: publish failed ({exc!r})')
@@ -747,8 +766,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         node = _make_node_class()()
         node.start(args)
-        executor = SingleThreadedExecutor()
+        executor = _executor(node.settings.executor, SingleThreadedExecutor)
         executor.add_node(node)
+        import gc
+
+        # start-up objects never die: keep the collector from walking them on every pass,
+        # which shows as millisecond latency spikes
+        gc.collect()
+        gc.freeze()
         # the node's timers wake the wait at least every 0.1 s, so a signal is seen soon
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
@@ -770,6 +795,24 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return status
+
+
+def _executor(kind: str, fallback: type) -> Any:
+    """
+    Return the executor ``node.executor`` names.
+
+    ``events`` (default): rclpy's C++ events executor, which halves the node's CPU at
+    100 Hz and keeps up with 1 kHz, where the Python executor's per-wait bookkeeping of
+    every publisher's QoS event handlers costs more than the filter. ``single``: the
+    classic ``SingleThreadedExecutor``, also used when the events executor is missing.
+    """
+    if kind == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor()
+        except ImportError:
+            pass
+    return fallback()
 
 
 def _init_error(exc: Exception, args: Sequence[str]) -> str:
