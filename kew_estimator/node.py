@@ -452,9 +452,14 @@ def _make_node_class() -> type:
             self.create_subscription(JointState, TOPIC_VALVE, self._on_valve, reliable,
                                      raw=True)
             tick = min(max(self.window / 2.0, 0.01), 0.1)
-            self._release_timer = self.create_timer(tick, self._on_release_timer)
+            # steady clock: with use_sim_time the ROS clock stops with /clock, but the tail
+            # must still be released and the diagnostics still say that input stopped
+            from rclpy.clock import Clock, ClockType
+
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self._release_timer = self.create_timer(tick, self._on_release_timer, clock=steady)
             self._diag_timer = self.create_timer(self.settings.diagnostics_period,
-                                                 self._on_diagnostics)
+                                                 self._on_diagnostics, clock=steady)
             self.get_logger().info(
                 f'estimating {", ".join(self.params.state_names)}; reorder window '
                 f'{self.window:g} s' + (f'; recording to {path}' if path else ''))

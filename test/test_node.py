@@ -582,3 +582,43 @@ def test_play_publishes_all_with_timing(tmp_path: Path, domain: int, probe: Prob
     assert len(clock) > 10
     stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in iru]
     assert stamps == sorted(stamps)
+
+
+def test_use_sim_time_with_played_clock(tmp_path: Path, domain: int, probe: Probe) -> None:
+    """With ``use_sim_time`` and ``play --clock``, outputs carry the bag's clock."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped
+
+    msgs = flight_messages(duration=2.0)
+    bag = write_bag(tmp_path / 'b', msgs)
+    rec = tmp_path / 'rec'
+
+    def edit(ros: dict) -> None:
+        ros['use_sim_time'] = True
+
+    params = write_params(tmp_path / 'p.yaml', node={'record_bag': str(rec)}, edit=edit)
+    env = ros_env(domain)
+    node = NodeProcess(params, env, tmp_path / 'node.log')
+    diags = probe.subscribe('/diagnostics', DiagnosticArray)
+    cg = probe.subscribe('/kew/estimate/cg', PointStamped)
+    try:
+        play = subprocess.run(kew_cmd() + ['play', str(bag), '--clock', '--wait-subscribers',
+                                           '1', '--wait-timeout', str(TIMEOUT)],
+                              env=env, capture_output=True, text=True, timeout=600,
+                              cwd=str(REPO))
+        assert play.returncode == 0, play.stdout + play.stderr
+        n = len(diags)
+        assert probe.spin_until(lambda: len(diags) >= n + 2 and len(cg) >= 150), node.output()
+    finally:
+        rc = node.stop()
+    assert rc == 0, node.output()
+    first, last = msgs[0][0] * 1e-9, msgs[-1][0] * 1e-9
+    stamp = diags[-1].header.stamp.sec + 1e-9 * diags[-1].header.stamp.nanosec
+    assert first - 1.0 <= stamp <= last + 1.0, (stamp, first, last)
+    # the record bag's log times are on the bag clock too
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([rec]) as reader:
+        conns = [c for c in reader.connections if c.topic == '/kew/estimate/cg']
+        logs = [ns * 1e-9 for _, ns, _ in reader.messages(connections=conns)]
+    assert logs and first - 1.0 <= min(logs) and max(logs) <= last + 1.0
