@@ -26,7 +26,6 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 REFERENCE = REPO / 'config' / 'reference.yaml'
-CASE2 = REPO / 'bags' / 'case2'
 #: s, patience for anything that waits on DDS discovery or a loaded 2-core machine
 TIMEOUT = 60.0
 T0 = 1_767_225_600.0   # 2026-01-01 UTC: epoch-based stamps as on the range
@@ -170,13 +169,6 @@ def write_bag(path: Path, messages: list[tuple[int, str, Any]]) -> Path:
             data = store.serialize_cdr(to_rosbags(msg, store.types), types[topic])
             writer.write(conns[topic], log_ns, data)
     return path
-
-
-def flight_bag(tmp_path: Path, duration: float = 3.0) -> Path:
-    """Return ``bags/case2`` when the simulator shipped it, else a synthetic flight bag."""
-    if CASE2.exists():
-        return CASE2
-    return write_bag(tmp_path / 'flight', flight_messages(duration))
 
 
 def read_topics(bag: Path, topics: list[str]) -> dict[str, list[tuple[int, Any]]]:
@@ -527,9 +519,21 @@ def _compare(live: dict[int, np.ndarray], offline: dict[int, np.ndarray]) -> flo
     return diff
 
 
-def test_live_equals_offline_reduction(tmp_path: Path, domain: int) -> None:
-    """A flight played over DDS into the node gives the reduction's estimates (1e-9)."""
-    bag = flight_bag(tmp_path)
+@pytest.mark.parametrize('case', ['case2', 'case3', 'synthetic'])
+def test_live_equals_offline_reduction(tmp_path: Path, domain: int, case: str) -> None:
+    """
+    A flight played over DDS into the node gives the reduction's estimates (1e-9).
+
+    ``case2`` is the simulator's quantised flight in stamp order; ``case3`` arrives
+    reordered (latency up to 3 ms); the synthetic flight's valve commands arrive up to
+    23 ms late.
+    """
+    if case == 'synthetic':
+        bag = write_bag(tmp_path / 'flight', flight_messages(3.0))
+    else:
+        bag = REPO / 'bags' / case
+        if not bag.exists():
+            pytest.skip(f'bags/{case} not shipped')
     rec = tmp_path / 'rec'
     params = write_params(tmp_path / 'p.yaml', node={'record_bag': str(rec)})
     _reduce(bag, params, tmp_path / 'offline')
