@@ -1,0 +1,274 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+Template serialisation of the per-record estimate messages (offline ``estimates.mcap``).
+
+Within one reduction the estimate messages of every record have the same layout: the
+state names, the frame id and the array lengths never change, so every CDR field sits
+at the same byte offset in every record, and so does every field of the MCAP Message
+records that carry them. :class:`RecordFramer` therefore serialises the messages of one
+placeholder record once with rosbags (through :class:`~msg_adapters.EstimateMessages`,
+the builder the live node uses), finds where each value landed, and per record copies
+the new values' bytes into that template with one numpy gather.
+
+Values are located by serialising a *sentinel* record whose every number is distinct
+(a collision between two 8-byte patterns makes the template refuse itself), then the
+template is checked byte for byte against rosbags on a second, unrelated record with
+NaNs, negative variances and another stamp. If anything differs, or a record does not
+have the layout of the template (other array sizes), the generic path is used:
+:meth:`RecordFramer.reference` builds the messages and serialises them with rosbags.
+"""
+from __future__ import annotations
+
+import struct
+from types import SimpleNamespace
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from msg_adapters.stamps import sec_to_sec_nanosec
+
+from .mcapwriter import frame_message
+
+_STAMP = struct.Struct('<iI')
+#: byte offsets of sequence, log time and publish time in an MCAP Message record
+_SEQ_AT, _LOG_AT, _PUB_AT = 11, 15, 23
+
+
+def cdr_bytes(typestore: Any, msgdef: Any, msg: Any) -> bytes:
+    """
+    Serialise ``msg`` as little-endian CDR with its 4-byte encapsulation header.
+
+    Parameters
+    ----------
+    typestore : rosbags Typestore
+        Store that defines the message's type.
+    msgdef : rosbags Msgdef
+        ``typestore.get_msgdef(typename)``.
+    msg : object
+        The message.
+
+    Returns
+    -------
+    bytes
+        What ROS 2 publishes and records.
+    """
+    size = 4 + msgdef.getsize_cdr(0, msg, typestore)
+    buf = bytearray(size)
+    buf[1] = 1          # CDR little endian encapsulation
+    msgdef.serialize_cdr_le(memoryview(buf)[4:], 0, msg, typestore)
+    return bytes(buf)
+
+
+class RecordFramer:
+    """
+    The MCAP Message records of one record's estimate messages, from a byte template.
+
+    Parameters
+    ----------
+    messages : msg_adapters.EstimateMessages
+        Builds the messages (rosbags types); its :meth:`topics` give the order.
+    typestore : rosbags Typestore
+        Serialises them.
+    channel_ids : sequence of int
+        MCAP channel of each topic, in the order of ``messages.topics()``.
+
+    Attributes
+    ----------
+    ok : bool
+        Whether the template reproduced rosbags' bytes; when False, :meth:`frame`
+        always takes the generic path.
+    layout : list of (int, int, int)
+        Channel id, start and end of every Message record in a block.
+    count : int
+        Messages per record.
+    """
+
+    def __init__(self, messages: Any, typestore: Any, channel_ids: Sequence[int]) -> None:
+        self.messages = messages
+        self.typestore = typestore
+        topics = messages.topics()
+        if len(topics) != len(channel_ids):
+            raise ValueError('one channel id per estimate topic is needed')
+        self._defs = [typestore.get_msgdef(typename) for _, typename in topics]
+        self.channel_ids = list(channel_ids)
+        self.count = len(topics)
+        self.n = len(messages.state_names)
+        self.ok = False
+        self.layout: list[tuple[int, int, int]] = []
+        n = self.n
+        # float sources, in this order: x, sigma, P (row-major), innovation, sigma of S
+        self._nf = 2 * n + n * n + 12
+        # then integers (uint64): the stamp (sec, nanosec), the log time, the sequences
+        self._src = np.zeros(8 * (self._nf + 2 + self.count), np.uint8)
+        self._f = self._src[:8 * self._nf].view('<f8')
+        self._seq_base = 8 * (self._nf + 2)
+        try:
+            self._build()
+            self.ok = self._verify()
+        except (ValueError, TypeError, struct.error):
+            self.ok = False
+
+    # --- generic path -------------------------------------------------------------------
+    def reference(self, record: Any, log_time: int, sequence: int) -> bytes:
+        """
+        Return the block of Message records built and serialised by rosbags.
+
+        Parameters
+        ----------
+        record : Record
+            The estimator's record.
+        log_time : int
+            ns; log and publish time of every message.
+        sequence : int
+            Sequence number of the first message (the others follow).
+
+        Returns
+        -------
+        bytes
+            The records back to back, in the order of ``messages.topics()``.
+        """
+        ts = self.typestore
+        parts = []
+        for i, ((_, msg), msgdef) in enumerate(zip(self.messages.build(record), self._defs)):
+            parts.append(frame_message(self.channel_ids[i], sequence + i, log_time, log_time,
+                                       cdr_bytes(ts, msgdef, msg)))
+        return b''.join(parts)
+
+    # --- template -----------------------------------------------------------------------
+    def _fill(self, t: float, x: np.ndarray, sigma: np.ndarray, P: np.ndarray,
+              innovation: np.ndarray, s_sigma: np.ndarray, log_time: int,
+              sequence: int) -> None:
+        n = self.n
+        f = self._f
+        f[:n] = x
+        f[n:2 * n] = sigma
+        f[2 * n:2 * n + n * n] = P.reshape(-1)
+        f[2 * n + n * n:2 * n + n * n + 6] = innovation
+        f[2 * n + n * n + 6:] = s_sigma
+        sec, nanosec = sec_to_sec_nanosec(t)
+        struct.pack_into(f'<iIQ{self.count}Q', self._src, 8 * self._nf, sec, nanosec, log_time,
+                         *range(sequence, sequence + self.count))
+
+    def _build(self) -> None:
+        n = self.n
+        rng = np.random.default_rng(20260101)
+        # distinct, positive, irregular numbers: no two share their 8 bytes
+        m = n + n * n + 12          # x, P, innovation, diagonal of S
+        vals = 1.0 + rng.permutation(m).astype(float) / m + rng.uniform(0.0, 1e-6, m)
+        x, P = vals[:n], vals[n:n + n * n].reshape(n, n)
+        innov = vals[n + n * n:n + n * n + 6]
+        S = np.full((6, 6), np.nan)
+        S[np.diag_indices(6)] = vals[n + n * n + 6:]
+        rec = SimpleNamespace(t=1234567890.1234567, x=x, P=P, innovation=innov, S=S)
+        log_time, sequence = 0x1357_9BDF_2468_ACE0, 0x2468_ACE1
+        block = self.reference(rec, log_time, sequence)
+        self._fill(rec.t, x, np.sqrt(np.diagonal(P)), P, innov, np.sqrt(np.diagonal(S)),
+                   log_time, sequence)
+        src = self._src.tobytes()
+        dst_idx: list[int] = []
+        src_idx: list[int] = []
+        taken = bytearray(len(block))
+
+        def place(dst: int, srcpos: int, size: int) -> None:
+            if any(taken[dst:dst + size]):
+                raise ValueError('template: two values at one place')
+            taken[dst:dst + size] = b'\x01' * size
+            dst_idx.extend(range(dst, dst + size))
+            src_idx.extend(range(srcpos, srcpos + size))
+
+        for j in range(self._nf):
+            pattern = src[8 * j:8 * j + 8]
+            at = block.find(pattern)
+            while at >= 0:
+                place(at, 8 * j, 8)
+                at = block.find(pattern, at + 1)
+        stamp = src[8 * self._nf:8 * self._nf + 8]
+        # frames: walk the Message records of the block
+        pos = 0
+        for i in range(self.count):
+            (length,) = struct.unpack_from('<Q', block, pos + 1)
+            end = pos + 9 + length
+            self.layout.append((self.channel_ids[i], pos, end))
+            place(pos + _SEQ_AT, self._seq_base + 8 * i, 4)
+            place(pos + _LOG_AT, 8 * self._nf + 8, 8)
+            place(pos + _PUB_AT, 8 * self._nf + 8, 8)
+            at = block.find(stamp, pos, end)      # none in Float64MultiArray
+            if at >= 0:
+                if block.find(stamp, at + 1, end) >= 0:
+                    raise ValueError('template: two stamps in a message')
+                place(at, 8 * self._nf, 8)
+            pos = end
+        if pos != len(block):
+            raise ValueError('template: block does not end with its last message')
+        self._template = np.frombuffer(block, np.uint8).copy()
+        self._dst = np.array(dst_idx, np.intp)
+        self._sel = np.array(src_idx, np.intp)
+
+    def _verify(self) -> bool:
+        """Compare the template with rosbags on a record unlike the sentinel one."""
+        n = self.n
+        rng = np.random.default_rng(7)
+        P = rng.normal(0.0, 1e-4, (n, n))
+        P[0, 0] = -1e-9              # a negative variance: NaN sigma
+        S = np.full((6, 6), np.nan)
+        S[:3, :3] = np.diag(rng.uniform(1e-8, 1e-6, 3))
+        x = rng.normal(0.0, 1e-2, n)
+        x[-1] = np.inf
+        innov = np.array([1e-4, -2e-4, 0.0, np.nan, np.nan, -0.0])
+        for t in (1.7e9 + 0.0123456789, 0.5, 1e-9):
+            rec = SimpleNamespace(t=t, x=x, P=P, innovation=innov, S=S)
+            if self.frame(rec, 987654321012345, 17) != self.reference(rec, 987654321012345, 17):
+                return False
+        return True
+
+    def frame(self, record: Any, log_time: int, sequence: int,
+              arrays: Optional[tuple[np.ndarray, ...]] = None) -> bytes:
+        """
+        Return the block of Message records of one record.
+
+        Parameters
+        ----------
+        record : Record
+            The estimator's record.
+        log_time : int
+            ns; log and publish time of every message.
+        sequence : int
+            Sequence number of the first message.
+        arrays : tuple of ndarray, optional
+            ``(x, sigma, P, innovation, s_sigma)`` as float64 if the caller has them
+            (see :func:`record_arrays`); computed otherwise.
+
+        Returns
+        -------
+        bytes
+            Equal to :meth:`reference` for the same arguments.
+        """
+        if not self.ok:
+            return self.reference(record, log_time, sequence)
+        x, sigma, P, innov, s_sig = arrays if arrays is not None else record_arrays(record)
+        n = self.n
+        if x.shape != (n,) or P.shape != (n, n) or innov.shape != (6,) or s_sig.shape != (6,):
+            return self.reference(record, log_time, sequence)
+        try:
+            self._fill(record.t, x, sigma, P, innov, s_sig, log_time, sequence)
+        except struct.error:        # out of range for the fields: rosbags says why
+            return self.reference(record, log_time, sequence)
+        block = self._template
+        block[self._dst] = self._src[self._sel]
+        return block.tobytes()
+
+
+def record_arrays(record: Any) -> tuple[np.ndarray, ...]:
+    """
+    Return ``(x, sigma, P, innovation, s_sigma)`` of a record as float64 arrays.
+
+    ``sigma`` is the square root of the diagonal of ``P`` and ``s_sigma`` that of
+    ``S`` (NaN where negative), exactly as the message builders compute them.
+    """
+    x = np.asarray(record.x, dtype=np.float64)
+    P = np.asarray(record.P, dtype=np.float64)
+    S = np.asarray(record.S, dtype=np.float64)
+    with np.errstate(invalid='ignore'):
+        sigma = np.sqrt(np.diagonal(P))
+        s_sig = np.sqrt(np.diagonal(S))
+    return x, sigma, P, np.asarray(record.innovation, dtype=np.float64), s_sig

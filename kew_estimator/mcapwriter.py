@@ -1,0 +1,271 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+A chunked MCAP writer whose per-message cost is a few list operations.
+
+:class:`McapWriter` writes the same bytes as ``mcap.writer.Writer`` with its default
+options (chunked, every index, schemas and channels repeated in the summary, statistics,
+summary offsets, summary CRC, no data-section CRC), which the tests check byte for byte.
+The ``mcap`` library's record classes write every record except the two that occur once
+per message (Message, and its MessageIndex entry), which are packed here directly.
+
+Besides :meth:`McapWriter.add_message` it accepts messages already framed as MCAP
+Message records (:meth:`McapWriter.add_framed`): the reducer's template serialiser
+(:mod:`kew_estimator.cdrtemplate`) produces all the estimate messages of one record as
+one block of bytes, which is appended to the chunk in one go.
+"""
+from __future__ import annotations
+
+import struct
+import zlib
+from collections import defaultdict
+from typing import Any, Mapping, Sequence
+
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Schema, \
+    Statistics, SummaryOffset
+
+MAGIC = b'\x89MCAP0\r\n'
+#: opcode, record length, channel id, sequence, log time, publish time
+MESSAGE_HEADER = struct.Struct('<BQHIQQ')
+_OP_MESSAGE = int(Opcode.MESSAGE)
+_OP_MESSAGE_INDEX = int(Opcode.MESSAGE_INDEX)
+
+
+def frame_message(channel_id: int, sequence: int, log_time: int, publish_time: int,
+                  data: bytes) -> bytes:
+    """
+    Return one MCAP Message record.
+
+    Parameters
+    ----------
+    channel_id, sequence, log_time, publish_time : int
+        The record's fields (times in ns).
+    data : bytes
+        The serialised message.
+
+    Returns
+    -------
+    bytes
+        Opcode, length, fields and data, as ``mcap.records.Message.write`` writes them.
+    """
+    return MESSAGE_HEADER.pack(_OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time,
+                               publish_time) + data
+
+
+def _compressor(compression: str) -> Any:
+    if compression == 'zstd':
+        import zstandard
+
+        return zstandard.compress
+    if compression == 'lz4':
+        import lz4.frame
+
+        return lz4.frame.compress
+    if compression in ('', 'none'):
+        return None
+    raise ValueError(f'unknown MCAP chunk compression {compression!r}')
+
+
+class McapWriter:
+    """
+    Write one MCAP file to a binary stream.
+
+    Parameters
+    ----------
+    stream : binary file
+        Destination; must support ``write`` and ``tell``.
+    chunk_size : int
+        A chunk is closed as soon as its uncompressed size exceeds this (bytes).
+    compression : str
+        ``zstd``, ``lz4`` or ``none``.
+    """
+
+    def __init__(self, stream: Any, chunk_size: int = 1 << 20,
+                 compression: str = 'zstd') -> None:
+        self._stream = stream
+        self._chunk_size = chunk_size
+        self._compress = _compressor(compression)
+        self._compression = '' if self._compress is None else compression
+        self._schemas: dict[int, Schema] = {}
+        self._channels: dict[int, Channel] = {}
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._counts: defaultdict[int, int] = defaultdict(int)
+        self._message_count = 0
+        self._start_time = 0
+        self._end_time = 0
+        self._chunk_count = 0
+        self._new_chunk()
+
+    # --- chunk in progress ---------------------------------------------------------------
+    def _new_chunk(self) -> None:
+        self._parts: list[bytes] = []
+        self._size = 0
+        self._chunk_messages = 0
+        self._chunk_start = 0
+        self._chunk_end = 0
+        # channel id -> flat [log_time, offset, log_time, offset, ...], first seen first
+        self._index: dict[int, list[int]] = {}
+
+    def _append_record(self, data: bytes) -> None:
+        self._parts.append(data)
+        self._size += len(data)
+        if self._size > self._chunk_size:
+            self._finish_chunk()
+
+    def _finish_chunk(self) -> None:
+        if not self._chunk_messages:
+            return
+        self._chunk_count += 1
+        data = b''.join(self._parts)
+        packed = data if self._compress is None else self._compress(data)
+        chunk = Chunk(compression=self._compression, data=packed,
+                      message_start_time=self._chunk_start, message_end_time=self._chunk_end,
+                      uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data))
+        rb = RecordBuilder()
+        start = self._stream.tell()
+        chunk.write(rb)
+        chunk_length = rb.count
+        self._stream.write(rb.end())
+        index = ChunkIndex(message_start_time=self._chunk_start,
+                           message_end_time=self._chunk_end, chunk_start_offset=start,
+                           chunk_length=chunk_length, message_index_offsets={},
+                           message_index_length=0, compression=self._compression,
+                           compressed_size=len(packed), uncompressed_size=len(data))
+        index_start = self._stream.tell()
+        records = []
+        length = 0
+        for cid, entries in self._index.items():
+            index.message_index_offsets[cid] = index_start + length
+            rec = struct.pack(f'<BQHI{len(entries)}Q', _OP_MESSAGE_INDEX, 6 + 8 * len(entries),
+                              cid, 8 * len(entries), *entries)
+            records.append(rec)
+            length += len(rec)
+        index.message_index_length = length
+        self._stream.write(b''.join(records))
+        self._chunk_indexes.append(index)
+        self._new_chunk()
+
+    # --- file structure ------------------------------------------------------------------
+    def start(self, profile: str = '', library: str = '') -> None:
+        """Write the magic and the Header record."""
+        rb = RecordBuilder()
+        Header(profile, library).write(rb)
+        self._stream.write(MAGIC + rb.end())
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        """Add a Schema record; return its id (1, 2, ...)."""
+        sid = len(self._schemas) + 1
+        schema = Schema(id=sid, data=data, encoding=encoding, name=name)
+        self._schemas[sid] = schema
+        rb = RecordBuilder()
+        schema.write(rb)
+        self._append_record(rb.end())
+        return sid
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: Mapping[str, str] = {}) -> int:
+        """Add a Channel record; return its id (1, 2, ...)."""
+        cid = len(self._channels) + 1
+        channel = Channel(id=cid, topic=topic, message_encoding=message_encoding,
+                          schema_id=schema_id, metadata=dict(metadata))
+        self._channels[cid] = channel
+        rb = RecordBuilder()
+        channel.write(rb)
+        self._append_record(rb.end())
+        return cid
+
+    # --- messages ------------------------------------------------------------------------
+    def _note(self, channel_id: int, log_time: int, offset: int) -> None:
+        """Account for one message at ``offset`` in the chunk (indexes, statistics)."""
+        if self._message_count == 0 or log_time < self._start_time:
+            self._start_time = log_time
+        if log_time > self._end_time:
+            self._end_time = log_time
+        self._message_count += 1
+        self._counts[channel_id] += 1
+        if self._chunk_messages == 0 or log_time < self._chunk_start:
+            self._chunk_start = log_time
+        if log_time > self._chunk_end:
+            self._chunk_end = log_time
+        self._chunk_messages += 1
+        entries = self._index.get(channel_id)
+        if entries is None:
+            entries = self._index[channel_id] = []
+        entries.append(log_time)
+        entries.append(offset)
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
+                    sequence: int = 0) -> None:
+        """Append one message (same arguments as ``mcap.writer.Writer.add_message``)."""
+        self._note(channel_id, log_time, self._size)
+        self._append_record(frame_message(channel_id, sequence, log_time, publish_time, data))
+
+    def add_framed(self, block: bytes, layout: Sequence[tuple[int, int, int]],
+                   log_time: int) -> None:
+        """
+        Append consecutive, already framed Message records, all logged at ``log_time``.
+
+        Parameters
+        ----------
+        block : bytes
+            The records, back to back (see :func:`frame_message`).
+        layout : sequence of (channel id, start, end)
+            Where each record lies in ``block``, in order.
+        log_time : int
+            ns; the log time written in every record.
+        """
+        base = self._size
+        if base + len(block) <= self._chunk_size:
+            # the chunk cannot fill up inside the block: one append, same bytes
+            for cid, start, _ in layout:
+                self._note(cid, log_time, base + start)
+            self._parts.append(block)
+            self._size = base + len(block)
+            return
+        view = memoryview(block)
+        for cid, start, end in layout:     # the chunk closes somewhere in the block
+            self._note(cid, log_time, self._size)
+            self._append_record(bytes(view[start:end]))
+
+    def finish(self) -> None:
+        """Close the last chunk, write the summary section and the footer."""
+        self._finish_chunk()
+        stream = self._stream
+        rb = RecordBuilder()
+        DataEnd(0).write(rb)
+        stream.write(rb.end())
+        summary_start = stream.tell()
+        sb = RecordBuilder()
+        offsets = []
+
+        def group(opcode: Opcode, records: Sequence[Any]) -> None:
+            begin = sb.count
+            for r in records:
+                r.write(sb)
+            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + begin,
+                                         group_length=sb.count - begin))
+
+        group(Opcode.SCHEMA, list(self._schemas.values()))
+        group(Opcode.CHANNEL, list(self._channels.values()))
+        group(Opcode.STATISTICS, [Statistics(
+            attachment_count=0, channel_count=len(self._channels),
+            channel_message_counts=self._counts, chunk_count=self._chunk_count,
+            message_count=self._message_count, metadata_count=0,
+            message_start_time=self._start_time, message_end_time=self._end_time,
+            schema_count=len(self._schemas))])
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.ATTACHMENT_INDEX, [])
+        group(Opcode.METADATA_INDEX, [])
+        offset_start = summary_start + sb.count
+        for o in offsets:
+            o.write(sb)
+        summary = sb.end()
+        crc = zlib.crc32(summary)
+        crc = zlib.crc32(struct.pack('<BQQQ', Opcode.FOOTER, 20, summary_start, offset_start),
+                         crc)
+        stream.write(summary)
+        rb = RecordBuilder()
+        Footer(summary_start=summary_start, summary_offset_start=offset_start,
+               summary_crc=crc).write(rb)
+        stream.write(rb.end() + MAGIC)
