@@ -37,7 +37,7 @@ from typing import Any, Callable, Iterable, Iterator, Optional
 from msg_adapters.inputs import AdapterError, imu_to_event, iru_event, joint_state_to_event, \
     valve_event
 
-from .events import Event
+from .events import Event, ValveCommand
 from .ordering import ReorderBuffer
 
 TOPIC_IRU = '/kew/iru'
@@ -115,6 +115,37 @@ def decode_imu_cdr(raw: bytes | memoryview) -> Optional[tuple]:
     return ((sec * _NS + nsec) / _NS, v[13:16], v[25:28], v[16:25], v[28:37])
 
 
+#: recently seen ``name`` sections of JointState messages: (bytes, names, length)
+_NAME_SECTIONS: list[tuple[bytes, tuple[str, ...], int]] = []
+_NAME_SECTIONS_MAX = 8
+
+
+def _names_cdr(body: memoryview, pos: int) -> tuple[tuple[str, ...], int]:
+    """
+    Return the ``string[]`` at ``pos`` of a CDR body and the position after it.
+
+    Valve commands repeat the same few name lists, so the bytes of recent ones are kept:
+    when the message holds the same bytes at ``pos``, it holds the same names.
+    """
+    for raw, names, size in _NAME_SECTIONS:
+        if body[pos:pos + size] == raw:
+            return names, pos + size
+    start = pos
+    (count,) = _U32.unpack_from(body, pos)
+    pos += 4
+    out = []
+    for _ in range(count):
+        pos = (pos + 3) & ~3
+        (n,) = _U32.unpack_from(body, pos)
+        out.append(bytes(body[pos + 4:pos + 3 + n]).decode())
+        pos += 4 + n
+    names = tuple(out)
+    if len(_NAME_SECTIONS) >= _NAME_SECTIONS_MAX:
+        del _NAME_SECTIONS[0]
+    _NAME_SECTIONS.append((bytes(body[start:pos]), names, pos - start))
+    return names, pos
+
+
 def decode_joint_state_cdr(raw: bytes | memoryview) -> Optional[tuple]:
     """
     Unpack ``header.stamp``, ``name`` and ``position`` of a little-endian CDR JointState.
@@ -127,22 +158,15 @@ def decode_joint_state_cdr(raw: bytes | memoryview) -> Optional[tuple]:
     Returns
     -------
     tuple or None
-        ``(t, names, positions)``, or None when not plain little-endian CDR.
+        ``(t, names, positions)`` (names a tuple of str, positions a tuple of float),
+        or None when not plain little-endian CDR.
     """
     if bytes(raw[:2]) != b'\x00\x01' or len(raw) < 16:
         return None
     try:
         body = memoryview(raw)[4:]
         sec, nsec, slen = _HDR.unpack_from(body, 0)
-        pos = (12 + slen + 3) & ~3
-        (count,) = _U32.unpack_from(body, pos)
-        pos += 4
-        names = []
-        for _ in range(count):
-            pos = (pos + 3) & ~3
-            (n,) = _U32.unpack_from(body, pos)
-            names.append(bytes(body[pos + 4:pos + 3 + n]).decode())
-            pos += 4 + n
+        names, pos = _names_cdr(body, (12 + slen + 3) & ~3)
         pos = (pos + 3) & ~3
         (npos,) = _U32.unpack_from(body, pos)
         pos = (pos + 4 + 7) & ~7
@@ -424,6 +448,8 @@ class InputBag:
                 if fast:
                     f = decode_joint_state_cdr(raw)
                     if f is not None:
+                        if len(f[1]) == len(f[2]):   # str names, float commands: no checks
+                            return ValveCommand(f[0], tuple(zip(f[1], f[2])))
                         return valve_event(f[0], f[1], f[2])
                 msg = generic(raw, INPUT_TOPICS[TOPIC_VALVE])
                 return joint_state_to_event(msg)

@@ -102,6 +102,7 @@ class RecordFramer:
         self._src = np.zeros(8 * (self._nf + 2 + self.count), np.uint8)
         self._f = self._src[:8 * self._nf].view('<f8')
         self._seq_base = 8 * (self._nf + 2)
+        self._ints = struct.Struct(f'<iIQ{self.count}Q')
         try:
             self._build()
             self.ok = self._verify()
@@ -138,16 +139,10 @@ class RecordFramer:
     def _fill(self, t: float, x: np.ndarray, sigma: np.ndarray, P: np.ndarray,
               innovation: np.ndarray, s_sigma: np.ndarray, log_time: int,
               sequence: int) -> None:
-        n = self.n
-        f = self._f
-        f[:n] = x
-        f[n:2 * n] = sigma
-        f[2 * n:2 * n + n * n] = P.reshape(-1)
-        f[2 * n + n * n:2 * n + n * n + 6] = innovation
-        f[2 * n + n * n + 6:] = s_sigma
+        np.concatenate((x, sigma, P.reshape(-1), innovation, s_sigma), out=self._f)
         sec, nanosec = sec_to_sec_nanosec(t)
-        struct.pack_into(f'<iIQ{self.count}Q', self._src, 8 * self._nf, sec, nanosec, log_time,
-                         *range(sequence, sequence + self.count))
+        self._ints.pack_into(self._src, 8 * self._nf, sec, nanosec, log_time,
+                             *range(sequence, sequence + self.count))
 
     def _build(self) -> None:
         n = self.n
@@ -269,6 +264,6 @@ def record_arrays(record: Any) -> tuple[np.ndarray, ...]:
     P = np.asarray(record.P, dtype=np.float64)
     S = np.asarray(record.S, dtype=np.float64)
     with np.errstate(invalid='ignore'):
-        sigma = np.sqrt(np.diagonal(P))
-        s_sig = np.sqrt(np.diagonal(S))
+        sigma = np.sqrt(P.diagonal())
+        s_sig = np.sqrt(S.diagonal())
     return x, sigma, P, np.asarray(record.innovation, dtype=np.float64), s_sig

@@ -149,6 +149,7 @@ class CsvWriter:
         self._fmt = '%r,%r,%s,' + ','.join(['%.12g'] * (2 * n)) + ',%.12g,%d,' + \
             ','.join(['%.12g'] * (nfloat - 2 * n - 1)) + '\n'
         self._n = n
+        self._i_dof = 2 * n + 1
         self.rows = 0
         fh.write(','.join(self.columns) + '\n')
 
@@ -169,12 +170,14 @@ class CsvWriter:
             with np.errstate(invalid='ignore'):
                 sigma = np.sqrt(np.diagonal(record.P))
                 s_sigma = np.sqrt(np.diagonal(record.S))
-        tail = np.concatenate((record.innovation, s_sigma, (record.mass,), record.inertia,
-                               record.attitude, record.velocity, record.position,
-                               record.divert_predicted, record.divert_implied,
-                               (record.mismatch, record.switch_bound), record.thrust))
-        vals = (float(record.t), float(record.stamp), record.mode, *np.asarray(record.x).tolist(),
-                *sigma.tolist(), float(record.nis), int(record.nis_dof), *tail.tolist())
+        # one array, one tolist: x, sigma, nis, then the tail after nis_dof
+        nums = np.concatenate((record.x, sigma, (record.nis,), record.innovation, s_sigma,
+                               (record.mass,), record.inertia, record.attitude,
+                               record.velocity, record.position, record.divert_predicted,
+                               record.divert_implied, (record.mismatch, record.switch_bound),
+                               record.thrust)).tolist()
+        nums.insert(self._i_dof, int(record.nis_dof))
+        vals = (float(record.t), float(record.stamp), record.mode, *nums)
         self.fh.write(self._fmt % vals)
         self.rows += 1
 

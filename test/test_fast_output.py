@@ -201,3 +201,28 @@ def test_outputs_mcap_equals_the_generic_path(tmp_path):
     path.write_bytes(fast)
     with AnyReader([path], default_typestore=TS) as r:
         assert sum(c.msgcount for c in r.connections) == 1500 * len(o._topics)
+
+
+def test_csv_row_format_is_unchanged(tmp_path):
+    """t and stamp with every digit (repr), the rest with 12 significant digits."""
+    from kew_estimator.writers import CsvWriter
+    from test_writers import record
+
+    rec = record(7)
+    rec.x[2] = np.nan
+    rec.P[1, 1] = -1.0
+    buf = io.StringIO()
+    p = params()
+    w = CsvWriter(buf, p.state_names)
+    w.write(rec)
+    with np.errstate(invalid='ignore'):
+        sig = np.sqrt(np.diagonal(rec.P)).tolist()
+        ssig = np.sqrt(np.diagonal(rec.S)).tolist()
+    nums = [*rec.x.tolist(), *sig, rec.nis]
+    tail = [*rec.innovation.tolist(), *ssig, rec.mass, *rec.inertia.tolist(),
+            *rec.attitude.tolist(), *rec.velocity.tolist(), *rec.position.tolist(),
+            *rec.divert_predicted.tolist(), *rec.divert_implied.tolist(), rec.mismatch,
+            rec.switch_bound, *rec.thrust.tolist()]
+    want = ','.join([repr(rec.t), repr(rec.stamp), rec.mode, *('%.12g' % v for v in nums),
+                     str(rec.nis_dof), *('%.12g' % v for v in tail)]) + '\n'
+    assert buf.getvalue().splitlines(keepends=True)[1] == want
