@@ -1,5 +1,6 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
 """Install kew_estimator: ament_python package for colcon, plain package for pip."""
+import os
 from glob import glob
 
 from setuptools import setup
@@ -21,9 +22,10 @@ setup(
         ('lib/' + package_name, ['scripts/node']),
         ('share/' + package_name, ['package.xml', 'README.md']),
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
-        ('share/' + package_name + '/bags', sorted(glob('bags/*.mcap') + glob('bags/*.yaml')
-                                                   + glob('bags/*.json'))),
-    ],
+        ('share/' + package_name + '/bags', sorted(glob('bags/*.json') + glob('bags/*.npz')
+                                                   + glob('bags/*.md'))),
+    ] + [('share/' + package_name + '/' + d, sorted(glob(d + '/*')))
+         for d in sorted(glob('bags/case*')) if os.path.isdir(d)],
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='kew_estimator developers',

@@ -182,8 +182,12 @@ class FilterParams:
     gyro_noise_default, accel_noise_default : float
         1-sigma per sample used when ``iru.*_noise`` is 0 and the message gives none.
     gyro_model_error, accel_model_error : float
-        1-sigma per sample added in quadrature for unmodelled effects (vibration,
-        quantisation, IRU dynamics that are not a pure delay), rad/s and m/s^2.
+        1-sigma per sample of unmodelled measurement error (vibration, quantisation,
+        IRU dynamics that are not a pure delay), rad/s and m/s^2, added to R: the
+        starting value of the covariance-matching estimate when that is on.
+    noise_adaptation_time : float
+        s; time constant of the covariance-matching estimate of the unmodelled
+        measurement error from the innovations; 0 keeps the model errors fixed.
     lag_model_error : float
         Scale of the measurement-noise allowance for the IRU lag not being a pure delay:
         1.0 allows, per sample, half the difference a first-order lag of time constant
@@ -230,6 +234,7 @@ class FilterParams:
     accel_noise_default: float = 0.005
     gyro_model_error: float = 0.002
     accel_model_error: float = 0.01
+    noise_adaptation_time: float = 2.0
     lag_model_error: float = 1.0
     use_message_covariance: bool = True
     freeze_misalignment: bool = True
@@ -340,6 +345,7 @@ _FILTER_KINDS: dict[str, tuple[str, int | None]] = {
     'accel_noise_default': ('pos', None),
     'gyro_model_error': ('nonneg', None),
     'accel_model_error': ('nonneg', None),
+    'noise_adaptation_time': ('nonneg', None),
     'lag_model_error': ('nonneg', None),
     'use_message_covariance': ('bool', None),
     'freeze_misalignment': ('bool', None),

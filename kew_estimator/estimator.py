@@ -37,7 +37,7 @@ from . import ekf
 from .config import DIVERT_NAMES, G0, IN_PLANE, Params, ROLL_PLANE, VALVE_NAMES
 from .events import Event, IruSample, Record, ValveCommand
 from .model import euler_321_rates, Geometry, inertial_to_body, interval_model
-from .model import IntervalInputs, MISALIGNMENT_NAMES, thrust_matrices
+from .model import cross, IntervalInputs, MISALIGNMENT_NAMES, thrust_matrices
 from .valve import Valve, ValveDynamics
 
 #: Nominal body-axis direction of each divert thruster's force (ICD section 1).
@@ -166,6 +166,11 @@ class Estimator:
         self._frozen = False
         self._mode = 'off'
         self._lag_prev = np.zeros(6)
+        flt = self.params.filter
+        #: estimated variance of unmodelled measurement error per channel (covariance
+        #: matching), starting from the configured model-error floors
+        self.extra_var = np.array([flt.gyro_model_error ** 2] * 3
+                                  + [flt.accel_model_error ** 2] * 3)
 
     # ------------------------------------------------------------------ events
     def process(self, event: Event) -> Optional[Record]:
@@ -242,6 +247,10 @@ class Estimator:
         self.last_stamp = ev.t
         t_start = max(t_end - T, self.t)
         gap = t_start - self.t
+        if gap < 1e-3 * T:
+            # stamps are integer nanoseconds; float seconds of epoch stamps round by
+            # ~0.1 us, which is no gap
+            t_start, gap = self.t, 0.0
         if gap > flt.max_gap:
             self._coast(t_start)
             stats.resets.append((t_start, 'gap'))
@@ -370,8 +379,7 @@ class Estimator:
                 else:
                     self.stats.message_covariance_ignored += 1
         # unmodelled angular acceleration inside the interval moves the interval mean
-        gyro += flt.gyro_model_error ** 2 + flt.rate_process_noise ** 2 * inp.dt / 3.0
-        accel += flt.accel_model_error ** 2
+        gyro += flt.rate_process_noise ** 2 * inp.dt / 3.0
         if flt.lag_model_error > 0.0:
             # The IRU lag is modelled as a pure delay; a real (e.g. first-order) lag of
             # the same delay gives interval means off by ~(tau/T) of any step of the
@@ -380,7 +388,7 @@ class Estimator:
             tau = self.params.iru.delay
             dfm = (y1 - y0) @ self.tm.C0                  # step of [F, M0] across it
             dwdot = dfm[3:] / inp.inertia
-            df = dfm[:3] / inp.mass + np.cross(dwdot, self.r_iru)
+            df = dfm[:3] / inp.mass + cross(dwdot, self.r_iru)
             c = 0.5 * flt.lag_model_error
             lag_a = (c * tau / inp.dt * df) ** 2
             lag_g = (c * tau * tau / inp.dt * dwdot) ** 2
@@ -389,6 +397,26 @@ class Estimator:
             self._lag_prev = np.concatenate([lag_g, lag_a])
         return np.diag(np.concatenate([gyro, accel]))
 
+    def _adapt_noise(self, y: np.ndarray, S: np.ndarray, R_known: np.ndarray,
+                     rows: slice, dt: float) -> None:
+        """
+        Covariance matching: track the measurement error the model does not explain.
+
+        With the prior innovation ``y`` and ``S = H P H^T + R``, ``E[y_i^2] = S_ii`` when R
+        is right, so ``y_i^2 - (S_ii - extra_i)`` estimates the variance of what the known
+        sensor noise and lag allowance leave unexplained (vibration, unmodelled dynamics).
+        Its exponentially weighted mean (time constant ``noise_adaptation_time``) is
+        added to R from the next sample on; it never falls below zero.
+        """
+        tau = self.params.filter.noise_adaptation_time
+        if tau <= 0.0:
+            return
+        alpha = min(1.0, dt / tau)
+        extra = self.extra_var[rows]
+        sample = y * y - (np.diag(S) - extra)
+        cap = 1e4 * np.diag(R_known)[rows] + 1e-12
+        self.extra_var[rows] = np.clip((1.0 - alpha) * extra + alpha * sample, 0.0, cap)
+
     def _step(self, t0: float, t1: float, z: np.ndarray, ev: IruSample) -> Optional[Record]:
         """Update with the interval measurement ``z`` and propagate to ``t1``."""
         flt, n = self.params.filter, self.n
@@ -396,7 +424,8 @@ class Estimator:
         act = self._activity(inp)
         x0 = self.x
         x1, F, hx, H = self._linearize(x0, inp)
-        R = self._R(ev, inp, y0, y1)
+        R_known = self._R(ev, inp, y0, y1)
+        R = R_known + np.diag(self.extra_var)
 
         # seed modification 3: accelerometer-implied divert force vs valve model
         residual_force = inp.mass * (z[3:] - hx[3:])
@@ -427,6 +456,7 @@ class Estimator:
             self._advance_record(x0[:3], x1[:3], inp)
             self.t = t1
             return None
+        self._adapt_noise(y, S, R_known, rows, inp.dt)
         x0p, P0p, _ = ekf.joseph_update(x0, P0, y, H[rows], R[rows, rows], S, inactive)
         P0p = ekf.decouple(P0p, inactive)
         self.x, self.P = ekf.predict(x1, F, P0p, self._Q(inp, act), x0p - x0)

@@ -120,27 +120,50 @@ def _zero_crossings(tau_s: float, u: float, c1: complex, c2: complex, l1: comple
     # u == 1: |e| <= |c1| + |c2| for tau >= 0, so y > 0 unless that bound reaches 1
     if abs(c1) + abs(c2) < 1.0:
         return []
-    wn = abs(l1) if underdamped else max(abs(l1.real), abs(l2.real))
-    n = max(8, int(math.ceil(tau_s * wn / 0.5)))
+    # y is monotonic between the extrema of e, which are known in closed form: check
+    # the sign at the ends and at every extremum, bisect where it changes
+    pts = [0.0] + _extrema(tau_s, c1, c2, l1, l2, underdamped) + [tau_s]
+    vals = [u + _e(t, c1, c2, l1, l2) for t in pts]
     out = []
-    prev_t, prev_y = 0.0, u + _e(0.0, c1, c2, l1, l2)
-    for i in range(1, n + 1):
-        t = tau_s * i / n
-        yv = u + _e(t, c1, c2, l1, l2)
-        if (prev_y > 0.0) != (yv > 0.0):
-            lo, hi, ylo = prev_t, t, prev_y
-            for _ in range(60):
-                mid = 0.5 * (lo + hi)
-                ym = u + _e(mid, c1, c2, l1, l2)
-                if (ym > 0.0) == (ylo > 0.0):
-                    lo, ylo = mid, ym
-                else:
-                    hi = mid
-                if hi - lo < 1e-15:
-                    break
-            out.append(0.5 * (lo + hi))
-        prev_t, prev_y = t, yv
+    for (lo, ylo), (hi, yhi) in zip(zip(pts, vals), zip(pts[1:], vals[1:])):
+        if (ylo > 0.0) == (yhi > 0.0):
+            continue
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            ym = u + _e(mid, c1, c2, l1, l2)
+            if (ym > 0.0) == (ylo > 0.0):
+                lo, ylo = mid, ym
+            else:
+                hi = mid
+            if hi - lo < 1e-15:
+                break
+        out.append(0.5 * (lo + hi))
     return out
+
+
+def _extrema(tau_s: float, c1: complex, c2: complex, l1: complex, l2: complex,
+             underdamped: bool) -> list[float]:
+    """Times in ``(0, tau_s)`` where ``e'(tau) = 0``, sorted."""
+    if underdamped:
+        # e' = 2|c1 l1| exp(Re(l1) tau) cos(Im(l1) tau + arg(c1 l1))
+        g = c1 * l1
+        if abs(g) == 0.0:
+            return []
+        phase, wd = cmath.phase(g), l1.imag
+        k = math.ceil((phase - 0.5 * math.pi) / math.pi)
+        out = []
+        while True:
+            tau = (0.5 * math.pi + k * math.pi - phase) / wd
+            if tau >= tau_s:
+                return out
+            if tau > 0.0:
+                out.append(tau)
+            k += 1
+    g1, g2 = (c1 * l1).real, (c2 * l2).real
+    if g1 == 0.0 or -g2 / g1 <= 0.0:
+        return []
+    tau = math.log(-g2 / g1) / (l1.real - l2.real)
+    return [tau] if 0.0 < tau < tau_s else []
 
 
 def segment_response(y0: float, v0: float, u: float, tau_s: float,
