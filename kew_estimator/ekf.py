@@ -21,20 +21,25 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from ._jit import jit
 
-def central_difference(fun: Callable[[np.ndarray], np.ndarray], x: np.ndarray,
-                       steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+
+def central_difference(fun: Callable, x: np.ndarray, steps: np.ndarray,
+                       args: tuple = ()) -> tuple[np.ndarray, np.ndarray]:
     """
     Value and Jacobian of ``fun`` at ``x`` by central differences, in one batched call.
 
     Parameters
     ----------
     fun : callable
-        Maps a batch of states, shape (B, n), to outputs, shape (B, m), row by row.
+        ``fun(X, *args)`` maps a batch of states, shape (B, n), to outputs, shape
+        (B, m), row by row.
     x : ndarray, shape (n,)
         Point of linearisation.
     steps : ndarray, shape (n,)
         Half-step of each state.
+    args : tuple
+        Further arguments of ``fun``.
 
     Returns
     -------
@@ -43,22 +48,68 @@ def central_difference(fun: Callable[[np.ndarray], np.ndarray], x: np.ndarray,
     J : ndarray, shape (m, n)
         ``d fun / d x``.
     """
+    return difference_quotient(fun(perturbation_batch(x, steps), *args), steps)
+
+
+@jit
+def perturbation_batch(x: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """
+    Rows ``x``, ``x + steps_i e_i`` (i = 0..n-1), ``x - steps_i e_i``: shape (2n+1, n).
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,)
+        Point of linearisation.
+    steps : ndarray, shape (n,)
+        Half-steps.
+
+    Returns
+    -------
+    ndarray, shape (2n + 1, n)
+    """
     n = x.size
     batch = np.empty((2 * n + 1, n))
-    batch[:] = x
-    idx = np.arange(n)
-    batch[1 + idx, idx] += steps
-    batch[1 + n + idx, idx] -= steps
-    out = fun(batch)
-    jac = (out[1:n + 1] - out[n + 1:]).T / (2.0 * steps)
-    return out[0], jac
+    for i in range(2 * n + 1):
+        batch[i, :] = x
+    for i in range(n):
+        batch[1 + i, i] += steps[i]
+        batch[1 + n + i, i] -= steps[i]
+    return batch
 
 
+@jit
+def difference_quotient(out: np.ndarray, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Value and central-difference Jacobian from outputs on :func:`perturbation_batch`.
+
+    Parameters
+    ----------
+    out : ndarray, shape (2n + 1, m)
+        The function on the batch.
+    steps : ndarray, shape (n,)
+        Half-steps.
+
+    Returns
+    -------
+    f0 : ndarray, shape (m,)
+    J : ndarray, shape (m, n)
+    """
+    n = steps.size
+    m = out.shape[1]
+    jac = np.empty((m, n))
+    for i in range(n):
+        for k in range(m):
+            jac[k, i] = (out[1 + i, k] - out[1 + n + i, k]) / (2.0 * steps[i])
+    return out[0].copy(), jac
+
+
+@jit
 def symmetrize(P: np.ndarray) -> np.ndarray:
     """Return ``(P + P^T) / 2``."""
     return 0.5 * (P + P.T)
 
 
+@jit
 def decouple(P: np.ndarray, inactive: np.ndarray) -> np.ndarray:
     """
     Zero the cross-covariances of the ``inactive`` states with every other state.
@@ -78,16 +129,18 @@ def decouple(P: np.ndarray, inactive: np.ndarray) -> np.ndarray:
     ndarray, shape (n, n)
         The decoupled covariance.
     """
-    if not inactive.any():
-        return P
-    diag = np.diag(P).copy()
     out = P.copy()
-    out[inactive, :] = 0.0
-    out[:, inactive] = 0.0
-    out[inactive, inactive] = diag[inactive]
+    n = P.shape[0]
+    for i in range(n):
+        if inactive[i]:
+            for j in range(n):
+                if j != i:
+                    out[i, j] = 0.0
+                    out[j, i] = 0.0
     return out
 
 
+@jit
 def innovation(z: np.ndarray, hx: np.ndarray, H: np.ndarray, P: np.ndarray,
                R: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """
@@ -115,10 +168,11 @@ def innovation(z: np.ndarray, hx: np.ndarray, H: np.ndarray, P: np.ndarray,
     """
     y = z - hx
     S = symmetrize(H @ P @ H.T + R)
-    nis = float(y @ np.linalg.solve(S, y))
+    nis = np.dot(y, np.linalg.solve(S, y))
     return y, S, nis
 
 
+@jit
 def joseph_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R: np.ndarray,
                   S: np.ndarray, frozen: Optional[np.ndarray] = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -148,9 +202,11 @@ def joseph_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R:
     K : ndarray, shape (n, m)
         The gain used.
     """
-    K = np.linalg.solve(S, H @ P).T
-    if frozen is not None and frozen.any():
-        K[frozen, :] = 0.0
+    K = np.ascontiguousarray(np.linalg.solve(S, H @ P).T)
+    if frozen is not None:
+        for i in range(x.size):
+            if frozen[i]:
+                K[i, :] = 0.0
     x_post = x + K @ y
     # Joseph form: stays symmetric positive definite for any gain, including the
     # suboptimal one with zeroed rows, where the short form (I - K H) P would not.
@@ -159,6 +215,7 @@ def joseph_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R:
     return x_post, P_post, K
 
 
+@jit
 def predict(x1: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray,
             dx0: Optional[np.ndarray] = None) -> tuple[np.ndarray, np.ndarray]:
     """

@@ -36,8 +36,9 @@ import numpy as np
 from . import ekf
 from .config import DIVERT_NAMES, G0, IN_PLANE, Params, ROLL_PLANE, VALVE_NAMES
 from .events import Event, IruSample, Record, ValveCommand
+from ._jit import jit
 from .model import euler_321_rates, Geometry, inertial_to_body, interval_model
-from .model import cross, IntervalInputs, MISALIGNMENT_NAMES, thrust_matrices
+from .model import IntervalInputs, MISALIGNMENT_NAMES, state_model, thrust_matrices
 from .valve import Valve, ValveDynamics
 
 #: Nominal body-axis direction of each divert thruster's force (ICD section 1).
@@ -167,6 +168,9 @@ class Estimator:
         self._mode = 'off'
         self._lag_prev = np.zeros(6)
         flt = self.params.filter
+        iru = self.params.iru
+        self._base_var = np.array([(iru.gyro_noise or flt.gyro_noise_default) ** 2] * 3
+                                  + [(iru.accel_noise or flt.accel_noise_default) ** 2] * 3)
         #: estimated variance of unmodelled measurement error per channel (covariance
         #: matching), starting from the configured model-error floors
         self.extra_var = np.array([flt.gyro_model_error ** 2] * 3
@@ -293,15 +297,8 @@ class Estimator:
         m_mid = self.mass + 0.5 * dm
         inertia = self.inertia0 + self.k_inertia * (m_mid - veh.mass_initial)
         self.mass += dm
-        inp = IntervalInputs(dt, np.array((j0, j1)), m_mid, inertia)
+        inp = IntervalInputs(float(dt), np.array((j0, j1)), float(m_mid), inertia)
         return inp, y0 * self.f_ss, y1 * self.f_ss, dm
-
-    def _model(self, X: np.ndarray, inp: IntervalInputs) -> np.ndarray:
-        """Batched interval model: states (B, n) -> [x_end (n), h (6)] per row."""
-        w1, wm, fm, f_imp = interval_model(X @ self._embed + self._embed0, inp, self.r_iru,
-                                           self.tm)
-        self._f_imp = f_imp[0]
-        return np.concatenate((w1, X[:, 3:], wm, fm), axis=1)
 
     def _coast(self, t1: float) -> None:
         """Propagate without measurements to ``t1`` (gaps), in steps of at most T."""
@@ -342,7 +339,9 @@ class Estimator:
             d hx / d x0.
         """
         n = self.n
-        f0, J = ekf.central_difference(lambda X: self._model(X, inp), x0, self._steps(x0))
+        f0, J = _linearize_kernel(x0, self._steps(x0), self._embed, self._embed0, inp.u,
+                                  inp.dt, inp.mass, inp.inertia, self.r_iru, self.tm.C0,
+                                  self.tm.C1)
         return f0[:n], J[:n], f0[n:], J[n:]
 
     def _steps(self, x: np.ndarray) -> np.ndarray:
@@ -366,36 +365,25 @@ class Estimator:
 
     def _R(self, ev: IruSample, inp: IntervalInputs, y0: np.ndarray,
            y1: np.ndarray) -> np.ndarray:
+        """Measurement noise of one sample (known part: sensor, rate noise, IRU lag)."""
         iru, flt = self.params.iru, self.params.filter
-        gyro = np.full(3, (iru.gyro_noise or flt.gyro_noise_default) ** 2)
-        accel = np.full(3, (iru.accel_noise or flt.accel_noise_default) ** 2)
-        if flt.use_message_covariance:
-            for var, target in ((ev.gyro_var, gyro), (ev.accel_var, accel)):
+        base = self._base_var
+        if flt.use_message_covariance and (ev.gyro_var is not None
+                                           or ev.accel_var is not None):
+            base = base.copy()
+            for var, sl in ((ev.gyro_var, slice(0, 3)), (ev.accel_var, slice(3, 6))):
                 if var is None:
                     continue
                 v = np.asarray(var, dtype=float)
                 if v.shape == (3,) and np.all((v >= _VAR_BOUNDS[0]) & (v <= _VAR_BOUNDS[1])):
-                    target[:] = v
+                    base[sl] = v
                 else:
                     self.stats.message_covariance_ignored += 1
-        # unmodelled angular acceleration inside the interval moves the interval mean
-        gyro += flt.rate_process_noise ** 2 * inp.dt / 3.0
-        if flt.lag_model_error > 0.0:
-            # The IRU lag is modelled as a pure delay; a real (e.g. first-order) lag of
-            # the same delay gives interval means off by ~(tau/T) of any step of the
-            # specific force inside the interval and ~(tau^2/T) of any step of the
-            # angular acceleration, the remainder showing in the next sample.
-            tau = self.params.iru.delay
-            dfm = (y1 - y0) @ self.tm.C0                  # step of [F, M0] across it
-            dwdot = dfm[3:] / inp.inertia
-            df = dfm[:3] / inp.mass + cross(dwdot, self.r_iru)
-            c = 0.5 * flt.lag_model_error
-            lag_a = (c * tau / inp.dt * df) ** 2
-            lag_g = (c * tau * tau / inp.dt * dwdot) ** 2
-            accel += lag_a + self._lag_prev[3:]
-            gyro += lag_g + self._lag_prev[:3]
-            self._lag_prev = np.concatenate([lag_g, lag_a])
-        return np.diag(np.concatenate([gyro, accel]))
+        R, self._lag_prev = _known_noise(
+            base, flt.rate_process_noise ** 2 * inp.dt / 3.0, y0, y1, self.tm.C0,
+            inp.inertia, inp.mass, inp.dt, self.r_iru, iru.delay, 0.5 * flt.lag_model_error,
+            self._lag_prev)
+        return R
 
     def _adapt_noise(self, y: np.ndarray, S: np.ndarray, R_known: np.ndarray,
                      rows: slice, dt: float) -> None:
@@ -409,13 +397,8 @@ class Estimator:
         added to R from the next sample on; it never falls below zero.
         """
         tau = self.params.filter.noise_adaptation_time
-        if tau <= 0.0:
-            return
-        alpha = min(1.0, dt / tau)
-        extra = self.extra_var[rows]
-        sample = y * y - (np.diag(S) - extra)
-        cap = 1e4 * np.diag(R_known)[rows] + 1e-12
-        self.extra_var[rows] = np.clip((1.0 - alpha) * extra + alpha * sample, 0.0, cap)
+        if tau > 0.0:
+            _adapt_extra(self.extra_var, y, S, R_known, rows.stop, min(1.0, dt / tau))
 
     def _step(self, t0: float, t1: float, z: np.ndarray, ev: IruSample) -> Optional[Record]:
         """Update with the interval measurement ``z`` and propagate to ``t1``."""
@@ -448,7 +431,9 @@ class Estimator:
         P0 = ekf.decouple(self.P, inactive)
 
         rows = slice(0, 3) if frozen else slice(0, 6)
-        y, S, nis = ekf.innovation(z[rows], hx[rows], H[rows], P0, R[rows, rows])
+        Hr = np.ascontiguousarray(H[rows])
+        Rr = np.ascontiguousarray(R[rows, rows])
+        y, S, nis = ekf.innovation(z[rows], hx[rows], Hr, P0, Rr)
         dof = y.size
         if flt.gate_threshold > 0.0 and nis > flt.gate_threshold:
             self.stats.rejected['gated'] += 1
@@ -457,7 +442,7 @@ class Estimator:
             self.t = t1
             return None
         self._adapt_noise(y, S, R_known, rows, inp.dt)
-        x0p, P0p, _ = ekf.joseph_update(x0, P0, y, H[rows], R[rows, rows], S, inactive)
+        x0p, P0p, _ = ekf.joseph_update(x0, P0, y, Hr, Rr, S, inactive)
         P0p = ekf.decouple(P0p, inactive)
         self.x, self.P = ekf.predict(x1, F, P0p, self._Q(inp, act), x0p - x0)
         self._advance_record(x0p[:3], self.x[:3], inp)
@@ -487,16 +472,84 @@ class Estimator:
 
     def _advance_record(self, w0: np.ndarray, w1: np.ndarray, inp: IntervalInputs) -> None:
         """Integrate attitude, velocity and position for the record (not estimated)."""
-        dt = inp.dt
-        w = 0.5 * (w0 + w1)
-        att = self.attitude
-        mid = att + 0.5 * dt * euler_321_rates(att[0], att[1], w)
-        self.attitude = att + dt * euler_321_rates(mid[0], mid[1], w)
-        f_imp = self._f_imp
-        T = inertial_to_body(*mid)
-        dv = T.T @ f_imp / inp.mass + np.array([0.0, 0.0, self.params.vehicle.gravity]) * dt
-        self.position = self.position + (self.velocity + 0.5 * dv) * dt
-        self.velocity = self.velocity + dv
+        z = (self.x @ self._embed + self._embed0)[None, :]
+        f_imp = interval_model(z, inp.u, inp.dt, inp.mass, inp.inertia, self.r_iru,
+                               self.tm.C0, self.tm.C1)[3][0]
+        self.attitude, self.velocity, self.position = _kinematics(
+            self.attitude, self.velocity, self.position, w0, w1, f_imp, inp.mass, inp.dt,
+            self.params.vehicle.gravity)
+
+
+@jit
+def _linearize_kernel(x0: np.ndarray, steps: np.ndarray, embed: np.ndarray,
+                      embed0: np.ndarray, u: np.ndarray, dt: float, mass: float,
+                      inertia: np.ndarray, r_iru: np.ndarray, C0: np.ndarray,
+                      C1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Central differences of :func:`~kew_estimator.model.state_model` at ``x0``."""
+    out = state_model(ekf.perturbation_batch(x0, steps), embed, embed0, u, dt, mass, inertia,
+                      r_iru, C0, C1)
+    return ekf.difference_quotient(out, steps)
+
+
+@jit
+def _known_noise(base: np.ndarray, rate_var: float, y0: np.ndarray, y1: np.ndarray,
+                 C0: np.ndarray, inertia: np.ndarray, mass: float, dt: float,
+                 r_iru: np.ndarray, tau: float, c: float,
+                 lag_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Known measurement noise: sensor variances, rate noise inside the interval, IRU lag.
+
+    The IRU lag is modelled as a pure delay; a real (e.g. first-order) lag of the same
+    delay ``tau`` gives interval means off by ~(tau/T) of any step of the specific force
+    inside the interval and ~(tau^2/T) of any step of the angular acceleration, the
+    remainder showing in the next sample; ``c`` scales that allowance.
+
+    Returns
+    -------
+    R : ndarray, shape (6, 6)
+        Diagonal measurement noise [p, q, r, fx, fy, fz].
+    lag : ndarray, shape (6,)
+        This sample's lag allowance, carried into the next sample.
+    """
+    dfm = (y1 - y0) @ C0                      # step of [F, M0] across the interval
+    lag = np.zeros(6)
+    if c > 0.0:
+        wx, wy, wz = dfm[3] / inertia[0], dfm[4] / inertia[1], dfm[5] / inertia[2]
+        fx = dfm[0] / mass + (wy * r_iru[2] - wz * r_iru[1])
+        fy = dfm[1] / mass + (wz * r_iru[0] - wx * r_iru[2])
+        fz = dfm[2] / mass + (wx * r_iru[1] - wy * r_iru[0])
+        ka, kg = c * tau / dt, c * tau * tau / dt
+        lag[0], lag[1], lag[2] = (kg * wx) ** 2, (kg * wy) ** 2, (kg * wz) ** 2
+        lag[3], lag[4], lag[5] = (ka * fx) ** 2, (ka * fy) ** 2, (ka * fz) ** 2
+    R = np.zeros((6, 6))
+    for i in range(6):
+        R[i, i] = base[i] + lag[i] + lag_prev[i] + (rate_var if i < 3 else 0.0)
+    return R, lag
+
+
+@jit
+def _adapt_extra(extra: np.ndarray, y: np.ndarray, S: np.ndarray, R_known: np.ndarray,
+                 rows: int, alpha: float) -> None:
+    """Exponentially weighted covariance matching of the unexplained variance, in place."""
+    for i in range(rows):
+        sample = y[i] * y[i] - (S[i, i] - extra[i])
+        v = (1.0 - alpha) * extra[i] + alpha * sample
+        extra[i] = min(max(v, 0.0), 1e4 * R_known[i, i] + 1e-12)
+
+
+@jit
+def _kinematics(att: np.ndarray, vel: np.ndarray, pos: np.ndarray, w0: np.ndarray,
+                w1: np.ndarray, f_imp: np.ndarray, mass: float, dt: float,
+                gravity: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One midpoint step of Euler angles (3-2-1), inertial velocity and position."""
+    w = 0.5 * (w0 + w1)
+    mid = att + 0.5 * dt * euler_321_rates(att[0], att[1], w)
+    att1 = att + dt * euler_321_rates(mid[0], mid[1], w)
+    T = inertial_to_body(mid[0], mid[1], mid[2])
+    dv = T.T @ f_imp / mass
+    dv[2] += gravity * dt
+    pos1 = pos + (vel + 0.5 * dv) * dt
+    return att1, vel + dv, pos1
 
 
 def isp_scale_from_commands(params: Params, commands: Iterable[ValveCommand], t_start: float,

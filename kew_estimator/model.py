@@ -32,6 +32,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ._jit import jit
+
 #: ICD order of the eight divert misalignments.
 MISALIGNMENT_NAMES = ('dtheta1', 'dphi1', 'dpsi2', 'dphi2', 'dtheta3', 'dphi3', 'dpsi4',
                       'dphi4')
@@ -276,9 +278,10 @@ class IntervalInputs(NamedTuple):
         return self.u[0, 4:]
 
 
-def interval_model(z: np.ndarray, inp: IntervalInputs, r_iru: np.ndarray,
-                   tm: ThrustMatrices) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                np.ndarray]:
+@jit
+def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia: np.ndarray,
+                   r_iru: np.ndarray, C0: np.ndarray, C1: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """
     Propagate rates across one IRU interval and predict the IRU's interval means.
 
@@ -288,18 +291,27 @@ def interval_model(z: np.ndarray, inp: IntervalInputs, r_iru: np.ndarray,
     gyroscopic term by the trapezoidal rule. The mean specific force is
     ``int F ds / (m T) + ((w1 - w0)/T) x l + wm x (wm x l)`` with the lever
     ``l = r_iru - cg`` and the mean rate ``wm`` (the last term is second order).
+    Forces and moments come from :class:`ThrustMatrices`, i.e. from
+    :func:`forces_moments`. Written row by row so that it compiles (``_jit``).
 
     Parameters
     ----------
     z : ndarray, shape (B, 14)
         Per row: rates p, q, r at the start of the interval (rad/s), the c.g. offset
         x_cg, y_cg, z_cg (m) and the eight misalignments in ICD order (rad).
-    inp : IntervalInputs
-        Thrust integrals, mass and inertia of the interval.
+    u : ndarray, shape (2, 8)
+        Row 0: thrust impulses over the interval of acs1..4, dvt1..4 (N s); row 1:
+        ``integral (t1 - s) thrust(s) ds`` (N s^2).
+    dt : float
+        Interval length, s.
+    mass : float
+        kg, at the middle of the interval.
+    inertia : ndarray, shape (3,)
+        kg m^2, at the middle of the interval.
     r_iru : ndarray, shape (3,)
         IRU position from the nominal c.g., m.
-    tm : ThrustMatrices
-        Force/moment structure of the geometry (:func:`thrust_matrices`).
+    C0, C1 : ndarray
+        :class:`ThrustMatrices` of the geometry.
 
     Returns
     -------
@@ -312,23 +324,99 @@ def interval_model(z: np.ndarray, inp: IntervalInputs, r_iru: np.ndarray,
     f_impulse : ndarray, shape (B, 3)
         Force impulse over the interval, N s.
     """
-    omega0, cg, mis = z[:, :3], z[:, 3:6], z[:, 6:]
-    u = inp.u
-    # [F, M0] of both thrust integrals for every row: (2, B, 6)
-    fm = (u @ tm.C0)[:, None, :] + mis @ (u[:, 4:] @ tm.C1).reshape(2, 8, 6)
-    mom = fm[:, :, 3:] + cross(fm[:, :, :3], cg)
-    f_imp = fm[0, :, :3]
-    inertia, dt = inp.inertia, inp.dt
-    g0 = gyroscopic(omega0, inertia)
-    w1_nogyro = omega0 + mom[0] / inertia
-    g1 = gyroscopic(w1_nogyro, inertia)
-    omega1 = w1_nogyro + (0.5 * dt) * (g0 + g1)
-    omega_mean = omega0 + mom[1] / (inertia * dt) + dt * (g0 / 3.0 + g1 / 6.0)
-    f_mean = specific_force(f_imp / dt, inp.mass, (omega1 - omega0) / dt, omega_mean,
-                            r_iru - cg)
+    nb = z.shape[0]
+    # [F, M0] of each thrust integral without misalignment, and per misalignment
+    base = u @ C0                                   # (2, 6)
+    dmat = np.zeros((2, 8, 6))
+    for r in range(2):
+        for i in range(4):
+            d = u[r, 4 + i]
+            if d != 0.0:
+                for m in range(8):
+                    for k in range(6):
+                        dmat[r, m, k] += d * C1[i, m * 6 + k]
+    ix, iy, iz = inertia[0], inertia[1], inertia[2]
+    cx, cy, cz = (iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz
+    omega1 = np.empty((nb, 3))
+    omega_mean = np.empty((nb, 3))
+    f_mean = np.empty((nb, 3))
+    f_imp = np.empty((nb, 3))
+    fm = np.empty((2, 6))
+    for b in range(nb):
+        for r in range(2):
+            for k in range(6):
+                acc = base[r, k]
+                for m in range(8):
+                    acc += z[b, 6 + m] * dmat[r, m, k]
+                fm[r, k] = acc
+        gx, gy, gz = z[b, 3], z[b, 4], z[b, 5]
+        # moments about the true c.g.: M = M0 + F x cg, for both integrals
+        mx0 = fm[0, 3] + fm[0, 1] * gz - fm[0, 2] * gy
+        my0 = fm[0, 4] + fm[0, 2] * gx - fm[0, 0] * gz
+        mz0 = fm[0, 5] + fm[0, 0] * gy - fm[0, 1] * gx
+        mx1 = fm[1, 3] + fm[1, 1] * gz - fm[1, 2] * gy
+        my1 = fm[1, 4] + fm[1, 2] * gx - fm[1, 0] * gz
+        mz1 = fm[1, 5] + fm[1, 0] * gy - fm[1, 1] * gx
+        p0, q0, r0 = z[b, 0], z[b, 1], z[b, 2]
+        g0x, g0y, g0z = cx * q0 * r0, cy * r0 * p0, cz * p0 * q0
+        pa, qa, ra = p0 + mx0 / ix, q0 + my0 / iy, r0 + mz0 / iz
+        g1x, g1y, g1z = cx * qa * ra, cy * ra * pa, cz * pa * qa
+        p1 = pa + 0.5 * dt * (g0x + g1x)
+        q1 = qa + 0.5 * dt * (g0y + g1y)
+        r1 = ra + 0.5 * dt * (g0z + g1z)
+        pm = p0 + mx1 / (ix * dt) + dt * (g0x / 3.0 + g1x / 6.0)
+        qm = q0 + my1 / (iy * dt) + dt * (g0y / 3.0 + g1y / 6.0)
+        rm = r0 + mz1 / (iz * dt) + dt * (g0z / 3.0 + g1z / 6.0)
+        # specific force at the IRU: F/m + w' x l + w x (w x l), l = r_iru - cg
+        lx, ly, lz = r_iru[0] - gx, r_iru[1] - gy, r_iru[2] - gz
+        ax, ay, az = (p1 - p0) / dt, (q1 - q0) / dt, (r1 - r0) / dt
+        wl = pm * lx + qm * ly + rm * lz
+        ww = pm * pm + qm * qm + rm * rm
+        md = mass * dt
+        f_mean[b, 0] = fm[0, 0] / md + (ay * lz - az * ly) + pm * wl - lx * ww
+        f_mean[b, 1] = fm[0, 1] / md + (az * lx - ax * lz) + qm * wl - ly * ww
+        f_mean[b, 2] = fm[0, 2] / md + (ax * ly - ay * lx) + rm * wl - lz * ww
+        omega1[b, 0], omega1[b, 1], omega1[b, 2] = p1, q1, r1
+        omega_mean[b, 0], omega_mean[b, 1], omega_mean[b, 2] = pm, qm, rm
+        f_imp[b, 0], f_imp[b, 1], f_imp[b, 2] = fm[0, 0], fm[0, 1], fm[0, 2]
     return omega1, omega_mean, f_mean, f_imp
 
 
+@jit
+def state_model(X: np.ndarray, embed: np.ndarray, embed0: np.ndarray, u: np.ndarray,
+                dt: float, mass: float, inertia: np.ndarray, r_iru: np.ndarray,
+                C0: np.ndarray, C1: np.ndarray) -> np.ndarray:
+    """
+    The filter's process and measurement model over one interval, for a batch of states.
+
+    Parameters
+    ----------
+    X : ndarray, shape (B, n)
+        Filter states at the start of the interval.
+    embed, embed0 : ndarray, shapes (n, 14) and (14,)
+        Map of a state to the :func:`interval_model` row: ``X @ embed + embed0``
+        (fixed parameters such as an unestimated z_cg sit in ``embed0``).
+    u, dt, mass, inertia, r_iru, C0, C1
+        As :func:`interval_model`.
+
+    Returns
+    -------
+    ndarray, shape (B, n + 6)
+        Per row: the state at the end of the interval (rates propagated, parameters
+        constant), then the predicted IRU means [p, q, r, fx, fy, fz].
+    """
+    z = X @ embed + embed0
+    w1, wm, fmean, _ = interval_model(z, u, dt, mass, inertia, r_iru, C0, C1)
+    n = X.shape[1]
+    out = np.empty((X.shape[0], n + 6))
+    out[:, :3] = w1
+    out[:, 3:n] = X[:, 3:]
+    out[:, n:n + 3] = wm
+    out[:, n + 3:] = fmean
+    return out
+
+
+@jit
 def euler_321_rates(phi: float, theta: float, omega: np.ndarray) -> np.ndarray:
     """
     Euler-angle rates (phi', theta', psi') of the 3-2-1 sequence (ICD 2), rad/s.
@@ -345,13 +433,14 @@ def euler_321_rates(phi: float, theta: float, omega: np.ndarray) -> np.ndarray:
     ndarray, shape (3,)
         rad/s.
     """
-    p, q, r = omega
+    p, q, r = omega[0], omega[1], omega[2]
     sp, cp = np.sin(phi), np.cos(phi)
     ct = np.cos(theta)
     return np.array([p + (q * sp + r * cp) * np.tan(theta), q * cp - r * sp,
                      (q * sp + r * cp) / ct])
 
 
+@jit
 def inertial_to_body(phi: float, theta: float, psi: float) -> np.ndarray:
     """
     Inertial-to-body matrix ``T = Rx(phi) Ry(theta) Rz(psi)`` (ICD 1).

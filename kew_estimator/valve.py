@@ -26,6 +26,8 @@ import math
 from dataclasses import dataclass
 from typing import Optional
 
+from ._jit import jit
+
 #: Below these |e| and |e'|/omega_n a valve is taken to be at rest (y == u exactly).
 _REST = 1e-12
 
@@ -53,29 +55,45 @@ class ValveDynamics:
 
     def roots(self) -> tuple[complex, complex]:
         """Return the characteristic roots ``l1, l2`` (1/s) of the response."""
-        wn, z = self.natural_frequency, self.damping
-        if abs(z - 1.0) < 1e-6:
-            z = 1.0 - 1e-6
-        disc = cmath.sqrt(complex(z * z - 1.0, 0.0))
-        return wn * (-z + disc), wn * (-z - disc)
+        return _roots(self.natural_frequency, self.damping)
 
 
+def _roots(wn: float, z: float) -> tuple[complex, complex]:
+    """Characteristic roots of the response (critical damping nudged, see above)."""
+    if abs(z - 1.0) < 1e-6:
+        z = 1.0 - 1e-6
+    disc = cmath.sqrt(complex(z * z - 1.0, 0.0))
+    return wn * (-z + disc), wn * (-z - disc)
+
+
+@jit
+def _floats() -> list:
+    """An empty list of floats (typed, for the compiled kernels)."""
+    out = [0.0]
+    out.pop()
+    return out
+
+
+@jit
 def _coeffs(e0: float, v0: float, l1: complex, l2: complex) -> tuple[complex, complex]:
     """Return ``c1, c2`` with ``e(tau) = c1 exp(l1 tau) + c2 exp(l2 tau)``."""
     c1 = (v0 - l2 * e0) / (l1 - l2)
     return c1, e0 - c1
 
 
+@jit
 def _e(tau: float, c1: complex, c2: complex, l1: complex, l2: complex) -> float:
     return (c1 * cmath.exp(l1 * tau) + c2 * cmath.exp(l2 * tau)).real
 
 
+@jit
 def _prim(tau: float, c: complex, lam: complex) -> tuple[complex, complex]:
     """Antiderivatives of ``c exp(lam tau)`` and ``tau c exp(lam tau)`` at ``tau``."""
     ex = c * cmath.exp(lam * tau)
     return ex / lam, ex * (tau / lam - 1.0 / (lam * lam))
 
 
+@jit
 def _piece(a: float, b: float, u: float, c1: complex, c2: complex, l1: complex,
            l2: complex) -> tuple[float, float]:
     """Return the integrals of ``y`` and ``tau * y`` over ``[a, b]`` (no clamp)."""
@@ -88,6 +106,7 @@ def _piece(a: float, b: float, u: float, c1: complex, c2: complex, l1: complex,
     return i0, i1
 
 
+@jit
 def _zero_crossings(tau_s: float, u: float, c1: complex, c2: complex, l1: complex,
                     l2: complex, underdamped: bool) -> list[float]:
     """Zero crossings of ``y = u + e(tau)`` inside ``(0, tau_s)``, sorted."""
@@ -96,10 +115,10 @@ def _zero_crossings(tau_s: float, u: float, c1: complex, c2: complex, l1: comple
             # e = 2|c1| exp(Re(l1) tau) cos(Im(l1) tau + arg c1): zeros are periodic.
             wd = l1.imag
             if abs(c1) == 0.0:
-                return []
+                return _floats()
             phase = cmath.phase(c1)
             k0 = math.ceil((phase - 0.5 * math.pi) / math.pi)
-            out = []
+            out = _floats()
             k = k0
             while True:
                 tau = (0.5 * math.pi + k * math.pi - phase) / wd
@@ -111,20 +130,23 @@ def _zero_crossings(tau_s: float, u: float, c1: complex, c2: complex, l1: comple
             return out
         # overdamped: c1 e^{l1 t} = -c2 e^{l2 t} has at most one root
         if c1.real == 0.0:
-            return []
+            return _floats()
         ratio = -c2.real / c1.real
         if ratio <= 0.0:
-            return []
+            return _floats()
         tau = math.log(ratio) / (l1.real - l2.real)
-        return [tau] if 0.0 < tau < tau_s else []
+        out = _floats()
+        if 0.0 < tau < tau_s:
+            out.append(tau)
+        return out
     # u == 1: |e| <= |c1| + |c2| for tau >= 0, so y > 0 unless that bound reaches 1
     if abs(c1) + abs(c2) < 1.0:
-        return []
+        return _floats()
     # y is monotonic between the extrema of e, which are known in closed form: check
     # the sign at the ends and at every extremum, bisect where it changes
     pts = [0.0] + _extrema(tau_s, c1, c2, l1, l2, underdamped) + [tau_s]
     vals = [u + _e(t, c1, c2, l1, l2) for t in pts]
-    out = []
+    out = _floats()
     for (lo, ylo), (hi, yhi) in zip(zip(pts, vals), zip(pts[1:], vals[1:])):
         if (ylo > 0.0) == (yhi > 0.0):
             continue
@@ -141,6 +163,7 @@ def _zero_crossings(tau_s: float, u: float, c1: complex, c2: complex, l1: comple
     return out
 
 
+@jit
 def _extrema(tau_s: float, c1: complex, c2: complex, l1: complex, l2: complex,
              underdamped: bool) -> list[float]:
     """Times in ``(0, tau_s)`` where ``e'(tau) = 0``, sorted."""
@@ -148,10 +171,10 @@ def _extrema(tau_s: float, c1: complex, c2: complex, l1: complex, l2: complex,
         # e' = 2|c1 l1| exp(Re(l1) tau) cos(Im(l1) tau + arg(c1 l1))
         g = c1 * l1
         if abs(g) == 0.0:
-            return []
+            return _floats()
         phase, wd = cmath.phase(g), l1.imag
         k = math.ceil((phase - 0.5 * math.pi) / math.pi)
-        out = []
+        out = _floats()
         while True:
             tau = (0.5 * math.pi + k * math.pi - phase) / wd
             if tau >= tau_s:
@@ -161,9 +184,12 @@ def _extrema(tau_s: float, c1: complex, c2: complex, l1: complex, l2: complex,
             k += 1
     g1, g2 = (c1 * l1).real, (c2 * l2).real
     if g1 == 0.0 or -g2 / g1 <= 0.0:
-        return []
+        return _floats()
     tau = math.log(-g2 / g1) / (l1.real - l2.real)
-    return [tau] if 0.0 < tau < tau_s else []
+    out = _floats()
+    if 0.0 < tau < tau_s:
+        out.append(tau)
+    return out
 
 
 def segment_response(y0: float, v0: float, u: float, tau_s: float,
@@ -191,13 +217,19 @@ def segment_response(y0: float, v0: float, u: float, tau_s: float,
     i1 : float
         Integral of ``tau * max(y, 0)`` over the piece (tau from its start), s^2.
     """
+    l1, l2 = dyn.roots()
+    return _segment(y0, v0, u, tau_s, dyn.natural_frequency, l1, l2)
+
+
+@jit
+def _segment(y0: float, v0: float, u: float, tau_s: float, wn: float, l1: complex,
+             l2: complex) -> tuple[float, float, float, float]:
+    """:func:`segment_response` with the characteristic roots given."""
     if tau_s <= 0.0:
         return y0, v0, 0.0, 0.0
     e0 = y0 - u
-    wn = dyn.natural_frequency
     if abs(e0) < _REST and abs(v0) < _REST * wn:
         return u, 0.0, u * tau_s, 0.5 * u * tau_s * tau_s
-    l1, l2 = dyn.roots()
     underdamped = l1.imag != 0.0
     c1, c2 = _coeffs(e0, v0, l1, l2)
     ex1, ex2 = cmath.exp(l1 * tau_s), cmath.exp(l2 * tau_s)
@@ -206,8 +238,10 @@ def segment_response(y0: float, v0: float, u: float, tau_s: float,
     if abs(e1) < _REST and abs(v1) < _REST * wn:
         e1, v1 = 0.0, 0.0
     cuts = [0.0] + _zero_crossings(tau_s, u, c1, c2, l1, l2, underdamped) + [tau_s]
-    i0 = i1 = 0.0
-    for a, b in zip(cuts[:-1], cuts[1:]):
+    i0 = 0.0
+    i1 = 0.0
+    for j in range(len(cuts) - 1):
+        a, b = cuts[j], cuts[j + 1]
         if b <= a:
             continue
         mid = 0.5 * (a + b)
@@ -234,6 +268,7 @@ class Valve:
 
     def __init__(self, dyn: ValveDynamics) -> None:
         self.dyn = dyn
+        self._l1, self._l2 = dyn.roots()
         self.command = False
         self.y = 0.0
         self.v = 0.0
@@ -327,7 +362,8 @@ class Valve:
         j0 = j1 = 0.0
         y, v = self.y, self.v
         for a, b, u in self._pieces(t0, t1):
-            y, v, i0, i1 = segment_response(y, v, u, b - a, self.dyn)
+            y, v, i0, i1 = _segment(y, v, u, b - a, self.dyn.natural_frequency,
+                                    self._l1, self._l2)
             # integral of (t1 - s) y ds over [a, b] with s = a + tau
             j0 += i0
             j1 += (t1 - a) * i0 - i1

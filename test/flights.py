@@ -113,7 +113,8 @@ def self_flight(params: Params, duration: float = 3.0, seed: int = 0, noise: boo
         dm = -(j[0, 4:].sum() / (G0 * veh.isp_divert) + j[0, :4].sum() / (G0 * veh.isp_acs))
         m_mid = mass + 0.5 * dm
         inp = IntervalInputs(T, j, m_mid, i0 + k_i * (m_mid - veh.mass_initial))
-        w1, wm, fm, _ = interval_model(z[None], inp, r_iru, tm)
+        w1, wm, fm, _ = interval_model(z[None], inp.u, inp.dt, inp.mass, inp.inertia, r_iru,
+                                       tm.C0, tm.C1)
         meas_w, meas_f = wm[0].copy(), fm[0].copy()
         if noise:
             meas_w += rng.normal(0.0, iru.gyro_noise, 3)

@@ -82,7 +82,9 @@ def test_interval_model_matches_fine_integration(rate, tol):
     j1[:4] = 35.6 * 0.5 * ((T - on_a) ** 2 - (T - on_b) ** 2) * np.array([1, 0, 1, 0])
     inp = IntervalInputs(T, np.array([j0, j1]), mass, inertia)
     z = np.concatenate([w0, cg, mis])[None]
-    w1, wm, fmean, _ = interval_model(z, inp, r_iru, thrust_matrices(GEO))
+    tm = thrust_matrices(GEO)
+    w1, wm, fmean, _ = interval_model(z, inp.u, inp.dt, inp.mass, inp.inertia, r_iru, tm.C0,
+                                      tm.C1)
     wdot = np.array([rhs(t, wi) for t, wi in zip(tt, w)])
     forces = np.array([forces_moments(ui[:4], ui[4:], *cg, mis, GEO)[0] for ui in u])
     # specific force: the step in the ACS force integrates exactly through j0 instead

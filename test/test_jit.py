@@ -1,0 +1,42 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""Compiled and plain-Python kernels are one implementation: they must agree."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SCRIPT = r'''
+import sys
+sys.path.insert(0, {test!r})
+import numpy as np
+from flights import self_flight
+from kew_estimator.config import load_params
+from kew_estimator.estimator import Estimator
+p = load_params({config!r})
+est = Estimator(p)
+recs = [r for r in (est.process(e) for e in self_flight(p, duration=0.6, seed=2, noise=True))
+        if r is not None]
+np.save({out!r}, np.array([np.concatenate([r.x, r.P.ravel()]) for r in recs]))
+'''
+
+
+def _run(tmp_path: Path, no_jit: bool) -> np.ndarray:
+    out = tmp_path / ('plain.npy' if no_jit else 'jit.npy')
+    env = dict(os.environ, KEW_NO_JIT='1' if no_jit else '0')
+    code = SCRIPT.format(test=str(ROOT / 'test'), config=str(ROOT / 'config' / 'reference.yaml'),
+                         out=str(out))
+    subprocess.run([sys.executable, '-c', code], check=True, env=env, timeout=600)
+    return np.load(out)
+
+
+def test_compiled_and_plain_python_agree(tmp_path):
+    from kew_estimator import _jit
+    plain = _run(tmp_path, no_jit=True)
+    compiled = _run(tmp_path, no_jit=False)
+    assert plain.shape == compiled.shape and plain.shape[0] > 50
+    np.testing.assert_allclose(compiled, plain, rtol=1e-9, atol=1e-13)
+    assert _jit.ENABLED, 'numba is a pinned dependency: the kernels should be compiled'
