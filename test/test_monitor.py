@@ -1,0 +1,978 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+The live monitor: its state, its HTTP server, and the page in a real browser.
+
+The state and server tests need neither ROS nor a browser. The DDS tests run the node,
+the bag player and the monitor as subprocesses on a private random ``ROS_DOMAIN_ID``;
+the end-to-end test opens the page in headless Debian ``chromium`` driven over the
+DevTools protocol on a pipe (``--remote-debugging-pipe``: NUL-separated JSON on file
+descriptors 3 and 4, so no websocket client is needed), reads what the page displays
+and compares it with what the node published.
+"""
+from __future__ import annotations
+
+import base64
+import builtins
+import http.client
+import io
+import json
+import math
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import pytest
+import yaml
+
+from kew_estimator import monitor as mon
+
+REPO = Path(__file__).resolve().parents[1]
+REFERENCE = REPO / 'config' / 'reference.yaml'
+#: s, patience for DDS discovery, process start-up and a loaded 2-core machine
+TIMEOUT = 120.0
+NAMES = ('p', 'q', 'r', 'x_cg', 'y_cg', 'dtheta1', 'dphi1')
+TOLERANCE = {'x_cg': 0.01, 'y_cg': 0.01, 'dtheta1': 0.02, 'dphi1': 0.02}
+
+
+class FakeClock:
+    """A monotonic clock the test moves by hand."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def make_state(clock: Optional[FakeClock] = None, **kw: Any) -> mon.MonitorState:
+    """Return a MonitorState with the issue's tolerances."""
+    cfg = mon.MonitorConfig(tolerance=dict(TOLERANCE), source='test.yaml', iru_rate_hz=100.0)
+    return mon.MonitorState(cfg, clock=clock or FakeClock(), **kw)
+
+
+def feed(state: mon.MonitorState, t: float, x_cg: float = 0.005, sigma: float = 1e-4) -> None:
+    """Give the state one estimate stamped ``t``."""
+    x = [0.0, 0.0, 0.0, x_cg, 0.003, 0.01, 0.01]
+    s = [1e-3, 1e-3, 1e-3, sigma, sigma, 2e-4, 2e-4]
+    state.on_state(t, NAMES, x, s)
+
+
+def filter_status(processed: int = 10, mode: str = 'active') -> tuple:
+    """A ``kew_estimator: filter`` status as the bridge hands it over."""
+    return (mon.FILTER_STATUS, 0, 'estimating c.g. and misalignments',
+            [('mode', mode), ('samples_processed', str(processed)), ('samples_rejected', '2'),
+             ('rejected_duplicate', '2'), ('iru_rate_hz', '99.5'), ('valve_rate_hz', '120.0'),
+             ('late_iru', '0'), ('late_valve', '3'), ('latency_p50_ms', '1.5'),
+             ('latency_p99_ms', 'nan'), ('switches', '1'), ('time_active', '2.000')])
+
+
+# --- go/no-go and configuration ------------------------------------------------------------
+
+@pytest.mark.parametrize('value,sigma,expected', [
+    (0.005, 1e-4, 'go'),          # 5 mm + 0.3 mm inside 10 mm
+    (0.0099, 1e-4, 'marginal'),   # inside, but not by 3 sigma
+    (0.0101, 1e-4, 'marginal'),   # outside, but not by 3 sigma
+    (0.012, 1e-4, 'nogo'),
+    (-0.012, 1e-4, 'nogo'),       # the band is symmetric about nominal
+    (0.0, 0.004, 'marginal'),     # not known well enough yet
+    (math.nan, 1e-4, 'nogo'),
+    (0.005, math.inf, 'nogo'),
+])
+def test_assess(value: float, sigma: float, expected: str) -> None:
+    """GO needs the whole k-sigma interval inside the band, NO-GO all of it outside."""
+    assert mon.assess(value, sigma, 0.01, 0.0, 3.0) == expected
+
+
+def test_assess_nominal_and_factor() -> None:
+    """The band is centred on ``nominal``; k = 0 judges the estimate alone."""
+    assert mon.assess(0.105, 1e-3, 0.01, nominal=0.1, k=3.0) == 'go'
+    assert mon.assess(0.0099, 1e-3, 0.01, k=0.0) == 'go'
+    assert mon.assess(0.0101, 1e-3, 0.01, k=0.0) == 'nogo'
+
+
+def _params_file(path: Path, monitor: Any = None, node_key: str = 'kew_estimator') -> Path:
+    doc = yaml.safe_load(REFERENCE.read_text())
+    ros = doc.pop('kew_estimator')['ros__parameters']
+    if monitor is not None:
+        ros['monitor'] = monitor
+    path.write_text(yaml.safe_dump({node_key: {'ros__parameters': ros}}))
+    return path
+
+
+def test_load_monitor_config(tmp_path: Path) -> None:
+    """The monitor section is read from the ICD parameter file, with the IRU rate."""
+    path = _params_file(tmp_path / 'p.yaml', {'tolerance': TOLERANCE, 'nominal': {'x_cg': 0.001},
+                                              'sigma_factor': 2})
+    cfg = mon.load_monitor_config(str(path))
+    assert cfg.tolerance == TOLERANCE
+    assert cfg.nominal == {'x_cg': 0.001}
+    assert cfg.sigma_factor == 2.0
+    assert cfg.iru_rate_hz == pytest.approx(100.0)
+    assert cfg.source == str(path)
+    # ROS 2's wildcard node key, and no monitor section at all
+    bare = mon.load_monitor_config(str(_params_file(tmp_path / 'q.yaml', node_key='/**')))
+    assert bare.tolerance == {} and bare.sigma_factor == mon.DEFAULT_SIGMA_FACTOR
+
+
+@pytest.mark.parametrize('section,named', [
+    ({'tolerance': {'x_cg': -0.01}}, 'monitor.tolerance.x_cg'),
+    ({'tolerance': {'x_cg': 0.0}}, 'monitor.tolerance.x_cg'),
+    ({'tolerance': {'xcg': 0.01}}, 'monitor.tolerance.xcg'),
+    ({'tolerance': {'x_cg': 'wide'}}, 'monitor.tolerance.x_cg'),
+    ({'tolerance': {'x_cg': True}}, 'monitor.tolerance.x_cg'),
+    ({'tolerance': [0.01]}, 'monitor.tolerance'),
+    ({'nominal': {'y_cg': float('nan')}}, 'monitor.nominal.y_cg'),
+    ({'sigma_factor': -1}, 'monitor.sigma_factor'),
+    ({'tolerances': {}}, 'monitor.tolerances'),
+    ([1, 2], 'monitor'),
+])
+def test_monitor_config_refused(tmp_path: Path, section: Any, named: str) -> None:
+    """A typo or an impossible value is refused with one line naming the key."""
+    path = _params_file(tmp_path / 'p.yaml', section)
+    with pytest.raises(mon.MonitorConfigError) as err:
+        mon.load_monitor_config(str(path))
+    assert named in str(err.value) and '\n' not in str(err.value)
+
+
+def test_monitor_config_unreadable(tmp_path: Path) -> None:
+    """Missing files, bad YAML and a file without the node key are refused too."""
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('kew_estimator: [unclosed\n')
+    other = tmp_path / 'other.yaml'
+    other.write_text(yaml.safe_dump({'some_node': {'ros__parameters': {}}}))
+    for path, text in ((tmp_path / 'none.yaml', 'cannot read'), (bad, 'not valid YAML'),
+                       (other, 'ros__parameters: missing')):
+        with pytest.raises(mon.MonitorConfigError, match=text):
+            mon.load_monitor_config(str(path))
+
+
+def test_cli_refuses_bad_params(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """``kew-estimator monitor`` exits 2 with one line before it binds or joins DDS."""
+    path = _params_file(tmp_path / 'p.yaml', {'tolerance': {'x_cg': -1.0}})
+    assert mon.main(['--params', str(path), '--port', '0']) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith('kew-estimator monitor: monitor.tolerance.x_cg') and '\n' not in err
+    assert mon.main(['--port', '70000']) == 2
+
+
+# --- state: history, flights, staleness ----------------------------------------------------
+
+def test_history_is_incremental() -> None:
+    """The page gets only the points newer than the ones it holds."""
+    state = make_state(history_period=0.0)
+    for k in range(10):
+        feed(state, 100.0 + 0.01 * k)
+    full = state.snapshot()
+    assert full['flight'] == 1 and full['history']['reset']   # the page had flight 0
+    points = full['history']['points']
+    assert [p[0] for p in points] == list(range(1, 11))
+    assert points[0][1] == 100.0 and points[0][2][3] == 0.005
+    assert full['history']['t0'] == 100.0
+    feed(state, 100.2)
+    part = state.snapshot(since=10, flight=1)
+    assert not part['history']['reset']
+    assert [p[0] for p in part['history']['points']] == [11]
+    assert state.snapshot(since=11, flight=1)['history']['points'] == []
+    # a page ahead of the server (the monitor restarted) gets everything again
+    again = state.snapshot(since=500, flight=1)
+    assert again['history']['reset'] and len(again['history']['points']) == 11
+
+
+def test_history_decimation_keeps_the_whole_flight() -> None:
+    """Stored points are at least history_period apart; a full history halves itself."""
+    state = make_state(history_period=0.02, max_points=100)
+    for k in range(1000):   # 10 s at 100 Hz
+        feed(state, 100.0 + 0.01 * k)
+    snap = state.snapshot()
+    pts = snap['history']['points']
+    assert len(pts) <= 100
+    assert pts[0][1] == 100.0 and pts[-1][1] >= 109.9
+    seqs = [p[0] for p in pts]
+    assert seqs == sorted(seqs)
+    # the latest estimate is never decimated away
+    assert snap['estimate']['t'] == pytest.approx(109.99)
+
+
+def test_new_flight_when_time_goes_back_or_jumps() -> None:
+    """A replay (time backwards) or a much later flight restarts the history."""
+    state = make_state(history_period=0.0)
+    feed(state, 100.0)
+    feed(state, 100.01)
+    assert state.snapshot()['flight'] == 1
+    feed(state, 50.0)
+    snap = state.snapshot(since=2, flight=1)
+    assert snap['flight'] == 2 and snap['history']['reset']
+    assert [p[1] for p in snap['history']['points']] == [50.0]
+    feed(state, 50.0 + mon.NEW_FLIGHT_GAP_S + 1.0)
+    assert state.snapshot()['flight'] == 3
+
+
+def test_staleness_and_banner() -> None:
+    """Ages come from the monitor's clock at receipt; the banner says what is missing."""
+    clock = FakeClock()
+    state = make_state(clock, stale_after=1.0, diag_stale_after=3.0)
+    snap = state.snapshot()
+    assert snap['banner']['mode'] == 'waiting'
+    assert snap['staleness']['estimate']['text'] == 'no estimate yet'
+
+    state.on_diagnostics([filter_status()])
+    feed(state, 100.0)
+    clock.now += 0.2
+    snap = state.snapshot()
+    assert snap['banner'] == {'mode': 'active', 'level': 'ok', 'title': 'ACTIVE',
+                              'detail': 'estimating c.g. and misalignments'}
+    assert not snap['staleness']['estimate']['stale']
+    assert snap['estimate']['age_s'] == pytest.approx(0.2)
+
+    clock.now += 3.0   # estimates stopped 3.2 s ago, diagnostics 3.2 s ago too
+    snap = state.snapshot()
+    assert snap['staleness']['estimate']['text'] == 'no estimate for 3.2 s'
+    assert snap['banner']['mode'] == 'silent'
+    assert snap['banner']['detail'] == 'no diagnostics from the node for 3.2 s'
+
+    state.on_diagnostics([filter_status()])   # the node is up, its input is quiet
+    snap = state.snapshot()
+    assert snap['banner']['mode'] == 'quiet'
+    assert snap['banner']['detail'].startswith('no estimate for 3.2 s; last filter mode')
+    assert snap['estimate']['stale'] and snap['estimate']['x']['x_cg'] == 0.005
+
+
+@pytest.mark.parametrize('mode,level,title', [
+    ('active', 'ok', 'ACTIVE'), ('frozen', 'warn', 'FROZEN'), ('off', 'info', 'THRUSTER OFF'),
+    ('none', 'error', 'NO IRU DATA'), ('warp', 'warn', 'WARP'),
+])
+def test_banner_modes(mode: str, level: str, title: str) -> None:
+    """Every filter mode of the node has its own banner."""
+    b = mon.banner(mode, 'msg', 0.1, 0.1, 1.0, 3.0)
+    assert (b['mode'], b['level'], b['title']) == (mode, level, title)
+
+
+def test_verdicts_and_health() -> None:
+    """Verdicts per toleranced state and overall; health rows with levels."""
+    clock = FakeClock()
+    state = make_state(clock)
+    state.on_diagnostics([filter_status(), (mon.INPUTS_STATUS, 1, 'no valve command', []),
+                          ('some other node', 2, 'ignored', [])])
+    feed(state, 100.0, x_cg=0.005)
+    snap = state.snapshot()
+    assert snap['verdict']['overall'] == 'go'
+    assert snap['verdict']['states']['x_cg']['verdict'] == 'go'
+    assert snap['verdict']['states']['x_cg']['bound'] == pytest.approx(3e-4)
+    feed(state, 100.01, x_cg=0.02)
+    assert state.snapshot()['verdict']['overall'] == 'nogo'
+    feed(state, 100.02, x_cg=0.0099)
+    assert state.snapshot()['verdict']['overall'] == 'marginal'
+    rows = {r['key']: r for r in state.snapshot()['health']}
+    assert rows['inputs'] == {'key': 'inputs', 'label': 'inputs',
+                              'value': 'no valve command', 'level': 'warn'}
+    assert rows['iru_rate_hz']['value'] == '99.5 Hz (expected 100)'
+    assert rows['iru_rate_hz']['level'] == 'ok'
+    assert rows['late_valve']['level'] == 'warn' and rows['late_iru']['level'] == 'ok'
+    assert rows['samples_rejected']['value'] == '2 (duplicate 2)'
+    assert rows['latency_ms']['value'] == 'p50 1.50 ms'   # the NaN p99 is left out
+    # a tolerance for a state the node does not estimate is reported, not judged
+    cfg = mon.MonitorConfig(tolerance={'z_cg': 0.01})
+    v = mon.verdicts(NAMES, [0.0] * 7, [1e-4] * 7, cfg)
+    assert v == {'overall': 'none', 'states': {}, 'missing': ['z_cg']}
+
+
+def test_node_restart_counted() -> None:
+    """A processed-sample counter going back means the node restarted."""
+    state = make_state()
+    state.on_diagnostics([filter_status(500)])
+    state.on_diagnostics([filter_status(600)])
+    state.on_diagnostics([filter_status(3)])
+    assert state.snapshot()['node_restarts'] == 1
+
+
+def test_snapshot_is_strict_json() -> None:
+    """NaN and infinity become null, so the browser's JSON.parse accepts every answer."""
+    state = make_state(history_period=0.0)
+    state.on_state(100.0, NAMES, [math.nan] * 7, [math.inf] * 7)
+    state.on_cg(100.0, math.nan, 0.0, 0.0)
+    text = json.dumps(state.snapshot(), allow_nan=False)
+    snap = json.loads(text)
+    assert snap['estimate']['x']['x_cg'] is None
+    assert snap['history']['points'][0][2][0] is None
+    assert snap['verdict']['overall'] == 'nogo'
+
+
+def test_snapshot_shape() -> None:
+    """The keys the page reads are all there, before and after data."""
+    keys = {'server', 'config', 'flight', 'names', 'params', 'history', 'estimate', 'cg',
+            'filter', 'inputs', 'staleness', 'banner', 'verdict', 'health', 'filter_rows',
+            'counts', 'node_restarts'}
+    state = make_state()
+    empty = state.snapshot()
+    assert set(empty) == keys
+    assert empty['estimate'] is None and empty['cg'] is None and empty['filter'] is None
+    feed(state, 100.0)
+    state.on_cg(100.0, 0.005, 0.003, 0.0)
+    state.on_diagnostics([filter_status()])
+    snap = state.snapshot()
+    assert set(snap) == keys
+    assert snap['params'] == ['x_cg', 'y_cg', 'dtheta1', 'dphi1']
+    assert set(snap['estimate']) == {'t', 'x', 'sigma', 'age_s', 'stale', 'rate_hz'}
+    assert set(snap['cg']) == {'t', 'x', 'y', 'z', 'age_s'}
+    assert snap['filter']['mode'] == 'active' and snap['filter']['level_name'] == 'ok'
+    assert snap['config']['tolerance'] == TOLERANCE
+    assert snap['counts'] == {'state': 1, 'cg': 1, 'diagnostics': 1}
+
+
+# --- HTTP server ---------------------------------------------------------------------------
+
+@pytest.fixture
+def server():
+    """A monitor server on a free loopback port, serving a state with one estimate."""
+    state = make_state(clock=time.monotonic)
+    feed(state, 100.0)
+    state.on_cg(100.0, 0.005, 0.003, 0.0)
+    srv = mon.MonitorServer('127.0.0.1', 0, state)
+    thread = threading.Thread(target=srv.serve_forever, kwargs={'poll_interval': 0.05},
+                              daemon=True)
+    thread.start()
+    try:
+        yield srv
+    finally:
+        srv.shutdown()
+        srv.server_close()
+        thread.join(timeout=10)
+
+
+def request(srv: mon.MonitorServer, path: str, method: str = 'GET',
+            headers: Optional[dict] = None) -> tuple[int, dict, bytes]:
+    """Send one request; return status, headers and body."""
+    host, port = srv.server_address[:2]
+    conn = http.client.HTTPConnection(host, port, timeout=30)
+    try:
+        conn.putrequest(method, path, skip_host=bool(headers and 'Host' in headers),
+                        skip_accept_encoding=True)
+        for k, v in (headers or {}).items():
+            conn.putheader(k, v)
+        conn.endheaders()
+        resp = conn.getresponse()
+        return resp.status, {k.lower(): v for k, v in resp.getheaders()}, resp.read()
+    finally:
+        conn.close()
+
+
+def test_assets_served_from_memory(server: mon.MonitorServer) -> None:
+    """The page, its script and style come from the allow-list, with a strict CSP."""
+    for path, ctype in (('/', 'text/html'), ('/index.html', 'text/html'),
+                        ('/monitor.js', 'text/javascript'), ('/monitor.css', 'text/css'),
+                        ('/monitor.js?v=2', 'text/javascript')):
+        status, headers, body = request(server, path)
+        assert status == 200, path
+        assert headers['content-type'].startswith(ctype)
+        assert int(headers['content-length']) == len(body) > 100
+        assert "default-src 'none'" in headers['content-security-policy']
+        assert headers['x-content-type-options'] == 'nosniff'
+    _, _, page = request(server, '/')
+    # no inline script (the CSP forbids it) and nothing from elsewhere
+    assert b'<script src="/monitor.js"></script>' in page
+    for asset in mon.ASSETS.values():
+        assert b'http://' not in asset[1] and b'https://' not in asset[1]
+        assert b'//cdn' not in asset[1]
+
+
+@pytest.mark.parametrize('path', [
+    '/etc/passwd', '/../kew_estimator/monitor.py', '/%2e%2e/%2e%2e/etc/passwd',
+    '//etc/passwd', '/monitor.js/..', '/./monitor.js', '/MONITOR.JS', '/monitor.py',
+    '/kew_estimator/monitor.py', '/README.md', '/api', '/api/state/', '/api/state/../..',
+    '/index.html%00', '/favicon.ico', '..', '../../etc/passwd', '/%00', '/?/../etc/passwd/',
+])
+def test_only_allow_listed_paths(server: mon.MonitorServer, monkeypatch: pytest.MonkeyPatch,
+                                 path: str) -> None:
+    """Anything but the allow-list is 404, and no request ever opens a file."""
+    opened: list = []
+
+    def no_open(*args: Any, **kwargs: Any) -> Any:
+        opened.append(args[:1])
+        raise AssertionError(f'the server opened {args[:1]}')
+
+    monkeypatch.setattr(builtins, 'open', no_open)
+    monkeypatch.setattr(io, 'open', no_open)
+    status, headers, body = request(server, path)
+    expected = 200 if path == '/?/../etc/passwd/' else 404   # that is '/' with a query
+    assert status == expected, (path, status, body[:200])
+    if expected == 404:
+        assert body == b'not found\n'
+    assert opened == []
+
+
+def test_methods_and_host_header(server: mon.MonitorServer) -> None:
+    """Only GET and HEAD; a foreign Host header is refused while bound to loopback."""
+    for method in ('POST', 'PUT', 'DELETE', 'PATCH', 'OPTIONS'):
+        status, headers, _ = request(server, '/api/state', method=method)
+        assert status == 405 and headers['allow'] == 'GET, HEAD'
+    status, headers, body = request(server, '/api/state', method='HEAD')
+    assert status == 200 and body == b'' and int(headers['content-length']) > 100
+    port = server.server_address[1]
+    for host in (f'localhost:{port}', f'127.0.0.1:{port}', 'localhost', f'[::1]:{port}'):
+        assert request(server, '/', headers={'Host': host})[0] == 200, host
+    for host in (f'attacker.example:{port}', 'attacker.example', f'10.0.0.1:{port}', ''):
+        assert request(server, '/', headers={'Host': host})[0] == 403, host
+
+
+def test_host_header_not_checked_when_exposed() -> None:
+    """Bound to all interfaces (range network), any Host is fine."""
+    srv = mon.MonitorServer('0.0.0.0', 0, make_state())
+    try:
+        assert not srv.loopback_only
+    finally:
+        srv.server_close()
+    for host, loop in (('127.0.0.1', True), ('::1', True), ('localhost', True),
+                       ('0.0.0.0', False), ('192.168.1.5', False)):
+        assert mon._is_loopback(host) is loop
+
+
+def test_api_state(server: mon.MonitorServer) -> None:
+    """``/api/state`` is strict JSON, never cached, incremental with ``since``."""
+    status, headers, body = request(server, '/api/state')
+    assert status == 200
+    assert headers['content-type'] == 'application/json'
+    assert headers['cache-control'] == 'no-store'
+    snap = json.loads(body)
+    assert snap['estimate']['x']['x_cg'] == 0.005 and snap['cg']['x'] == 0.005
+    assert snap['verdict']['overall'] == 'go'
+    assert snap['banner']['mode'] == 'silent'   # an estimate, but no diagnostics
+    assert len(snap['history']['points']) == 1
+    seq, flight = snap['history']['seq'], snap['flight']
+    _, _, body = request(server, f'/api/state?since={seq}&flight={flight}')
+    assert json.loads(body)['history']['points'] == []
+    for bad in ('since=abc', 'since=-1', 'flight=1e3', 'since=99999999999999999999'):
+        assert request(server, f'/api/state?{bad}')[0] == 400, bad
+
+
+# --- over DDS ------------------------------------------------------------------------------
+
+def kew_cmd() -> list[str]:
+    """Return the command that runs ``kew-estimator`` with this interpreter."""
+    return [sys.executable, '-m', 'kew_estimator.cli']
+
+
+def ros_env(domain: int) -> dict[str, str]:
+    """Return an environment for a private DDS domain on this host only."""
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    env['PYTHONUNBUFFERED'] = '1'
+    env['RCUTILS_COLORIZED_OUTPUT'] = '0'
+    return env
+
+
+@pytest.fixture
+def domain() -> int:
+    """Return a random private DDS domain id (1..200)."""
+    return random.SystemRandom().randint(1, 200)
+
+
+class Proc:
+    """A subprocess whose combined output goes to a log file; stopped in ``finally``."""
+
+    def __init__(self, cmd: list[str], env: dict[str, str], log: Path) -> None:
+        self.log = log
+        self._fh = open(log, 'wb')
+        self.proc = subprocess.Popen(cmd, env=env, stdout=self._fh, stderr=subprocess.STDOUT,
+                                     cwd=str(REPO))
+
+    def output(self) -> str:
+        """Everything printed so far."""
+        if not self._fh.closed:
+            self._fh.flush()
+        return self.log.read_text(errors='replace')
+
+    def wait_for(self, text: str, timeout: float = TIMEOUT) -> str:
+        """Wait until a line containing ``text`` was printed; return that line."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for line in self.output().splitlines():
+                if text in line:
+                    return line
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.1)
+        raise AssertionError(f'{text!r} not printed:\n{self.output()}')
+
+    def stop(self, timeout: float = 60.0) -> Optional[int]:
+        """SIGINT, then SIGKILL after ``timeout``; return the exit status."""
+        try:
+            if self.proc.poll() is None:
+                self.proc.send_signal(signal.SIGINT)
+            try:
+                return self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+                return None
+        finally:
+            self._fh.close()
+
+
+def start_monitor(params: Path, env: dict[str, str], log: Path) -> tuple[Proc, str]:
+    """Start ``kew-estimator monitor`` on a free port; return it and its URL."""
+    proc = Proc(kew_cmd() + ['monitor', '--params', str(params), '--port', '0'], env, log)
+    line = proc.wait_for('serving http://')
+    return proc, line.split('serving ', 1)[1].split()[0]
+
+
+def get_state(url: str) -> dict:
+    """GET the monitor's /api/state."""
+    import urllib.request
+
+    with urllib.request.urlopen(url + 'api/state', timeout=30) as resp:
+        return json.loads(resp.read())
+
+
+def wait_until(cond: Callable[[], Any], timeout: float = TIMEOUT, period: float = 0.1) -> Any:
+    """Poll ``cond()`` until it returns something true; return it (None on timeout)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        got = cond()
+        if got:
+            return got
+        time.sleep(period)
+    return None
+
+
+class Probe:
+    """A test-side DDS participant in its own rclpy context, spun in a thread."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain,
+                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(f'monitor_probe_{os.getpid()}', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def subscribe(self, topic: str, msg_type: type) -> list:
+        """Collect messages of ``topic`` (reliable) into the returned list."""
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        box: list = []
+
+        def take(msg: Any) -> None:
+            with self.lock:
+                box.append(msg)
+
+        self.node.create_subscription(
+            msg_type, topic, take, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        return box
+
+    def close(self) -> None:
+        """Leave the domain."""
+        self._stop.set()
+        self._thread.join(timeout=10)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)
+
+
+def test_monitor_survives_publisher_restart_and_silence(tmp_path: Path, domain: int) -> None:
+    """
+    Over DDS: the monitor shows a fake node's outputs, their staleness, and a restart.
+
+    A test-side publisher stands in for the node (its topics and statuses), stops (the
+    page must call the estimate stale), and comes back as a new participant whose
+    sample counter starts again (a restarted node): the monitor takes it up.
+    """
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import PointStamped
+    from rclpy.context import Context
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    params = _params_file(tmp_path / 'p.yaml', {'tolerance': TOLERANCE})
+    monitor, url = start_monitor(params, ros_env(domain), tmp_path / 'monitor.log')
+
+    def fake_node(t0: float, n: int, processed0: int) -> None:
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=domain,
+                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        node = rclpy.create_node('kew_estimator', context=ctx)
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        try:
+            state = node.create_publisher(JointState, '/kew/estimate/state', qos)
+            cg = node.create_publisher(PointStamped, '/kew/estimate/cg', qos)
+            diag = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+            assert wait_until(lambda: state.get_subscription_count() and
+                              cg.get_subscription_count() and
+                              diag.get_subscription_count()), monitor.output()
+            time.sleep(0.5)
+            for k in range(n):
+                t = t0 + 0.01 * k
+                sec, nsec = int(t), int(round((t - int(t)) * 1e9))
+                x = [0.0, 0.0, 0.0, 0.004 + 1e-6 * k, 0.003, 0.01, 0.01]
+                js = JointState(name=list(NAMES), position=x, velocity=[1e-3] * 7)
+                js.header.stamp.sec, js.header.stamp.nanosec = sec, nsec
+                state.publish(js)
+                p = PointStamped()
+                p.header = js.header
+                p.header.frame_id = 'kew_body'
+                p.point.x, p.point.y = js.position[3], 0.003
+                cg.publish(p)
+                if k % 20 == 0:
+                    st = DiagnosticStatus(level=DiagnosticStatus.OK, name=mon.FILTER_STATUS,
+                                          message='estimating c.g. and misalignments',
+                                          values=[KeyValue(key='mode', value='active'),
+                                                  KeyValue(key='samples_processed',
+                                                           value=str(processed0 + k))])
+                    diag.publish(DiagnosticArray(status=[st]))
+                time.sleep(0.01)
+            for pub in (state, cg):
+                pub.wait_for_all_acked(rclpy.duration.Duration(seconds=10.0))
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+
+    try:
+        fake_node(2000.0, 100, 400)
+        snap = wait_until(lambda: (lambda s: s if s['counts']['state'] >= 100 else None)(
+            get_state(url)), timeout=30)
+        assert snap, get_state(url)['counts']
+        assert snap['estimate']['x']['x_cg'] == pytest.approx(0.004 + 99e-6, abs=0)
+        assert snap['cg']['x'] == snap['estimate']['x']['x_cg']
+        assert snap['flight'] == 1 and snap['node_restarts'] == 0
+        # silent: the estimate goes stale, the page says for how long
+        snap = wait_until(lambda: (lambda s: s if s['staleness']['estimate']['stale']
+                                   and s['banner']['mode'] == 'silent' else None)(
+            get_state(url)), timeout=30)
+        assert snap and snap['staleness']['estimate']['text'].startswith('no estimate for ')
+        # restarted (and replaying, so estimate time goes back): a new flight
+        fake_node(2000.0, 50, 0)
+        snap = wait_until(lambda: (lambda s: s if s['counts']['state'] >= 150 else None)(
+            get_state(url)), timeout=30)
+        assert snap, get_state(url)['counts']
+        assert snap['flight'] == 2 and snap['node_restarts'] == 1
+        assert snap['estimate']['x']['x_cg'] == pytest.approx(0.004 + 49e-6, abs=0)
+    finally:
+        rc = monitor.stop()
+    assert rc == 0, monitor.output()
+    assert 'Traceback' not in monitor.output()
+
+
+# --- the page in a browser -----------------------------------------------------------------
+
+#: Put the pipe ends on fds 3 and 4, then exec chromium (dash cannot redirect fds > 9).
+_FD_TRAMPOLINE = '''
+import fcntl, os, sys
+r, w = (fcntl.fcntl(int(fd), fcntl.F_DUPFD, 10) for fd in sys.argv[1:3])
+os.dup2(r, 3)
+os.dup2(w, 4)
+os.execv(sys.argv[3], sys.argv[3:])
+'''
+
+
+class Chromium:
+    """
+    Headless chromium driven over the DevTools protocol on a pipe.
+
+    ``--remote-debugging-pipe`` makes chromium read commands from fd 3 and write
+    replies and events to fd 4, each a JSON text ended by NUL.
+
+    Parameters
+    ----------
+    exe : str
+        The chromium executable.
+    profile : Path
+        A fresh ``--user-data-dir``.
+    log : Path
+        Chromium's own output.
+    size : (int, int)
+        Window size, px.
+    """
+
+    def __init__(self, exe: str, profile: Path, log: Path, size: tuple[int, int] = (1400, 1000)
+                 ) -> None:
+        cmd_r, cmd_w = os.pipe()      # we write commands, chromium reads them on fd 3
+        ev_r, ev_w = os.pipe()        # chromium writes on fd 4, we read
+        flags = ['--headless', '--no-sandbox', '--disable-gpu',
+                 '--disable-background-networking', '--disable-component-update',
+                 '--disable-sync', '--no-first-run', '--no-default-browser-check',
+                 '--disable-dev-shm-usage', '--remote-debugging-pipe',
+                 f'--user-data-dir={profile}', f'--window-size={size[0]},{size[1]}',
+                 'about:blank']
+        self._log = open(log, 'wb')
+        self.proc = subprocess.Popen([sys.executable, '-c', _FD_TRAMPOLINE, str(cmd_r),
+                                      str(ev_w), exe] + flags,
+                                     pass_fds=(cmd_r, ev_w), stdout=self._log,
+                                     stderr=subprocess.STDOUT, start_new_session=True)
+        os.close(cmd_r)
+        os.close(ev_w)
+        self._w = cmd_w
+        self._r = ev_r
+        self._next = 0
+        self._replies: dict[int, dict] = {}
+        self._cond = threading.Condition()
+        self.events: list[dict] = []
+        self.size = size
+        self.session: Optional[str] = None
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        buf = b''
+        while True:
+            try:
+                chunk = os.read(self._r, 1 << 16)
+            except OSError:
+                chunk = b''
+            if not chunk:
+                with self._cond:
+                    self._replies[-1] = {'error': 'chromium closed the pipe'}
+                    self._cond.notify_all()
+                return
+            buf += chunk
+            while b'\0' in buf:
+                raw, buf = buf.split(b'\0', 1)
+                msg = json.loads(raw)
+                with self._cond:
+                    if 'id' in msg:
+                        self._replies[msg['id']] = msg
+                    else:
+                        self.events.append(msg)
+                    self._cond.notify_all()
+
+    def call(self, method: str, params: Optional[dict] = None, session: bool = True,
+             timeout: float = TIMEOUT) -> dict:
+        """Send one command and return its ``result`` (AssertionError on an error)."""
+        with self._cond:
+            self._next += 1
+            mid = self._next
+        msg: dict[str, Any] = {'id': mid, 'method': method, 'params': params or {}}
+        if session and self.session:
+            msg['sessionId'] = self.session
+        os.write(self._w, json.dumps(msg).encode() + b'\0')
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while mid not in self._replies and -1 not in self._replies:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f'chromium did not answer {method} in {timeout} s')
+                self._cond.wait(left)
+            reply = self._replies.pop(mid, None) or self._replies[-1]
+        if 'error' in reply:
+            raise AssertionError(f'{method}: {reply["error"]}')
+        return reply['result']
+
+    def open(self, url: str) -> None:
+        """Open a page target, attach to it and navigate to ``url``."""
+        target = self.call('Target.createTarget', {'url': 'about:blank'}, session=False)
+        self.session = self.call('Target.attachToTarget',
+                                 {'targetId': target['targetId'], 'flatten': True},
+                                 session=False)['sessionId']
+        self.call('Runtime.enable')
+        self.call('Page.enable')
+        self.call('Emulation.setDeviceMetricsOverride',
+                  {'width': self.size[0], 'height': self.size[1], 'deviceScaleFactor': 1,
+                   'mobile': False})
+        self.call('Page.navigate', {'url': url})
+        deadline = time.monotonic() + TIMEOUT
+        while True:
+            try:
+                if self.js("document.readyState === 'complete' && location.href") == url:
+                    return
+            except AssertionError:   # the old document went away under the evaluation
+                pass
+            if time.monotonic() > deadline:
+                raise AssertionError(f'chromium did not load {url}')
+            time.sleep(0.1)
+
+    def js(self, expression: str) -> Any:
+        """Evaluate ``expression`` in the page and return its value."""
+        res = self.call('Runtime.evaluate', {'expression': expression, 'returnByValue': True})
+        if 'exceptionDetails' in res:
+            raise AssertionError(f'{expression}: {res["exceptionDetails"]}')
+        return res['result'].get('value')
+
+    def screenshot(self, path: Path) -> None:
+        """Save the viewport as PNG."""
+        data = self.call('Page.captureScreenshot', {'format': 'png'})['data']
+        path.write_bytes(base64.b64decode(data))
+
+    def page_errors(self) -> list[dict]:
+        """Uncaught exceptions and console errors of the page so far."""
+        with self._cond:
+            return [e for e in self.events
+                    if e.get('method') == 'Runtime.exceptionThrown'
+                    or (e.get('method') == 'Runtime.consoleAPICalled'
+                        and e['params'].get('type') == 'error')]
+
+    def close(self) -> None:
+        """Kill chromium (its whole process group) and close the pipes."""
+        try:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+        try:
+            self.proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait()
+        for fd in (self._w, self._r):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self._log.close()
+
+
+@pytest.fixture(scope='module')
+def chromium_exe() -> str:
+    """Debian's chromium, installed with apt-get when it is missing."""
+    exe = shutil.which('chromium')
+    if exe is None:
+        try:
+            proc = subprocess.run(['apt-get', 'install', '-y', 'chromium'],
+                                  capture_output=True, text=True, timeout=1800,
+                                  env=dict(os.environ, DEBIAN_FRONTEND='noninteractive'))
+            reason = (proc.stderr or proc.stdout).strip().splitlines()[-1:] \
+                if proc.returncode else []
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            reason = [str(exc)]
+        exe = shutil.which('chromium')
+        if exe is None:
+            pytest.skip('chromium is not installed and `apt-get install -y chromium` failed'
+                        + (f': {reason[0]}' if reason else ''))
+    return exe
+
+
+#: What the page shows of an element: its data-value, or '' when the element is missing.
+_DATA = "(document.getElementById('{}') || {{dataset: {{}}}}).dataset.value || ''"
+
+
+def test_page_shows_live_estimates(tmp_path: Path, domain: int, chromium_exe: str) -> None:
+    """
+    End to end: bag -> ``play`` -> node -> monitor -> page in headless chromium.
+
+    The page's c.g. must update while the flight plays and, once it is over, show
+    exactly the last ``/kew/estimate/cg`` the node published; then it must say the
+    estimate went stale. A screenshot is saved beside the test's other outputs.
+    """
+    from geometry_msgs.msg import PointStamped
+
+    bag = REPO / 'bags' / 'case3'
+    if not bag.exists():
+        pytest.skip('bags/case3 not shipped')
+    env = ros_env(domain)
+    params = _params_file(tmp_path / 'monitor.yaml', {'tolerance': TOLERANCE})
+    procs: list[Proc] = []
+    browser: Optional[Chromium] = None
+    probe: Optional[Probe] = None
+    try:
+        probe = Probe(domain)
+        cg = probe.subscribe('/kew/estimate/cg', PointStamped)
+        node = Proc(kew_cmd() + ['node', '--ros-args', '--params-file', str(REFERENCE)], env,
+                    tmp_path / 'node.log')
+        procs.append(node)
+        monitor, url = start_monitor(params, env, tmp_path / 'monitor.log')
+        procs.append(monitor)
+        browser = Chromium(chromium_exe, tmp_path / 'chromium-profile',
+                           tmp_path / 'chromium.log')
+        browser.open(url)
+        assert wait_until(lambda: browser.js("document.body.dataset.updates | 0") > 0), \
+            browser.page_errors()
+        assert browser.js("document.getElementById('banner').dataset.mode") in (
+            'waiting', 'none', 'silent')
+
+        # half speed: the page has the whole flight (20 s) to show its updates
+        play = Proc(kew_cmd() + ['play', str(bag), '--rate', '0.5', '--wait-subscribers', '1',
+                                 '--wait-timeout', str(TIMEOUT), '--settle', '1.0'],
+                    env, tmp_path / 'play.log')
+        procs.append(play)
+        # the node's first estimate can take a while (start-up, compilation, discovery)
+        assert wait_until(lambda: browser.js(_DATA.format('cg-t')), timeout=300), (
+            node.output(), monitor.output(), play.output())
+        first = float(browser.js(_DATA.format('cg-t')))
+        seen = set()
+        live = tmp_path / 'monitor-live.png'
+        while play.proc.poll() is None:
+            shown = (browser.js(_DATA.format('cg-t')), browser.js(_DATA.format('cg-x')))
+            seen.add(shown)
+            if len(seen) >= 5 and float(shown[0]) - first >= 6.0:
+                browser.screenshot(live)   # mid-flight, for the README
+                break
+            time.sleep(0.2)
+        assert play.proc.wait(timeout=600) == 0, play.output()
+        assert len(seen) >= 2, f'the page showed only {seen} while the flight played'
+
+        # the node releases its tail after one quiet reorder window; wait for the last one
+        def settled() -> bool:
+            with probe.lock:
+                n = len(cg)
+            time.sleep(2.0)
+            with probe.lock:
+                return n > 0 and len(cg) == n
+        assert wait_until(settled, timeout=TIMEOUT, period=0.0), node.output()
+        with probe.lock:
+            last = cg[-1]
+            n_cg = len(cg)
+        assert n_cg > 500, n_cg
+        stamp = last.header.stamp.sec + 1e-9 * last.header.stamp.nanosec
+
+        def shown_as(key: str, value: float) -> bool:
+            text = browser.js(_DATA.format(key))
+            return bool(text) and float(text) == value
+
+        def shows_last() -> bool:
+            return shown_as('cg-x', last.point.x) and shown_as('cg-y', last.point.y)
+        ok = wait_until(shows_last, timeout=30)
+        shown = {k: browser.js(_DATA.format(k))
+                 for k in ('cg-x', 'cg-y', 'cg-t', 'val-x_cg', 'val-y_cg')}
+        assert ok, (shown, last.point, stamp)
+        # the JS number is the float the node published, also on the parameter cards
+        assert float(shown['cg-t']) == pytest.approx(stamp, abs=1e-6)
+        assert float(shown['val-x_cg']) == last.point.x
+        assert float(shown['val-y_cg']) == last.point.y
+        assert browser.js("document.getElementById('val-x_cg').textContent") == \
+            f'{last.point.x * 1e3:.3f}'
+        # banner, verdict colouring and input health are on the page
+        assert browser.js("document.getElementById('banner').dataset.mode") in (
+            'active', 'frozen', 'off', 'quiet')
+        assert browser.js("document.getElementById('verdict').dataset.verdict") in (
+            'go', 'nogo', 'marginal')
+        assert browser.js("document.getElementById('card-x_cg').dataset.verdict") in (
+            'go', 'nogo', 'marginal')
+        keys = browser.js("[...document.querySelectorAll('#health tr')]"
+                          ".map((r) => r.dataset.key)")
+        assert {'iru_rate_hz', 'valve_rate_hz', 'late_iru', 'samples_rejected'} <= set(keys)
+        assert browser.js("document.body.dataset.seq | 0") > 100   # the plotted history
+        browser.screenshot(tmp_path / 'monitor.png')
+        assert (tmp_path / 'monitor.png').stat().st_size > 10_000
+
+        # no estimate for more than a second: the page says so, and keeps polling
+        assert wait_until(lambda: 'no estimate for' in browser.js(
+            "document.getElementById('staleness').textContent"), timeout=30)
+        assert browser.js("document.getElementById('banner').dataset.mode") == 'quiet'
+        assert browser.page_errors() == []
+    finally:
+        if browser is not None:
+            browser.close()
+        codes = [p.stop() for p in reversed(procs)]
+        if probe is not None:
+            probe.close()
+    assert codes[0] == 0 or codes[0] is None, procs[-1].output()   # play ended by itself
+    assert all(c == 0 for c in codes[1:]), [p.output() for p in procs]
