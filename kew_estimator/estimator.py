@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Iterable, Optional
+from typing import Callable, Iterable, Optional
 
 import numpy as np
 
@@ -140,6 +140,12 @@ class Estimator:
         self._cg_fixed = np.array([0.0, 0.0, veh.z_cg])
         self.stats = EstimatorStats()
         self.last_record: Optional[Record] = None
+        #: Optional callable receiving every transition of the filter, for a fixed-
+        #: interval smoother: ``history(t0, t1, xs, Ps, F, x1, P1, held)`` with the
+        #: start state and covariance given the data up to this step (after its update,
+        #: if any), the transition Jacobian, the resulting state and covariance at
+        #: ``t1`` (the filter's new state) and the states held on this step.
+        self.history: Optional[Callable[..., None]] = None
         self._reset_all()
 
     # ------------------------------------------------------------------ set-up
@@ -308,8 +314,11 @@ class Estimator:
             inp, _, _, _ = self._inputs(tb)
             active = self._activity(inp)
             x1, F, _, _ = self._linearize(self.x, inp)
-            w0 = self.x[:3]
+            w0, x0, P0 = self.x[:3], self.x, self.P
             self.x, self.P = ekf.predict(x1, F, self.P, self._Q(inp, active))
+            if self.history is not None:
+                self.history(self.t, tb, x0, P0, F, self.x, self.P,
+                             np.zeros(self.n, dtype=bool))
             self._advance_record(w0, self.x[:3], inp)
             self.t = tb
 
@@ -438,6 +447,8 @@ class Estimator:
         if flt.gate_threshold > 0.0 and nis > flt.gate_threshold:
             self.stats.rejected['gated'] += 1
             self.x, self.P = ekf.predict(x1, F, P0, self._Q(inp, act))
+            if self.history is not None:
+                self.history(t0, t1, x0, P0, F, self.x, self.P, inactive)
             self._advance_record(x0[:3], x1[:3], inp)
             self.t = t1
             return None
@@ -445,6 +456,8 @@ class Estimator:
         x0p, P0p, _ = ekf.joseph_update(x0, P0, y, Hr, Rr, S, inactive)
         P0p = ekf.decouple(P0p, inactive)
         self.x, self.P = ekf.predict(x1, F, P0p, self._Q(inp, act), x0p - x0)
+        if self.history is not None:
+            self.history(t0, t1, x0p, P0p, F, self.x, self.P, inactive)
         self._advance_record(x0p[:3], self.x[:3], inp)
         self.t = t1
 
