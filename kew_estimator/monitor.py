@@ -1318,8 +1318,9 @@ _JS = r"""'use strict';
     setValue($('cg-x'), cg ? cg.x : null, 1e3, 3);
     setValue($('cg-y'), cg ? cg.y : null, 1e3, 3);
     setValue($('cg-z'), cg ? cg.z : null, 1e3, 3);
-    $('cg-t').textContent = cg ? cg.t.toFixed(3) + ' s' : '-';
-    $('cg-t').dataset.value = cg ? String(cg.t) : '';
+    const cgt = cg && cg.t !== null ? cg.t : null;
+    $('cg-t').textContent = cgt === null ? '-' : cgt.toFixed(3) + ' s';
+    $('cg-t').dataset.value = cgt === null ? '' : String(cgt);
     table($('rates'), RATES.filter((n) => est && n in est.x).map((n) => ({
       label: n, value: `${fmt(est.x[n], 1e3, 2)} \u00b1 ${fmt(est.sigma[n], 1e3, 2)} mrad/s`,
     })));
