@@ -64,6 +64,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument('--no-progress', action='store_true',
                     help='no progress display (it is shown only when stderr is a terminal)')
     ap.add_argument('--quiet', action='store_true', help='no summary on stdout')
+    ap.add_argument('--report', action='store_true',
+                    help='also write DIR/report.html and DIR/report/*.png (kew-estimator report)')
     return ap
 
 
@@ -356,6 +358,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except BaseException:
         outputs.abort()
         raise
+    if args.report:
+        from .report import ReportError, write_report
+
+        try:
+            write_report(out_dir, bag=bag_path, params=params)
+        except ReportError as exc:
+            return _fail(f'outputs written, but no report: {exc}', EXIT_FAIL)
     if not args.quiet:
         _print_summary(summary, out_dir)
     if not complete:

@@ -1,6 +1,6 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
 """
-The post-flight report: ``kew-estimator report DIR``.
+The post-flight report: ``kew-estimator reduce --report`` and ``kew-estimator report DIR``.
 
 The shipped ``bags/case3`` is reduced with ``config/reference.yaml`` once; the report's
 figures and summary tables are then checked against the files and ``summary.json``.
@@ -79,9 +79,9 @@ def parse(path: Path) -> Page:
 def reduced(tmp_path_factory):
     """``reduce bags/case3 --report`` into a fresh folder."""
     out = tmp_path_factory.mktemp('case3')
-    code = reduce_main([str(BAG), '--params', str(CONFIG), '--out', str(out), '--quiet'])
+    code = reduce_main([str(BAG), '--params', str(CONFIG), '--out', str(out), '--quiet',
+                        '--report'])
     assert code == 0
-    assert report.write_report(out, bag=BAG) == out / 'report.html'
     return out
 
 
@@ -225,6 +225,12 @@ def test_incomplete_reduction_is_flagged(tmp_path, capsys):
     assert value(page, 'samples-processed') == summ['samples']['processed'] < 1000
     text = (out / 'report.html').read_text(encoding='utf-8')
     assert '<title>INCOMPLETE' in text
+    # the same through reduce --report: the report is written, the exit status stays 4
+    out2 = tmp_path / 'out2'
+    code = reduce_main([str(bag), '--params', str(CONFIG), '--out', str(out2), '--quiet',
+                        '--report'])
+    assert code == 4
+    assert 'incomplete' in parse(out2 / 'report.html').by_id
 
 
 @pytest.mark.parametrize('make', ['missing', 'empty', 'no_csv', 'bad_json'])
