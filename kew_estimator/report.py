@@ -61,6 +61,9 @@ CORR_FLAG = 0.9
 NIS_WINDOW = 1.0
 
 CG_NAMES = ('x_cg', 'y_cg', 'z_cg')
+RATE_NAMES = ('p', 'q', 'r')
+MISALIGNMENT_NAMES = ('dtheta1', 'dphi1', 'dpsi2', 'dphi2', 'dtheta3', 'dphi3', 'dpsi4',
+                      'dphi4')
 AXES6 = ('p', 'q', 'r', 'fx', 'fy', 'fz')
 MODE_CODES = {'active': 0, 'off': 1, 'frozen': 2}
 MODE_TEXT = {
@@ -106,12 +109,16 @@ class ReportError(RuntimeError):
 
 
 def _unit(name: str) -> tuple[float, str]:
-    """Display scale and unit of a state (misalignments in mrad)."""
-    return UNITS.get(name, (1e3, 'mrad'))
+    """Return the display scale and unit of a state (misalignments in mrad)."""
+    if name in MISALIGNMENT_NAMES:
+        return 1e3, 'mrad'
+    return UNITS.get(name, (1.0, '-'))
 
 
 def _si_unit(name: str) -> str:
-    return SI_UNITS.get(name, 'rad')
+    if name in MISALIGNMENT_NAMES:
+        return 'rad'
+    return SI_UNITS.get(name, '-')
 
 
 def _label(name: str) -> str:
@@ -1329,7 +1336,8 @@ def write_report(out_dir: str | Path, bag: Optional[str | Path] = None,
     pl = _Plotter(fl, summary, period, _divert_on(fl, info.params), hist, hist_t0)
 
     cg = [n for n in names if n in CG_NAMES]
-    mis = [n for n in names if n not in CG_NAMES and n not in ('p', 'q', 'r')]
+    mis = [n for n in names if n in MISALIGNMENT_NAMES]
+    others = [n for n in names if n not in (*CG_NAMES, *RATE_NAMES, *MISALIGNMENT_NAMES)]
     figs: list[Figure] = []
 
     def add(name: str, title: str, caption: str, fn: Any, *args: Any) -> None:
@@ -1345,6 +1353,9 @@ def write_report(out_dir: str | Path, bag: Optional[str | Path] = None,
             '8)', 'Estimate with ±1σ/±3σ bands; a thruster\'s misalignments are updated only '
             'while it produces thrust.', pl.states, mis,
             'divert-thruster misalignments [mrad] (cf. seed Figs 5, 6, 8)')
+    if others:
+        add('other_states', 'Other estimated states', 'Estimate with ±1σ/±3σ bands.',
+            pl.states, others, 'other estimated states [-]')
     if cg:
         add('cg_variance', 'Variances of the c.g. estimation errors (cf. seed Fig. 9)',
             'Diagonal of P, log scale.', pl.variances, cg,

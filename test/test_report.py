@@ -98,7 +98,9 @@ def test_every_figure_is_written_and_embedded(reduced):
     html_path = reduced / 'report.html'
     page = parse(html_path)
     names = {Path(f['attrs']['data-file']).stem for f in page.figures}
-    assert names == FIGURES
+    states = json.loads((reduced / 'summary.json').read_text())['states']
+    extra = set(states) - set(report.RATE_NAMES + report.CG_NAMES + report.MISALIGNMENT_NAMES)
+    assert names == FIGURES | ({'other_states'} if extra else set())
     for fig in page.figures:
         src = fig['img']
         assert src.startswith('data:image/png;base64,')
@@ -106,7 +108,7 @@ def test_every_figure_is_written_and_embedded(reduced):
         assert png.startswith(PNG_MAGIC) and len(png) > 10_000
         on_disk = reduced / fig['attrs']['data-file']
         assert on_disk.read_bytes() == png
-    assert {p.stem for p in (reduced / 'report').glob('*.png')} == FIGURES
+    assert {p.stem for p in (reduced / 'report').glob('*.png')} == names
     # atomic writes leave no temporary file behind
     leftovers = [p.name for p in [*reduced.iterdir(), *(reduced / 'report').iterdir()]
                  if p.name.startswith('.')]
@@ -179,7 +181,7 @@ def test_report_subcommand_rewrites_in_place(reduced, tmp_path, capsys):
     assert capsys.readouterr().out.startswith(str(out / 'report.html'))
     # replaced (new inode), not rewritten in place
     assert (out / 'report' / 'cg.png').stat().st_ino != before
-    assert {p.stem for p in (out / 'report').glob('*.png')} == FIGURES
+    assert FIGURES <= {p.stem for p in (out / 'report').glob('*.png')}
 
 
 def truncated_copy(path: Path) -> Path:
