@@ -1107,6 +1107,10 @@ def _samples_table(summary: dict[str, Any]) -> str:
         count = len(resets) if isinstance(resets, list) else resets.get('count', len(resets))
         rows.append(f'<tr><td>filter resets (gap, clock jump)</td>'
                     f'{_cell("resets-count", count, "d")}</tr>')
+        by_reason = resets.get('by_reason') if isinstance(resets, dict) else None
+        for reason, n in (by_reason or {}).items():
+            rows.append(f'<tr><td>&nbsp;&nbsp;reset: {_e(reason)}</td>'
+                        f'{_cell(f"resets-{reason}", n, "d")}</tr>')
     if 'isp_scale' in summary:
         rows.append(f'<tr><td>Isp calibration factor</td>'
                     f'{_cell("isp-scale", summary["isp_scale"], ".6g")}</tr>')
