@@ -151,10 +151,14 @@ class EstimateParams:
         Divert thrusters (1..4) whose two misalignments are states.
     z_cg : bool
         Estimate z_cg too (it is second-order observable only; off by default).
+    thrust_factors : tuple of str
+        Valves (``acs1..acs4``, ``dvt1..dvt4``) whose thrust-level factor (true / nominal
+        thrust, state ``k_<valve>``) is estimated. Empty in the seed-faithful set-up.
     """
 
     divert_thrusters: tuple[int, ...] = (1,)
     z_cg: bool = False
+    thrust_factors: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -220,6 +224,13 @@ class FilterParams:
         s; live messages are released in stamp order after this window.
     calibrate_isp : bool
         Offline only: scale both Isp so that the integrated final mass is mass_final.
+    thrust_factor_sigma : float
+        Prior 1-sigma of the thrust-level factors (fraction of nominal thrust).
+    thrust_factor_process_noise : float
+        1/sqrt(s): slow random walk of the thrust-level factors.
+    consider_thrust_factors : bool
+        Carry the thrust-level uncertainty of the ACS and the estimated divert thrusters
+        as considered states (never updated), so that the reported sigma covers it.
     """
 
     rate_process_noise: float = 0.01
@@ -248,6 +259,9 @@ class FilterParams:
     max_gap: float = 0.5
     reorder_window: float = 0.05
     calibrate_isp: bool = False
+    thrust_factor_sigma: float = 0.03
+    thrust_factor_process_noise: float = 1.0e-3
+    consider_thrust_factors: bool = True
 
 
 @dataclass(frozen=True)
@@ -272,12 +286,34 @@ class Params:
             names.append('z_cg')
         for n in self.estimate.divert_thrusters:
             names += [IN_PLANE[n], ROLL_PLANE[n]]
+        names += [f'k_{v}' for v in self.factor_valves]
         return tuple(names)
 
     @property
+    def factor_valves(self) -> tuple[str, ...]:
+        """
+        Valves with a thrust-level factor state, estimated or considered.
+
+        Estimated: ``estimate.thrust_factors``. Considered (never updated, but their
+        uncertainty and correlations carried, so that sigma is honest about unknown
+        thrust levels): with ``filter.consider_thrust_factors``, every ACS thruster and
+        every divert thruster whose misalignments are estimated.
+        """
+        valves = set(self.estimate.thrust_factors)
+        if self.filter.consider_thrust_factors:
+            valves |= {v for v, f in zip(ACS_NAMES, self.thrusters.acs_thrust) if f > 0}
+            valves |= {DIVERT_NAMES[n - 1] for n in self.estimate.divert_thrusters}
+        return tuple(v for v in VALVE_NAMES if v in valves)
+
+    @property
     def parameter_names(self) -> tuple[str, ...]:
-        """The estimated non-rate states (c.g. offsets and misalignments)."""
-        return self.state_names[3:]
+        """The c.g. offsets and misalignments among the states."""
+        return tuple(s for s in self.state_names[3:] if not s.startswith('k_'))
+
+    @property
+    def factor_names(self) -> tuple[str, ...]:
+        """The thrust-level factor states (``k_<valve>``)."""
+        return tuple(s for s in self.state_names if s.startswith('k_'))
 
     def to_dict(self) -> dict[str, Any]:
         """Return the nested mapping (as in the file) of all values, defaults included."""
@@ -359,6 +395,9 @@ _FILTER_KINDS: dict[str, tuple[str, int | None]] = {
     'max_gap': ('pos', None),
     'reorder_window': ('nonneg', None),
     'calibrate_isp': ('bool', None),
+    'thrust_factor_sigma': ('pos', None),
+    'thrust_factor_process_noise': ('nonneg', None),
+    'consider_thrust_factors': ('bool', None),
 }
 
 
@@ -455,8 +494,9 @@ def params_from_mapping(root: Mapping[str, Any], *, source_sha256: str = '',
     """
     if not isinstance(root, Mapping):
         raise ParamError('ros__parameters: expected a mapping')
-    # 'node' holds the live node's own settings (validated by the node); use_sim_time is ROS's
-    known = set(_MUST) | {'estimate', 'filter', 'node', 'use_sim_time'}
+    # 'node' holds the live node's own settings (validated by the node), 'monitor' the live
+    # monitor's tolerances (validated by kew-estimator monitor); use_sim_time is ROS's
+    known = set(_MUST) | {'estimate', 'filter', 'monitor', 'node', 'use_sim_time'}
     for name in root:
         if name not in known:
             raise ParamError(f'{name}: unknown parameter section')
@@ -490,7 +530,7 @@ def params_from_mapping(root: Mapping[str, Any], *, source_sha256: str = '',
 
     est_sec = _section(root, 'estimate')
     for key in est_sec:
-        if key not in ('divert_thrusters', 'z_cg'):
+        if key not in ('divert_thrusters', 'z_cg', 'thrust_factors'):
             raise ParamError(f'estimate.{key}: unknown key')
     dts = est_sec.get('divert_thrusters', [1])
     if isinstance(dts, (str, bytes)) or not hasattr(dts, '__iter__'):
@@ -510,7 +550,21 @@ def params_from_mapping(root: Mapping[str, Any], *, source_sha256: str = '',
     z_cg = est_sec.get('z_cg', False)
     if not isinstance(z_cg, bool):
         raise ParamError(f'estimate.z_cg: expected true or false, got {z_cg!r}')
-    estimate = EstimateParams(divert_thrusters=tuple(sorted(dt_list)), z_cg=z_cg)
+    tfs = est_sec.get('thrust_factors', [])
+    if isinstance(tfs, (str, bytes)) or not hasattr(tfs, '__iter__'):
+        raise ParamError(f'estimate.thrust_factors: expected a list of valve names, got {tfs!r}')
+    tf_list = []
+    for i, name in enumerate(tfs):
+        if name not in VALVE_NAMES:
+            raise ParamError(f'estimate.thrust_factors[{i}]: expected one of '
+                             f'{", ".join(VALVE_NAMES)}, got {name!r}')
+        f_ss = (thr['acs_thrust'] + thr['divert_thrust'])[VALVE_NAMES.index(name)]
+        if f_ss <= 0.0:
+            raise ParamError(f'estimate.thrust_factors[{i}]: {name} has zero thrust')
+        if name not in tf_list:
+            tf_list.append(name)
+    estimate = EstimateParams(divert_thrusters=tuple(sorted(dt_list)), z_cg=z_cg,
+                              thrust_factors=tuple(v for v in VALVE_NAMES if v in tf_list))
 
     filt_sec = _section(root, 'filter')
     fvals = {}

@@ -127,12 +127,20 @@ class Estimator:
         #: state indices of each estimated divert thruster's two misalignments
         self.i_mis = {n: [names.index(IN_PLANE[n]), names.index(ROLL_PLANE[n])]
                       for n in params.estimate.divert_thrusters}
-        # model input row [p, q, r, x_cg, y_cg, z_cg, 8 misalignments] = x @ embed + embed0
-        self._embed = np.zeros((self.n, 14))
+        #: state index of each thrust-level factor, by valve index 0..7
+        self.i_k = {VALVE_NAMES.index(v): names.index(f'k_{v}') for v in params.factor_valves}
+        self._k_estimated = {VALVE_NAMES.index(v) for v in params.estimate.thrust_factors}
+        # model input row [p, q, r, x_cg, y_cg, z_cg, 8 misalignments, 8 thrust factors]
+        # = x @ embed + embed0
+        self._embed = np.zeros((self.n, 22))
         self._embed[self.i_rates, self.i_rates] = 1.0
         self._embed[self.i_cg, [3 + c for c in self._cg_cols]] = 1.0
         self._embed[self._mis_state, [6 + c for c in self._mis_cols]] = 1.0
-        self._embed0 = np.zeros(14)
+        self._embed0 = np.zeros(22)
+        self._embed0[14:] = 1.0
+        for vi, si in self.i_k.items():
+            self._embed[si, 14 + vi] = 1.0
+            self._embed0[14 + vi] = 0.0
         if not params.estimate.z_cg:
             self._embed0[5] = veh.z_cg
         scale = np.full(self.n, 0.01)
@@ -162,6 +170,9 @@ class Estimator:
         sig[:3] = flt.initial_rate_sigma
         sig[self.i_cg] = flt.initial_cg_sigma
         sig[self._mis_state] = flt.initial_misalignment_sigma
+        for si in self.i_k.values():
+            x[si] = 1.0
+            sig[si] = flt.thrust_factor_sigma
         self.x = x
         self.P = np.diag(sig ** 2)
         self.t: Optional[float] = None        # filter time (estimate clock), s
@@ -361,7 +372,8 @@ class Estimator:
         frac = self.params.filter.thrust_on_fraction
         f_ss_div = self.f_ss[4:]
         firing = inp.div_j0 > frac * f_ss_div * inp.dt
-        return {'any_divert': bool(firing.any()), 'firing': firing}
+        thrusting = inp.u[0] > frac * self.f_ss * inp.dt
+        return {'any_divert': bool(firing.any()), 'firing': firing, 'thrusting': thrusting}
 
     def _Q(self, inp: IntervalInputs, act: dict) -> np.ndarray:
         flt = self.params.filter
@@ -370,6 +382,8 @@ class Estimator:
         q[self.i_cg] = (flt.cg_process_noise if act['any_divert'] or not flt.freeze_cg
                         else flt.cg_process_noise_off) ** 2
         q[self._mis_state] = flt.misalignment_process_noise ** 2
+        for si in self.i_k.values():
+            q[si] = flt.thrust_factor_process_noise ** 2
         return np.diag(q * inp.dt)
 
     def _R(self, ev: IruSample, inp: IntervalInputs, y0: np.ndarray,
@@ -436,7 +450,18 @@ class Estimator:
         for k, idx in self.i_mis.items():
             if frozen or (flt.freeze_misalignment and not act['firing'][k - 1]):
                 active[idx] = False
-        inactive = ~active
+        # thrust-level factors: estimated ones only while their thruster fires (divert
+        # factors also held on a timing mismatch), decoupled like the misalignments;
+        # considered ones never updated and never decoupled (their correlations carry
+        # the thrust-level uncertainty into the other states' sigma)
+        considered = np.zeros(n, dtype=bool)
+        for vi, si in self.i_k.items():
+            if vi not in self._k_estimated:
+                considered[si] = True
+                active[si] = False
+            elif not act['thrusting'][vi] or (frozen and vi >= 4):
+                active[si] = False
+        inactive = ~active & ~considered
         P0 = ekf.decouple(self.P, inactive)
 
         rows = slice(0, 3) if frozen else slice(0, 6)
@@ -453,7 +478,7 @@ class Estimator:
             self.t = t1
             return None
         self._adapt_noise(y, S, R_known, rows, inp.dt)
-        x0p, P0p, _ = ekf.joseph_update(x0, P0, y, Hr, Rr, S, inactive)
+        x0p, P0p, _ = ekf.joseph_update(x0, P0, y, Hr, Rr, S, ~active)
         P0p = ekf.decouple(P0p, inactive)
         self.x, self.P = ekf.predict(x1, F, P0p, self._Q(inp, act), x0p - x0)
         if self.history is not None:
@@ -461,7 +486,8 @@ class Estimator:
         self._advance_record(x0p[:3], self.x[:3], inp)
         self.t = t1
 
-        mode = 'frozen' if frozen else ('active' if active[3:].any() else 'off')
+        mode = 'frozen' if frozen else ('active' if active[3:3 + len(self.i_cg) + len(
+            self._mis_state)].any() else 'off')
         self._mode = mode
         stats = self.stats
         stats.processed += 1
@@ -565,6 +591,38 @@ def _kinematics(att: np.ndarray, vel: np.ndarray, pos: np.ndarray, w0: np.ndarra
     return att1, vel + dv, pos1
 
 
+def warm_up(params: Params) -> float:
+    """
+    Run a short synthetic flight so every compiled kernel is compiled or loaded now.
+
+    The first call of each numba kernel compiles it (or loads it from the cache); the
+    live node calls this before it subscribes, so that the first real samples are not
+    held up by compilation and counted late.
+
+    Parameters
+    ----------
+    params : Params
+        The flight's parameters (the kernels are specialised on their types only).
+
+    Returns
+    -------
+    float
+        Seconds spent.
+    """
+    import time
+
+    t0 = time.perf_counter()
+    est = Estimator(params)
+    T = params.iru.sample_period
+    names = [n for n in VALVE_NAMES]
+    for k in range(12):
+        t = 100.0 + k * T
+        est.process(ValveCommand(t, tuple((n, float((k // 3 + i) % 2)) for i, n in
+                                          enumerate(names))))
+        est.process(IruSample(t + 0.5 * T, (0.01, -0.01, 0.0), (0.1, 0.0, -9.0 * (k % 2))))
+    return time.perf_counter() - t0
+
+
 def isp_scale_from_commands(params: Params, commands: Iterable[ValveCommand], t_start: float,
                             t_end: float) -> float:
     """
@@ -604,4 +662,4 @@ def isp_scale_from_commands(params: Params, commands: Iterable[ValveCommand], t_
     return float(used / (G0 * (veh.mass_initial - veh.mass_final)))
 
 
-__all__ = ['Estimator', 'EstimatorStats', 'isp_scale_from_commands', 'DIVERT_NAMES']
+__all__ = ['Estimator', 'EstimatorStats', 'isp_scale_from_commands', 'warm_up', 'DIVERT_NAMES']

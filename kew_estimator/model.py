@@ -296,9 +296,11 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
 
     Parameters
     ----------
-    z : ndarray, shape (B, 14)
+    z : ndarray, shape (B, 14) or (B, 22)
         Per row: rates p, q, r at the start of the interval (rad/s), the c.g. offset
-        x_cg, y_cg, z_cg (m) and the eight misalignments in ICD order (rad).
+        x_cg, y_cg, z_cg (m), the eight misalignments in ICD order (rad) and, optionally,
+        the thrust-level factors of acs1..acs4, dvt1..dvt4 (true / nominal thrust;
+        1 when absent).
     u : ndarray, shape (2, 8)
         Row 0: thrust impulses over the interval of acs1..4, dvt1..4 (N s); row 1:
         ``integral (t1 - s) thrust(s) ds`` (N s^2).
@@ -325,16 +327,10 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
         Force impulse over the interval, N s.
     """
     nb = z.shape[0]
-    # [F, M0] of each thrust integral without misalignment, and per misalignment
-    base = u @ C0                                   # (2, 6)
-    dmat = np.zeros((2, 8, 6))
-    for r in range(2):
-        for i in range(4):
-            d = u[r, 4 + i]
-            if d != 0.0:
-                for m in range(8):
-                    for k in range(6):
-                        dmat[r, m, k] += d * C1[i, m * 6 + k]
+    factors = z.shape[1] >= 22
+    base = np.empty((2, 6))
+    dmat = np.empty((2, 8, 6))
+    uk = u.copy()
     ix, iy, iz = inertia[0], inertia[1], inertia[2]
     cx, cy, cz = (iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz
     omega1 = np.empty((nb, 3))
@@ -343,6 +339,20 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
     f_imp = np.empty((nb, 3))
     fm = np.empty((2, 6))
     for b in range(nb):
+        if b == 0 or factors:
+            # [F, M0] of each thrust integral without misalignment, and per misalignment
+            for r in range(2):
+                for i in range(8):
+                    uk[r, i] = u[r, i] * z[b, 14 + i] if factors else u[r, i]
+            base[:, :] = uk @ C0
+            dmat[:, :, :] = 0.0
+            for r in range(2):
+                for i in range(4):
+                    d = uk[r, 4 + i]
+                    if d != 0.0:
+                        for m in range(8):
+                            for k in range(6):
+                                dmat[r, m, k] += d * C1[i, m * 6 + k]
         for r in range(2):
             for k in range(6):
                 acc = base[r, k]
@@ -393,7 +403,7 @@ def state_model(X: np.ndarray, embed: np.ndarray, embed0: np.ndarray, u: np.ndar
     ----------
     X : ndarray, shape (B, n)
         Filter states at the start of the interval.
-    embed, embed0 : ndarray, shapes (n, 14) and (14,)
+    embed, embed0 : ndarray, shapes (n, 22) and (22,)
         Map of a state to the :func:`interval_model` row: ``X @ embed + embed0``
         (fixed parameters such as an unestimated z_cg sit in ``embed0``).
     u, dt, mass, inertia, r_iru, C0, C1

@@ -391,15 +391,22 @@ def _make_node_class() -> type:
             from sensor_msgs.msg import Imu, JointState
 
             from kew_estimator.diagnostics import NisMonitor
-            from kew_estimator.estimator import Estimator
-            from kew_estimator.ordering import ReorderBuffer
+            from kew_estimator.estimator import Estimator, warm_up
+            from kew_estimator.ordering import clock_jump_threshold, CoreGuard, ReorderBuffer
             from msg_adapters import EstimateMessages, import_types
 
             self._Imu = Imu
             self._JointState = JointState
-            self.estimator = Estimator(self.params)
+            params = self.params
+            # compile/load the filter's kernels before subscribing, so the first samples
+            # of a flight are not held up (and counted late) by a first-run compilation
+            spent = warm_up(params)
+            if spent > 1.0:
+                self.get_logger().info(f'filter kernels compiled in {spent:.1f} s')
+            self.core = CoreGuard(lambda: Estimator(params),
+                                  sample_period=params.iru.sample_period)
             self.window = float(self.params.filter.reorder_window)
-            self.buffer = ReorderBuffer(self.window)
+            self.buffer = ReorderBuffer(self.window, clock_jump_threshold(self.params))
             self._types = import_types()
             self._builder = EstimateMessages(self.params, self._types)
             self._throttle = _Throttle(self.get_logger(), self.settings.warn_period)
@@ -442,6 +449,8 @@ def _make_node_class() -> type:
             self.published = 0
             self.nis_monitor = NisMonitor()
             self._arrivals = 0
+            self._iru_outages = 0
+            self._iru_silent = False
             self._arrivals_at_tick = -1
             self._last_arrival = time.monotonic()
             self._start = time.monotonic()
@@ -547,12 +556,24 @@ def _make_node_class() -> type:
             idle = self._arrivals == self._arrivals_at_tick
             self._arrivals_at_tick = self._arrivals
             if idle and time.monotonic() - self._last_arrival >= self.window:
-                self.flush()
+                self.flush(final=False)
 
-        def flush(self) -> None:
-            """Release and process everything still held in the reorder buffer."""
+        @property
+        def estimator(self) -> Any:
+            """The current estimator (a fresh one after a restart by the guard)."""
+            return self.core.estimator
+
+        def flush(self, final: bool = True) -> None:
+            """
+            Release and process everything still held in the reorder buffer.
+
+            Parameters
+            ----------
+            final : bool
+                End of input: a stamp discontinuity nothing confirmed is dropped.
+            """
             try:
-                released = self.buffer.flush()
+                released = self.buffer.flush(final)
             except Exception as exc:
                 self.errors['flush'] += 1
                 self._throttle.warn('flush', f'reorder buffer flush failed ({exc!r})')
@@ -562,13 +583,21 @@ def _make_node_class() -> type:
                 self._process(ev, now)
 
         def _process(self, event: Any, trigger: float) -> None:
+            core = self.core
+            n_err, n_restart = sum(core.errors.values()), core.restarts
             try:
-                record = self.estimator.process(event)
+                record = core.process(event)
             except Exception as exc:  # a core bug must not take the node down
                 self.errors['estimator'] += 1
                 self._throttle.warn('estimator', f'estimator failed on the event stamped '
                                     f'{getattr(event, "t", math.nan):.6f} ({exc!r}); dropped')
                 return
+            if sum(core.errors.values()) != n_err:
+                self._throttle.warn('estimator', f'estimator failed on the event stamped '
+                                    f'{event.t:.6f} ({core.last_error}); dropped')
+            if core.restarts != n_restart:
+                t, reason = self.estimator.stats.resets[-1]
+                self._throttle.warn('restart', f'estimator restarted at {t:.6f} ({reason})')
             if record is None:
                 return
             self.nis_monitor.update(record)
@@ -634,8 +663,18 @@ def _make_node_class() -> type:
             vals += [(f'rejected_adapter_{k}', str(n)) for k, n in sorted(
                 self.adapter_rejected.items())]
             vals += [(f'rejected_core_{k}', str(n)) for k, n in sorted(dict(core).items())]
+            vals += [(f'rejected_stamp_outlier_{k}', str(n))
+                     for k, n in sorted(self.buffer.outliers.items())]
+            vals += [('clock_jumps', str(self.buffer.jumps)),
+                     ('reordered', str(self.buffer.reordered)),
+                     ('iru_gaps', str(self.core.gaps)),
+                     ('iru_longest_gap_s', f'{self.core.longest_gap:.3f}'),
+                     ('iru_outages', str(self._iru_outages)),
+                     ('resets', str(len(getattr(self.estimator.stats, 'resets', ())))),
+                     ('restarts_by_guard', str(self.core.restarts))]
             vals += [(f'note_{k}', str(n)) for k, n in sorted(self.notes.items())]
             vals += [(f'error_{k}', str(n)) for k, n in sorted(self.errors.items())]
+            vals += [(f'error_core_{k}', str(n)) for k, n in sorted(self.core.errors.items())]
             if self._recorder is not None:
                 vals += [('record_bag', self._recorder.path),
                          ('record_errors', str(self._recorder.errors))]
@@ -650,7 +689,11 @@ def _make_node_class() -> type:
             up = time.monotonic() - self._start
             iru_age = math.inf if self.iru_rate.last is None else now - self.iru_rate.last
             valve_age = math.inf if self.valve_rate.last is None else now - self.valve_rate.last
-            if iru_age > timeout:
+            silent = iru_age > timeout
+            if silent and not self._iru_silent and math.isfinite(iru_age):
+                self._iru_outages += 1   # the IRU stream stopped after it had started
+            self._iru_silent = silent
+            if silent:
                 level = 2
                 text = (f'no IRU sample on {TOPIC_IRU} for {iru_age:.1f} s'
                         if math.isfinite(iru_age) else f'no IRU sample on {TOPIC_IRU} yet')
@@ -665,7 +708,8 @@ def _make_node_class() -> type:
             if level == 0 and (late or bad):
                 text += f' ({late} late, {bad} malformed or failed so far)'
             keep = ('iru_rate_hz', 'valve_rate_hz', 'iru_received', 'valve_received',
-                    'late_iru', 'late_valve', 'reorder_window_s')
+                    'late_iru', 'late_valve', 'reorder_window_s', 'iru_outages', 'iru_gaps',
+                    'clock_jumps', 'reordered')
             vals = [('iru_age_s', f'{iru_age:.3f}'), ('valve_age_s', f'{valve_age:.3f}')]
             vals += [(k, v) for k, v in self.input_values()
                      if k in keep or k.startswith(('rejected_adapter_', 'error_'))]

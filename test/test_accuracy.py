@@ -68,7 +68,8 @@ def test_exact_model_zero_noise_within_one_percent():
 
 
 def test_adaptive_switching_halves_error_under_timing_jitter():
-    params = load_params(CONFIG)
+    """The seed's adaptive switching, judged in the seed-faithful configuration."""
+    params = load_params(ROOT / 'config' / 'seed_faithful.yaml')
     off = replace(params, filter=replace(params.filter, adaptive_switching=False))
     res = simulate(params, SimOptions.for_case('2', duration=10.0, seed=1, divert_jitter=0.008))
     events = sim_events(res)

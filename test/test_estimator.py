@@ -71,17 +71,30 @@ def test_cg_held_while_no_divert_fires(params):
 
 def test_freezing_off_updates_everything(params):
     p = _with_filter(params, freeze_cg=False, freeze_misalignment=False,
-                     adaptive_switching=False)
+                     adaptive_switching=False, consider_thrust_factors=False)
     ev = self_flight(params, duration=1.0, seed=2)
     _, recs = _run(p, ev)
     assert all(r.active.all() for r in recs)
 
 
+def test_considered_thrust_factors_are_never_updated_but_stay_correlated(params):
+    est, recs = _run(params, self_flight(params, duration=1.0, seed=2))
+    ik = [params.state_names.index(f'k_{v}') for v in params.factor_valves]
+    assert len(ik) == 5                                    # acs1..4, dvt1
+    for r in recs:
+        assert not r.active[ik].any()
+        np.testing.assert_array_equal(r.x[ik], 1.0)
+    # their correlation with the c.g. while it is estimated is what makes its sigma honest
+    P = [r for r in recs if r.mode == 'active'][-1].P
+    rho = P[3, ik] / np.sqrt(P[3, 3] * np.diag(P)[ik])
+    assert np.abs(rho).max() > 0.05
+
+
 def test_zero_noise_self_consistent_flight_is_tracked(params):
     _, recs = _run(params, self_flight(params, duration=4.0, seed=1))
     x = recs[-1].x
-    for i, name in enumerate(params.state_names[3:], 3):
-        assert x[i] == pytest.approx(TRUTH[name], rel=0.01), name
+    for name in params.parameter_names:
+        assert x[params.state_names.index(name)] == pytest.approx(TRUTH[name], rel=0.01), name
 
 
 def _fp_update(x, P, y, H, R, S, frozen=None):
@@ -103,7 +116,7 @@ def _fp_predict(x1, F, P, Q, dx0=None):
 def test_update_and_predict_agree_with_filterpy(params, monkeypatch):
     """With the seed's modifications off, the core's EKF is filterpy's EKF."""
     p = _with_filter(params, freeze_cg=False, freeze_misalignment=False,
-                     adaptive_switching=False)
+                     adaptive_switching=False, consider_thrust_factors=False)
     ev = self_flight(params, duration=1.5, seed=3, noise=True)
     _, ours = _run(p, ev)
     monkeypatch.setattr(estimator_module.ekf, 'joseph_update', _fp_update)
