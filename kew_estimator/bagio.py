@@ -28,6 +28,7 @@ could read, then raises :class:`BagTruncated`.
 """
 from __future__ import annotations
 
+import math
 import struct
 from collections import Counter
 from dataclasses import dataclass, field
@@ -334,6 +335,10 @@ class InputBag:
         The bag (see the module docstring).
     reorder_window : float
         s, see :data:`OFFLINE_REORDER_WINDOW`.
+    jump : float
+        s, stamp discontinuity threshold of the reorder buffer
+        (:func:`~kew_estimator.ordering.clock_jump_threshold`); off by default. Outliers
+        it drops are counted ``stamp_outlier`` in the reader's rejections.
     typestore : rosbags Typestore, optional
         Used for bags without embedded definitions; ROS 2 Jazzy by default.
 
@@ -350,11 +355,14 @@ class InputBag:
     """
 
     def __init__(self, path: str | Path, reorder_window: float = OFFLINE_REORDER_WINDOW,
-                 typestore: Any = None) -> None:
+                 typestore: Any = None, jump: float = math.inf) -> None:
         from rosbags.typesys import Stores, get_typestore
 
         self.path = Path(path)
         self.reorder_window = reorder_window
+        self.jump = jump
+        self.clock_jumps = 0
+        self.reordered = 0
         self.default_typestore = typestore or get_typestore(Stores.ROS2_JAZZY)
         self.stats = ReadStats()
         self.position_ns = 0
@@ -497,7 +505,7 @@ class InputBag:
             When a topic turns out to have the wrong type (unfinished mcap files).
         """
         iru, valve = self._decoders()
-        buf = ReorderBuffer(self.reorder_window)
+        buf = ReorderBuffer(self.reorder_window, self.jump)
         stats = self.stats
         src = self._src
         streaming_check = isinstance(src, _McapStreamSource) and not src.summary_ok
@@ -526,6 +534,13 @@ class InputBag:
                 stats.late += len(late)
                 yield from late
         yield from buf.flush()
+        stats.iru_rejected['stamp_outlier'] += buf.outliers['iru']
+        stats.valve_rejected['stamp_outlier'] += buf.outliers['valve']
+        for c in (stats.iru_rejected, stats.valve_rejected):
+            if not c['stamp_outlier']:
+                del c['stamp_outlier']
+        self.clock_jumps += buf.jumps
+        self.reordered += buf.reordered
         if streaming_check:
             self._check_types(final=True)
         if failure is not None:

@@ -16,14 +16,63 @@ An event stamped before the last released stamp cannot be put in order any more:
 returned separately as *late*, and the caller passes it on to the estimator (which
 counts it: ``out_of_order`` for IRU samples, ``late`` for valve commands) or counts it
 itself. Non-finite stamps are returned as late too; they never enter the heap.
+
+Stamp discontinuities (``jump``): an event stamped more than ``jump`` seconds after the
+newest stamp, or more than ``jump`` before the oldest that could still be put in order
+(``newest - window``), is either a clock jump (a bridge
+restarted, a looped bag, a sensor clock set from boot time to epoch time) or one
+garbage stamp. It is held aside until the next event decides: when that one lies
+within ``jump`` of it too, the clock did jump: everything held is released first, in
+order, and ordering starts again on the new clock (so reordering keeps working after a
+jump, and the estimator sees the jump and restarts itself). Otherwise the held event
+was an outlier: it is dropped and counted in :attr:`ReorderBuffer.outliers`. Without
+this, one sample stamped in the year 2100 would hold every later event as "not yet
+newest" and, once released, make all real ones late. The shells use
+:func:`clock_jump_threshold`, the estimator's own rule for a backward jump, so that a
+jump the estimator would restart on is confirmed by a second event first.
+
+:class:`CoreGuard` stands between the ordered events and the estimator (live and
+offline alike): it restarts the estimator on a forward jump too long to coast through
+(:data:`MAX_COAST`), and on an exception or a non-finite state, counting each, so that
+one bad sample never ends the estimation.
 """
 from __future__ import annotations
 
 import heapq
 import math
-from typing import NamedTuple
+from collections import Counter
+from typing import Any, Callable, NamedTuple, Optional
 
-from .events import Event, ValveCommand
+import numpy as np
+
+from .events import Event, IruSample, ValveCommand
+
+#: s; a forward stamp jump longer than this restarts the estimator instead of coasting
+#: (the core coasts in steps of one sample period: ~40 us each, so 60 s take ~0.25 s,
+#: while a clock set from boot to epoch time would take days).
+MAX_COAST = 60.0
+
+
+def clock_jump_threshold(params: Any) -> float:
+    """
+    Return the stamp step (s) that is a clock jump rather than a gap or a late message.
+
+    Parameters
+    ----------
+    params : kew_estimator.config.Params
+        ``filter.max_gap`` and ``iru.sample_period`` are read.
+
+    Returns
+    -------
+    float
+        ``max(filter.max_gap, 10 * iru.sample_period)``: the estimator restarts on a
+        backward step longer than this.
+    """
+    return max(float(params.filter.max_gap), 10.0 * float(params.iru.sample_period))
+
+
+def _kind(event: Event) -> str:
+    return 'valve' if type(event) is ValveCommand else 'iru'
 
 
 class Release(NamedTuple):
@@ -44,6 +93,9 @@ class ReorderBuffer:
     window : float
         s; an event is released once ``newest_stamp - event.t >= window``. Zero
         releases each event as soon as it arrives (no reordering).
+    jump : float
+        s; a stamp this far beyond the stream is a discontinuity (see the module
+        docstring); infinite (the default) disables the check.
 
     Attributes
     ----------
@@ -53,19 +105,32 @@ class ReorderBuffer:
         Events released in order so far.
     max_size : int
         Largest number of events held at once.
+    outliers : Counter
+        Events dropped as stamp outliers, by kind (``iru``, ``valve``).
+    jumps : int
+        Clock jumps confirmed (ordering restarted on the new clock).
+    reordered : int
+        Events that arrived after a later-stamped one and were put back in order.
     """
 
-    def __init__(self, window: float) -> None:
+    def __init__(self, window: float, jump: float = math.inf) -> None:
         if not window >= 0.0:
             raise ValueError(f'reorder window must be >= 0 s, got {window!r}')
+        if not jump > 0.0:
+            raise ValueError(f'clock jump threshold must be > 0 s, got {jump!r}')
         self.window = float(window)
+        self.jump = float(jump)
         self._heap: list[tuple[float, int, int, Event]] = []
         self._seq = 0
         self._newest = -math.inf
         self.last_released = -math.inf
+        self._pending: Optional[Event] = None
         self.late_count = 0
         self.released_count = 0
         self.max_size = 0
+        self.outliers: Counter = Counter()
+        self.jumps = 0
+        self.reordered = 0
 
     def __len__(self) -> int:
         """Return the number of events held."""
@@ -86,9 +151,36 @@ class ReorderBuffer:
             ``ready`` in stamp order and ``late`` (this event, when it is late).
         """
         t = event.t
-        if not (t >= self.last_released and -math.inf < t < math.inf):  # late or non-finite
+        if not -math.inf < t < math.inf:   # non-finite: the estimator counts it
             self.late_count += 1
             return Release([], [event])
+        before: list[Event] = []
+        pending = self._pending
+        if pending is not None:
+            self._pending = None
+            if abs(t - pending.t) <= self.jump:
+                # a second event on the new clock: the jump is real
+                before = self._release(math.inf)
+                self._newest = self.last_released = -math.inf
+                self.jumps += 1
+                self._insert(pending)
+            else:
+                self.outliers[_kind(pending)] += 1
+        newest = self._newest
+        if newest > -math.inf and not (newest - self.window - self.jump <= t
+                                       <= newest + self.jump):
+            self._pending = event
+            return Release(before, [])
+        if t < self.last_released:   # late
+            self.late_count += 1
+            return Release(before, [event])
+        if t < newest:
+            self.reordered += 1
+        self._insert(event)
+        return Release(before + self._release(self._newest - self.window), [])
+
+    def _insert(self, event: Event) -> None:
+        t = event.t
         # valve commands sort before IRU samples of the same stamp
         heapq.heappush(self._heap, (t, 0 if type(event) is ValveCommand else 1,
                                     self._seq, event))
@@ -97,7 +189,6 @@ class ReorderBuffer:
             self.max_size = len(self._heap)
         if t > self._newest:
             self._newest = t
-        return Release(self._release(self._newest - self.window), [])
 
     def _release(self, limit: float) -> list[Event]:
         heap = self._heap
@@ -110,6 +201,146 @@ class ReorderBuffer:
             self.released_count += len(out)
         return out
 
-    def flush(self) -> list[Event]:
-        """Release everything held, in stamp order (end of stream)."""
+    @property
+    def pending(self) -> Optional[Event]:
+        """The event held as a possible clock jump, if any."""
+        return self._pending
+
+    def flush(self, final: bool = True) -> list[Event]:
+        """
+        Release everything held, in stamp order.
+
+        Parameters
+        ----------
+        final : bool
+            End of the stream: an unconfirmed discontinuity is dropped as an outlier.
+            False (input merely idle) keeps it for the next event to decide.
+
+        Returns
+        -------
+        list
+            The events, in stamp order.
+        """
+        if final and self._pending is not None:
+            self.outliers[_kind(self._pending)] += 1
+            self._pending = None
         return self._release(math.inf)
+
+
+def _finite_state(est: Any) -> bool:
+    x = getattr(est, 'x', None)
+    P = getattr(est, 'P', None)
+    if x is None or P is None:
+        return True
+    return bool(np.isfinite(x).all() and np.isfinite(P).all())
+
+
+class CoreGuard:
+    """
+    Feed events to the estimator so that no event can end the estimation.
+
+    The live node and the reducer both call :meth:`process` instead of
+    ``Estimator.process``. An exception from the core is counted as a rejection of
+    that event, ``estimator_error`` (in ``stats.rejected`` for IRU samples,
+    ``stats.valve_rejected`` for valve commands), with the exception's type in
+    :attr:`errors`. Two faults restart the estimator (a fresh one from ``factory``,
+    keeping the statistics, the ``history`` hook and the last record, and appending
+    ``(t, reason)`` to ``stats.resets``):
+
+    - ``clock_jump_forward``: an IRU stamp more than ``max_coast`` after the last one;
+    - ``non_finite_state``: the state or covariance stopped being finite (after an
+      absurd sample the core could not reject, every later step would fail).
+
+    Parameters
+    ----------
+    factory : callable
+        Returns a new estimator (``Estimator(params, isp_scale=...)``).
+    max_coast : float
+        s, see :data:`MAX_COAST`.
+    sample_period : float, optional
+        IRU period (s); a processed sample more than 1.5 periods after the previous
+        one counts as following a gap (:attr:`gaps`, :attr:`longest_gap`).
+
+    Attributes
+    ----------
+    estimator : Estimator
+        The current estimator (replaced on a restart).
+    errors : Counter
+        Exceptions from the core by type name.
+    restarts : int
+        Restarts made here.
+    gaps : int
+        Processed IRU samples that followed a gap (one or more samples missing).
+    longest_gap : float
+        s, longest step between processed IRU stamps.
+    """
+
+    def __init__(self, factory: Callable[[], Any], max_coast: float = MAX_COAST,
+                 sample_period: Optional[float] = None) -> None:
+        self.factory = factory
+        self.max_coast = float(max_coast)
+        self.estimator = factory()
+        self.errors: Counter = Counter()
+        self.restarts = 0
+        self.last_error = ''
+        self.gaps = 0
+        self.longest_gap = 0.0
+        self._gap = 1.5 * sample_period if sample_period else math.inf
+        self._last_stamp: Optional[float] = None
+
+    def restart(self, t: float, reason: str) -> None:
+        """Replace the estimator by a fresh one, keeping its statistics."""
+        old = self.estimator
+        new = self.factory()
+        for name in ('stats', 'history', 'last_record'):
+            if hasattr(old, name):
+                setattr(new, name, getattr(old, name))
+        resets = getattr(getattr(new, 'stats', None), 'resets', None)
+        if resets is not None:
+            resets.append((float(t), reason))
+        self.estimator = new
+        self.restarts += 1
+
+    def process(self, event: Event) -> Optional[Any]:
+        """
+        Feed one event; return the record of a processed IRU sample, else None.
+
+        Parameters
+        ----------
+        event : IruSample or ValveCommand
+            The next event in stamp order.
+
+        Returns
+        -------
+        Record or None
+            As ``Estimator.process``.
+        """
+        est = self.estimator
+        is_iru = isinstance(event, IruSample)
+        if is_iru:
+            last = getattr(est, 'last_stamp', None)
+            if last is not None and event.t - last > self.max_coast:
+                self.restart(event.t, 'clock_jump_forward')
+                est = self.estimator
+        try:
+            record = est.process(event)
+        except Exception as exc:  # noqa: BLE001 - a core failure must not end the run
+            stats = getattr(est, 'stats', None)
+            if stats is not None:
+                (stats.rejected if is_iru else stats.valve_rejected)['estimator_error'] += 1
+            self.errors[type(exc).__name__] += 1
+            self.last_error = f'{type(exc).__name__}: {exc}'.splitlines()[0]
+            if not _finite_state(est):
+                self.restart(event.t, 'non_finite_state')
+            return None
+        if not _finite_state(est):
+            self.restart(event.t, 'non_finite_state')
+        if record is not None:
+            last, self._last_stamp = self._last_stamp, event.t
+            if last is not None and 0.0 < event.t - last <= self.max_coast:
+                step = event.t - last
+                if step > self._gap:
+                    self.gaps += 1
+                if step > self.longest_gap:
+                    self.longest_gap = step
+        return record

@@ -31,6 +31,7 @@ import json
 import math
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
@@ -39,6 +40,7 @@ from .bagio import BagError, BagTruncated, InputBag, TOPIC_IRU, TOPIC_VALVE
 from .config import load_params, ParamError
 from .diagnostics import filter_status, NisMonitor
 from .events import IruSample, ValveCommand
+from .ordering import clock_jump_threshold, CoreGuard
 from .writers import correlation, OutputError, Outputs
 
 PROG = 'kew-estimator reduce'
@@ -210,6 +212,7 @@ def build_summary(est: Any, record: Any, *, params: Any, bag: InputBag, complete
     valve_rejected = dict(est.stats.valve_rejected)
     for k, v in bag.stats.valve_rejected.items():
         valve_rejected[k] = valve_rejected.get(k, 0) + v
+    resets = [[float(t), str(k)] for t, k in getattr(est.stats, 'resets', ())]
     out: dict[str, Any] = {
         'final': dict(zip(names, x.tolist())),
         'sigma': dict(zip(names, sig.tolist())),
@@ -226,6 +229,8 @@ def build_summary(est: Any, record: Any, *, params: Any, bag: InputBag, complete
                   'notes': dict(sorted(bag.stats.notes.items()))},
         'switches': {'count': len(est.stats.switches),
                      'events': [[float(t), str(k)] for t, k in est.stats.switches]},
+        'resets': {'count': len(resets), 'events': resets,
+                   'by_reason': dict(sorted(Counter(k for _, k in resets).items()))},
         'mode_time': {k: float(v) for k, v in est.stats.mode_time.items()},
         't_start': t_start,
         't_end': float(record.t),
@@ -253,6 +258,23 @@ def build_summary(est: Any, record: Any, *, params: Any, bag: InputBag, complete
             out['errors_sigma'] = {k: (e / out['sigma'][k] if out['sigma'][k] > 0 else None)
                                    for k, e in errs.items()}
     return out
+
+
+def _input_values(bag: InputBag, guard: CoreGuard) -> dict[str, str]:
+    """Reader-side rejections for the diagnostics, keyed as the live node keys them."""
+    st = bag.stats
+    vals = {f'rejected_adapter_iru_{k}': str(n) for k, n in sorted(st.iru_rejected.items())}
+    vals.update({f'rejected_adapter_valve_{k}': str(n)
+                 for k, n in sorted(st.valve_rejected.items())})
+    vals.update({'iru_received': str(st.iru_messages), 'valve_received': str(st.valve_messages),
+                 'late_after_reorder_window': str(st.late),
+                 'clock_jumps': str(getattr(bag, 'clock_jumps', 0)),
+                 'reordered': str(getattr(bag, 'reordered', 0)),
+                 'iru_gaps': str(guard.gaps), 'iru_longest_gap_s': f'{guard.longest_gap:.3f}',
+                 'restarts_by_guard': str(guard.restarts)})
+    vals.update({f'error_core_{k}': str(n) for k, n in sorted(guard.errors.items())})
+    vals.update({f'note_{k}': str(n) for k, n in sorted(st.notes.items())})
+    return vals
 
 
 def _print_summary(summary: dict[str, Any], out_dir: Path) -> None:
@@ -293,12 +315,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     out_dir = Path(args.out)
     core = _load_core()
     try:
-        bag = InputBag(bag_path)
+        bag = InputBag(bag_path, jump=clock_jump_threshold(params))
     except BagError as exc:
         return _fail(str(exc), EXIT_BAG)
     try:
         isp_scale = _isp_scale(core, params, bag_path)
-        est = core.Estimator(params, isp_scale=isp_scale)
+        # the live node's guard: restarts on a long forward jump or a non-finite state,
+        # counts an exception of the core as a rejection of that event
+        guard = CoreGuard(lambda: core.Estimator(params, isp_scale=isp_scale),
+                          sample_period=params.iru.sample_period)
+        est = guard.estimator
         outputs = Outputs(out_dir, params, est.state_names)
     except (BagError, OutputError) as exc:
         bag.close()
@@ -310,7 +336,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     record = None
     t_start: Optional[float] = None
     next_diag = -math.inf
-    process = est.process
+    process = guard.process
     write_record = outputs.write_record
     n = 0
     try:
@@ -326,7 +352,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 if t_start is None:
                     t_start = rec.t
                 if rec.t >= next_diag:
-                    status = filter_status(est, rec, nis_monitor=nis,
+                    status = filter_status(guard.estimator, rec,
+                                           extra=_input_values(bag, guard),
+                                           nis_monitor=nis,
                                            valve_seen=bag.stats.valve_messages > 0)
                     outputs.write_diagnostics([status], rec.t)
                     next_diag = rec.t + DIAGNOSTICS_PERIOD
@@ -345,12 +373,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             outputs.abort()
             reason = failure or f'{bag_path}: no IRU sample could be processed'
             return _fail(reason, EXIT_TRUNCATED if failure else EXIT_FAIL)
-        status = filter_status(est, record, nis_monitor=nis,
+        est = guard.estimator
+        status = filter_status(est, record, extra=_input_values(bag, guard), nis_monitor=nis,
                                valve_seen=bag.stats.valve_messages > 0)
         outputs.write_diagnostics([status], record.t)   # the state at the end of the record
         summary = build_summary(est, record, params=params, bag=bag, complete=complete,
                                 failure=failure, t_start=t_start, status=status,
                                 isp_scale=isp_scale, truth_path=find_truth(bag_path))
+        summary['input'].update({'reordered': bag.reordered, 'clock_jumps': bag.clock_jumps,
+                                 'gaps': guard.gaps, 'longest_gap_s': guard.longest_gap,
+                                 'core_errors': dict(sorted(guard.errors.items()))})
         outputs.commit(summary)
     except OutputError as exc:
         outputs.abort()

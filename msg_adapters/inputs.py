@@ -7,7 +7,10 @@ dataclasses convert identically. Message-level faults (wrong array length, name 
 position of different lengths, non-numeric fields) raise :class:`AdapterError` with a
 short ``reason`` the caller counts; values themselves (non-finite rates, unknown valve
 names, commands out of range) are left for the estimator to judge, so that every
-rejection reason is counted in one place.
+rejection reason is counted in one place. The one exception is a finite IRU value
+beyond any inertial sensor's range (:data:`MAX_RATE`, :data:`MAX_ACCEL`), refused as
+``implausible``: the filter has no gate by default, and one such sample would overflow
+its state and covariance.
 
 Covariances: all zero means unknown (``None``). Diagonal, positive, finite variances
 up to :data:`MAX_VARIANCE` are passed on. Anything else (non-finite, negative, absurd,
@@ -26,6 +29,11 @@ from .stamps import NS_PER_S
 
 #: Largest plausible variance per axis ((rad/s)^2 or (m/s^2)^2); above it is garbage.
 MAX_VARIANCE = 1.0e6
+#: rad/s per axis; gyros of tactical IRUs saturate at 20..70 rad/s
+MAX_RATE = 100.0
+#: m/s^2 per axis (about 1000 g); accelerometers saturate well below
+MAX_ACCEL = 1.0e4
+_NUMERIC_ERRORS = (AttributeError, TypeError, ValueError, OverflowError)
 _DIAG = (0, 4, 8)
 _OFF = (1, 2, 3, 5, 6, 7)
 
@@ -58,14 +66,14 @@ def _floats(seq: Any, n: Optional[int], what: str) -> list[float]:
         raise AdapterError('malformed', f'{what} has {len(vals)} elements, expected {n}')
     try:
         return [float(v) for v in vals]
-    except (TypeError, ValueError):
+    except _NUMERIC_ERRORS:
         raise AdapterError('malformed', f'{what} is not numeric') from None
 
 
 def _vector(v: Any, what: str) -> tuple[float, float, float]:
     try:
         return (float(v.x), float(v.y), float(v.z))
-    except (AttributeError, TypeError, ValueError):
+    except _NUMERIC_ERRORS:
         raise AdapterError('malformed', f'{what} is not a numeric vector') from None
 
 
@@ -124,7 +132,20 @@ def iru_event(t: float, rate: tuple[float, float, float], accel: tuple[float, fl
     -------
     IruSample
         The event.
+
+    Raises
+    ------
+    AdapterError
+        ``implausible`` for a finite rate or specific force beyond :data:`MAX_RATE` or
+        :data:`MAX_ACCEL` (non-finite values are the estimator's ``non_finite``).
     """
+    for v in rate:
+        if abs(v) > MAX_RATE and v - v == 0.0:   # finite and absurd
+            raise AdapterError('implausible', f'rate {v!r} rad/s beyond any IRU range')
+    for v in accel:
+        if abs(v) > MAX_ACCEL and v - v == 0.0:
+            raise AdapterError('implausible',
+                               f'specific force {v!r} m/s^2 beyond any IRU range')
     gv, bad_g = diagonal_variances(gyro_cov)
     av, bad_a = diagonal_variances(accel_cov)
     if notes is not None and (bad_g or bad_a):
@@ -162,7 +183,7 @@ def imu_to_event(msg: Any, receipt: Optional[float] = None,
     try:
         stamp = msg.header.stamp
         t = (int(stamp.sec) * NS_PER_S + int(stamp.nanosec)) / NS_PER_S
-    except (AttributeError, TypeError, ValueError):
+    except _NUMERIC_ERRORS:
         raise AdapterError('malformed', 'header.stamp is not a time') from None
     try:
         gyro_cov_raw = msg.angular_velocity_covariance
@@ -240,7 +261,7 @@ def joint_state_to_event(msg: Any, receipt: Optional[float] = None) -> ValveComm
         names = list(msg.name)
         positions = msg.position
         positions = positions.tolist() if hasattr(positions, 'tolist') else list(positions)
-    except (AttributeError, TypeError, ValueError):
+    except _NUMERIC_ERRORS:
         raise AdapterError('malformed', 'not a JointState with header, name and position') \
             from None
     return valve_event(t, names, positions, receipt)
