@@ -189,6 +189,9 @@ class FilterParams:
         1-sigma per sample of unmodelled measurement error (vibration, quantisation,
         IRU dynamics that are not a pure delay), rad/s and m/s^2, added to R: the
         starting value of the covariance-matching estimate when that is on.
+    timing_uncertainty : float
+        s, 1-sigma of the valve timing against the configured delays: measurement noise
+        is added at every predicted thrust step in proportion to it.
     noise_adaptation_time : float
         s; time constant of the covariance-matching estimate of the unmodelled
         measurement error from the innovations; 0 keeps the model errors fixed.
@@ -245,7 +248,8 @@ class FilterParams:
     accel_noise_default: float = 0.005
     gyro_model_error: float = 0.002
     accel_model_error: float = 0.01
-    noise_adaptation_time: float = 2.0
+    noise_adaptation_time: float = 0.0
+    timing_uncertainty: float = 0.002
     lag_model_error: float = 1.0
     use_message_covariance: bool = True
     freeze_misalignment: bool = True
@@ -382,6 +386,7 @@ _FILTER_KINDS: dict[str, tuple[str, int | None]] = {
     'gyro_model_error': ('nonneg', None),
     'accel_model_error': ('nonneg', None),
     'noise_adaptation_time': ('nonneg', None),
+    'timing_uncertainty': ('nonneg', None),
     'lag_model_error': ('nonneg', None),
     'use_message_covariance': ('bool', None),
     'freeze_misalignment': ('bool', None),

@@ -405,7 +405,7 @@ class Estimator:
         R, self._lag_prev = _known_noise(
             base, flt.rate_process_noise ** 2 * inp.dt / 3.0, y0, y1, self.tm.C0,
             inp.inertia, inp.mass, inp.dt, self.r_iru, iru.delay, 0.5 * flt.lag_model_error,
-            self._lag_prev)
+            flt.timing_uncertainty, self._lag_prev)
         return R
 
     def _adapt_noise(self, y: np.ndarray, S: np.ndarray, R_known: np.ndarray,
@@ -533,15 +533,19 @@ def _linearize_kernel(x0: np.ndarray, steps: np.ndarray, embed: np.ndarray,
 @jit
 def _known_noise(base: np.ndarray, rate_var: float, y0: np.ndarray, y1: np.ndarray,
                  C0: np.ndarray, inertia: np.ndarray, mass: float, dt: float,
-                 r_iru: np.ndarray, tau: float, c: float,
+                 r_iru: np.ndarray, tau: float, c: float, sigma_t: float,
                  lag_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
-    Known measurement noise: sensor variances, rate noise inside the interval, IRU lag.
+    Known measurement noise: sensor variances, rate noise inside the interval, IRU lag
+    and valve timing.
 
     The IRU lag is modelled as a pure delay; a real (e.g. first-order) lag of the same
     delay ``tau`` gives interval means off by ~(tau/T) of any step of the specific force
     inside the interval and ~(tau^2/T) of any step of the angular acceleration, the
-    remainder showing in the next sample; ``c`` scales that allowance.
+    remainder showing in the next sample; ``c`` scales that allowance. A valve edge off
+    its predicted time by ``sigma_t`` (1-sigma, s) moves the interval mean of the
+    specific force by ``step * sigma_t / T`` and that of the rate by about
+    ``step * sigma_t / 2``.
 
     Returns
     -------
@@ -560,6 +564,18 @@ def _known_noise(base: np.ndarray, rate_var: float, y0: np.ndarray, y1: np.ndarr
         ka, kg = c * tau / dt, c * tau * tau / dt
         lag[0], lag[1], lag[2] = (kg * wx) ** 2, (kg * wy) ** 2, (kg * wz) ** 2
         lag[3], lag[4], lag[5] = (ka * fx) ** 2, (ka * fy) ** 2, (ka * fz) ** 2
+    if sigma_t > 0.0:
+        wx, wy, wz = dfm[3] / inertia[0], dfm[4] / inertia[1], dfm[5] / inertia[2]
+        fx = dfm[0] / mass + (wy * r_iru[2] - wz * r_iru[1])
+        fy = dfm[1] / mass + (wz * r_iru[0] - wx * r_iru[2])
+        fz = dfm[2] / mass + (wx * r_iru[1] - wy * r_iru[0])
+        ka, kg = sigma_t / dt, 0.5 * sigma_t
+        lag[0] += (kg * wx) ** 2
+        lag[1] += (kg * wy) ** 2
+        lag[2] += (kg * wz) ** 2
+        lag[3] += (ka * fx) ** 2
+        lag[4] += (ka * fy) ** 2
+        lag[5] += (ka * fz) ** 2
     R = np.zeros((6, 6))
     for i in range(6):
         R[i, i] = base[i] + lag[i] + lag_prev[i] + (rate_var if i < 3 else 0.0)
