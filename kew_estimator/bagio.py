@@ -541,7 +541,9 @@ class InputBag:
                 del c['stamp_outlier']
         self.clock_jumps += buf.jumps
         self.reordered += buf.reordered
-        if streaming_check:
+        # a damaged file that broke off before a topic's first record is truncated, not
+        # a bag without that topic (an mcap written as one chunk yields nothing when cut)
+        if streaming_check and failure is None:
             self._check_types(final=True)
         if failure is not None:
             raise BagTruncated(f'{self.path}: truncated or corrupt after '

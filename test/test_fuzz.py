@@ -1,0 +1,479 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""
+Property and fuzz tests: no message, however bad, crashes the estimator or goes uncounted.
+
+The adapters get duck-typed messages with random floats (NaN, infinities, 1e308,
+subnormals, huge integers, strings), empty and mismatched arrays and random names. The
+core is then driven through the same adapters, reorder buffer and guard the node and
+the reducer use, with a shipped flight mutated by random faults (well over 10,000
+messages in all): every IRU message must end up processed or counted as rejected by
+reason, and the covariance must stay symmetric positive definite. Finally the node
+itself, in a subprocess on a private DDS domain, is fed 10,000 good and bad messages
+and must still be estimating afterwards.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from types import SimpleNamespace as NS
+from typing import Any, Optional
+
+import numpy as np
+import pytest
+from hypothesis import given, HealthCheck, settings, strategies as st
+
+from kew_estimator.bagio import InputBag
+from kew_estimator.config import load_params, VALVE_NAMES
+from kew_estimator.events import IruSample, ValveCommand
+from kew_estimator.ordering import clock_jump_threshold, CoreGuard, ReorderBuffer
+from msg_adapters import AdapterError, imu_to_event, joint_state_to_event
+
+sys.path.insert(0, os.path.dirname(__file__))
+from test_node import (domain, latest_status, NodeProcess, Probe, ros_env,  # noqa: E402,F401
+                       T0, TIMEOUT, write_params)
+
+REPO = Path(__file__).resolve().parents[1]
+PARAMS = load_params(REPO / 'config' / 'reference.yaml')
+ADAPTER_REASONS = {'malformed', 'valve_length_mismatch', 'implausible'}
+NS_PER_S = 1_000_000_000
+
+NASTY = [math.nan, math.inf, -math.inf, 1e308, -1e308, 5e-324, 1e155, -0.0, 1e6, 1e3]
+floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_from(NASTY),
+                   st.floats(-1.0, 1.0))
+numbers = st.one_of(floats, st.integers(-10 ** 30, 10 ** 30), st.just(10 ** 400))
+junk = st.one_of(st.none(), st.text(max_size=3), st.just(b'\x00'), st.just([1.0]))
+
+
+def _stamp(sec: Any, nanosec: Any) -> NS:
+    return NS(stamp=NS(sec=sec, nanosec=nanosec), frame_id='kew_iru')
+
+
+def duck_imu(t: float, rate, accel, gcov=None, acov=None) -> NS:
+    """A duck-typed ``sensor_msgs/Imu`` stamped ``t``."""
+    ns = int(round(t * NS_PER_S))
+    return NS(header=_stamp(ns // NS_PER_S, ns % NS_PER_S),
+              angular_velocity=NS(x=rate[0], y=rate[1], z=rate[2]),
+              linear_acceleration=NS(x=accel[0], y=accel[1], z=accel[2]),
+              angular_velocity_covariance=[0.0] * 9 if gcov is None else gcov,
+              linear_acceleration_covariance=[0.0] * 9 if acov is None else acov,
+              orientation_covariance=[-1.0] + [0.0] * 8)
+
+
+def duck_joint_state(t: float, names, positions) -> NS:
+    """A duck-typed ``sensor_msgs/JointState`` stamped ``t``."""
+    ns = int(round(t * NS_PER_S))
+    return NS(header=_stamp(ns // NS_PER_S, ns % NS_PER_S), name=names, position=positions,
+              velocity=[], effort=[])
+
+
+# --- adapters alone ------------------------------------------------------------------------
+
+@settings(max_examples=400, deadline=None)
+@given(sec=st.one_of(st.integers(-2 ** 40, 2 ** 40), floats, junk),
+       nanosec=st.one_of(st.integers(-10, 2 * NS_PER_S), floats),
+       rate=st.lists(numbers, min_size=3, max_size=3),
+       accel=st.lists(numbers, min_size=3, max_size=3),
+       gcov=st.one_of(st.lists(numbers, max_size=12), junk),
+       acov=st.one_of(st.lists(floats, min_size=9, max_size=9), st.just([1e308] * 9)),
+       drop=st.sampled_from(['', 'header', 'angular_velocity', 'linear_acceleration',
+                             'angular_velocity_covariance']))
+def test_imu_adapter_converts_or_says_why(sec, nanosec, rate, accel, gcov, acov, drop):
+    """Any Imu-like object becomes an IruSample or an AdapterError with a known reason."""
+    msg = duck_imu(0.0, rate, accel, gcov, acov)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+    if drop:
+        delattr(msg, drop)
+    notes: Counter = Counter()
+    try:
+        ev = imu_to_event(msg, receipt=1.0, notes=notes)
+    except AdapterError as exc:
+        assert exc.reason in ADAPTER_REASONS, exc
+        return
+    assert isinstance(ev, IruSample) and isinstance(ev.t, float)
+    assert all(isinstance(v, float) for v in ev.rate + ev.accel)
+    for var in (ev.gyro_var, ev.accel_var):
+        assert var is None or (len(var) == 3 and all(0.0 < v <= 1e6 for v in var))
+    assert set(notes) <= {'bad_gyro_covariance', 'bad_accel_covariance'}
+
+
+@settings(max_examples=400, deadline=None)
+@given(sec=st.one_of(st.integers(-2 ** 31, 2 ** 31), floats, junk),
+       names=st.one_of(st.lists(st.one_of(st.sampled_from(VALVE_NAMES), st.text(max_size=6),
+                                          st.integers(), st.none()), max_size=10), junk),
+       positions=st.one_of(st.lists(st.one_of(numbers, junk), max_size=10),
+                           st.just(np.array([0.5, np.nan])), junk))
+def test_joint_state_adapter_converts_or_says_why(sec, names, positions):
+    """Any JointState-like object becomes a ValveCommand or an AdapterError with a reason."""
+    msg = duck_joint_state(0.0, names, positions)
+    msg.header.stamp.sec = sec
+    try:
+        ev = joint_state_to_event(msg, receipt=1.0)
+    except AdapterError as exc:
+        assert exc.reason in ADAPTER_REASONS, exc
+        return
+    assert isinstance(ev, ValveCommand)
+    assert all(isinstance(n, str) and isinstance(v, float) for n, v in ev.commands)
+
+
+# --- adapters, ordering, guard and core together -------------------------------------------
+
+_FLIGHT: list = []
+
+
+def flight() -> list:
+    """The events of the shipped case-2 flight, in stamp order (read once)."""
+    if not _FLIGHT:
+        bag = REPO / 'bags' / 'case2'
+        if not bag.exists():
+            pytest.skip('bags/case2 not shipped')
+        with InputBag(bag) as b:
+            _FLIGHT.extend(b.events())
+    return _FLIGHT
+
+
+FAULTS = ('nan', 'inf', 'huge', 'spike', 'duplicate', 'past', 'future', 'drop', 'gap',
+          'cov_garbage', 'cov_offdiag', 'bad_length', 'valve_unknown', 'valve_mismatch',
+          'valve_range', 'valve_nan', 'valve_empty', 'valve_stale', 'clock_back')
+
+
+def mutate(events: list, rng: np.random.Generator, rate: float,
+           forced: list[tuple[int, str, float]]) -> list:
+    """Turn events into duck messages in arrival order, with faults injected."""
+    out: list = []
+    forced_at = {i: (kind, v) for i, kind, v in forced}
+    shift = 0.0
+    for i, ev in enumerate(events):
+        kind, value = forced_at.get(i, (None, 0.0))
+        if kind is None and rng.random() < rate:
+            kind = FAULTS[int(rng.integers(len(FAULTS)))]
+            value = float(rng.choice(NASTY + [float(rng.normal(0.0, 10.0))]))
+        t = ev.t + shift
+        if kind == 'clock_back':
+            shift -= 100.0   # the sensor clock jumps back for the rest of the flight
+            t = ev.t + shift
+        if isinstance(ev, IruSample):
+            rate_v, accel_v = list(ev.rate), list(ev.accel)
+            gcov, acov = [0.0] * 9, [0.0] * 9
+            if kind in ('nan', 'inf', 'huge'):
+                bad = {'nan': math.nan, 'inf': -math.inf, 'huge': 1e308}[kind]
+                (rate_v if rng.random() < 0.5 else accel_v)[int(rng.integers(3))] = bad
+            elif kind == 'spike':
+                (rate_v if rng.random() < 0.5 else accel_v)[int(rng.integers(3))] = value
+            elif kind == 'cov_garbage':
+                gcov = [value] * 9
+                acov = [0.0, 0.0, 0.0, 0.0, 1e308, 0.0, 0.0, 0.0, 1e308]
+            elif kind == 'cov_offdiag':
+                gcov = [1e-6, value, 0.0, value, 1e-6, 0.0, 0.0, 0.0, 1e-6]
+            elif kind == 'bad_length':
+                gcov = [0.0] * int(rng.integers(0, 9))
+            elif kind == 'drop':
+                continue
+            elif kind == 'gap':
+                shift += 0.2 if rng.random() < 0.7 else 0.7
+                t = ev.t + shift
+            elif kind == 'past':
+                t -= float(rng.choice([0.005, 0.03, 0.2, 3.0, 1e6]))
+            elif kind == 'future':
+                t += float(rng.choice([0.005, 0.03, 0.2, 3.0, 1e6]))
+            msg = ('/kew/iru', duck_imu(t, rate_v, accel_v, gcov, acov))
+        else:
+            names = [n for n, _ in ev.commands]
+            pos = [v for _, v in ev.commands]
+            if kind == 'valve_unknown':
+                names = names[:-1] + ['warp_drive']
+            elif kind == 'valve_mismatch':
+                pos = pos[:-1]
+            elif kind == 'valve_range':
+                pos = [value] * len(pos)
+            elif kind == 'valve_nan':
+                pos = [math.nan] * len(pos)
+            elif kind == 'valve_empty':
+                names, pos = [], []
+            elif kind == 'valve_stale':
+                t -= float(rng.choice([0.02, 0.5, 5.0]))
+            msg = ('/kew/valve_cmd', duck_joint_state(t, names, pos))
+        out.append(msg)
+        if kind == 'duplicate':
+            out.extend([msg] * int(rng.integers(1, 4)))
+    # arrival jitter: neighbours swap places now and then
+    for k in range(len(out) - 1):
+        if rng.random() < 0.05:
+            out[k], out[k + 1] = out[k + 1], out[k]
+    return out
+
+
+class Pipeline:
+    """The shells' path: adapters, reorder buffer, guard, estimator, with accounting."""
+
+    def __init__(self) -> None:
+        from kew_estimator.estimator import Estimator
+
+        self.guard = CoreGuard(lambda: Estimator(PARAMS),
+                               sample_period=PARAMS.iru.sample_period)
+        self.buffer = ReorderBuffer(PARAMS.filter.reorder_window, clock_jump_threshold(PARAMS))
+        self.adapter_rejected: Counter = Counter()
+        self.iru_messages = 0
+        self.records = 0
+        self.notes: Counter = Counter()
+
+    def feed(self, topic: str, msg: Any) -> None:
+        try:
+            if topic == '/kew/iru':
+                self.iru_messages += 1
+                ev = imu_to_event(msg, notes=self.notes)
+            else:
+                ev = joint_state_to_event(msg)
+        except AdapterError as exc:
+            self.adapter_rejected[(topic, exc.reason)] += 1
+            return
+        ready, late = self.buffer.push(ev)
+        for e in late + ready:
+            self._process(e)
+
+    def finish(self) -> None:
+        for e in self.buffer.flush():
+            self._process(e)
+
+    def _process(self, ev: Any) -> None:
+        rec = self.guard.process(ev)
+        if rec is None:
+            return
+        self.records += 1
+        P = np.asarray(rec.P)
+        assert np.isfinite(rec.x).all() and np.isfinite(P).all()
+        assert np.abs(P - P.T).max() <= 1e-9 * np.abs(P).max()
+        np.linalg.cholesky(0.5 * (P + P.T))   # positive definite, else LinAlgError
+
+    def accounted(self) -> int:
+        stats = self.guard.estimator.stats
+        adapter = sum(n for (topic, _), n in self.adapter_rejected.items()
+                      if topic == '/kew/iru')
+        return (adapter + self.buffer.outliers['iru'] + stats.processed
+                + sum(stats.rejected.values()))
+
+
+N_EXAMPLES = 24
+N_EVENTS = 520   # events per example, about 550 messages with duplicates: > 13,000 in all
+_TOTAL = Counter()
+
+
+@settings(max_examples=N_EXAMPLES, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(seed=st.integers(0, 2 ** 32 - 1), start=st.integers(0, 1800),
+       rate=st.sampled_from([0.0, 0.01, 0.05, 0.2, 0.5]),
+       forced=st.lists(st.tuples(st.integers(0, N_EVENTS - 1), st.sampled_from(FAULTS),
+                                 floats), max_size=8))
+def test_core_through_adapters_counts_every_sample(seed, start, rate, forced):
+    """Faulty flights: no exception escapes, every IRU message is processed or counted."""
+    events = flight()[start:start + N_EVENTS]
+    msgs = mutate(events, np.random.default_rng(seed), rate, forced)
+    pipe = Pipeline()
+    for topic, msg in msgs:
+        pipe.feed(topic, msg)
+    pipe.finish()
+    _TOTAL['messages'] += len(msgs)
+    assert pipe.accounted() == pipe.iru_messages, (
+        pipe.iru_messages, dict(pipe.adapter_rejected), dict(pipe.buffer.outliers),
+        pipe.guard.estimator.stats)
+    if rate == 0.0 and not forced:
+        assert pipe.records == pipe.iru_messages   # nothing lost on a clean flight
+
+
+def test_fuzzed_message_count_reached():
+    """The fuzz test above has driven the core with at least 10,000 messages."""
+    if not _TOTAL:
+        pytest.skip('run together with test_core_through_adapters_counts_every_sample')
+    assert _TOTAL['messages'] >= 10_000, _TOTAL
+
+
+@pytest.mark.parametrize('value', [1e3, 99.0, 1e6, 1e300])
+def test_absurd_rate_spike_never_kills_the_filter(value):
+    """A huge gyro spike is refused or recovered from; the estimation goes on to the end."""
+    events = flight()
+    idx = [k for k, e in enumerate(events) if isinstance(e, IruSample)][500]
+    pipe = Pipeline()
+    for k, ev in enumerate(events):
+        if isinstance(ev, IruSample):
+            rate = (value, 0.0, 0.0) if k == idx else ev.rate
+            pipe.feed('/kew/iru', duck_imu(ev.t, rate, ev.accel))
+        else:
+            pipe.feed('/kew/valve_cmd', duck_joint_state(
+                ev.t, [n for n, _ in ev.commands], [v for _, v in ev.commands]))
+    pipe.finish()
+    assert pipe.accounted() == pipe.iru_messages == 1000
+    assert pipe.records >= 999
+    last = pipe.guard.estimator.last_record
+    assert np.isfinite(last.x).all() and last.t > events[-1].t - 0.1
+
+
+def test_far_future_stamp_neither_hangs_nor_resets():
+    """One sample stamped decades ahead is dropped as an outlier, not coasted to."""
+    events = flight()[:800]
+    idx = [k for k, e in enumerate(events) if isinstance(e, IruSample)][200]
+    pipe = Pipeline()
+    start = time.monotonic()
+    for k, ev in enumerate(events):
+        if isinstance(ev, IruSample):
+            t = ev.t + (2.0e9 if k == idx else 0.0)
+            pipe.feed('/kew/iru', duck_imu(t, ev.rate, ev.accel))
+        else:
+            pipe.feed('/kew/valve_cmd', duck_joint_state(
+                ev.t, [n for n, _ in ev.commands], [v for _, v in ev.commands]))
+    pipe.finish()
+    assert time.monotonic() - start < 60.0
+    assert pipe.buffer.outliers['iru'] == 1
+    assert pipe.guard.estimator.stats.resets == []
+    assert pipe.accounted() == pipe.iru_messages
+
+
+def test_clock_jump_forward_restarts_instead_of_coasting():
+    """A confirmed forward jump of a day restarts the core at once (no day-long coast)."""
+    events = flight()[:800]
+    pipe = Pipeline()
+    start = time.monotonic()
+    for k, ev in enumerate(events):
+        t = ev.t + (86400.0 if k >= 400 else 0.0)
+        if isinstance(ev, IruSample):
+            pipe.feed('/kew/iru', duck_imu(t, ev.rate, ev.accel))
+        else:
+            pipe.feed('/kew/valve_cmd', duck_joint_state(
+                t, [n for n, _ in ev.commands], [v for _, v in ev.commands]))
+    pipe.finish()
+    assert time.monotonic() - start < 60.0
+    assert pipe.buffer.jumps == 1
+    assert [r for _, r in pipe.guard.estimator.stats.resets] == ['clock_jump_forward']
+    assert pipe.records == pipe.iru_messages
+
+
+# --- the node over DDS ---------------------------------------------------------------------
+
+N_NODE_MESSAGES = 10_000
+
+
+def node_messages(n: int, seed: int = 3) -> list[tuple[str, Any]]:
+    """``n`` rclpy messages: a flight at T0 with bad ones mixed in (about a third)."""
+    from sensor_msgs.msg import Imu, JointState
+
+    rng = np.random.default_rng(seed)
+    out: list[tuple[str, Any]] = []
+    k = 0
+    while len(out) < n:
+        k += 1
+        t = T0 + 0.01 * k
+        bad = rng.random() < 0.35
+        kind = FAULTS[int(rng.integers(len(FAULTS)))] if bad else None
+        if kind == 'future':
+            t += float(rng.choice([0.5, 1e4, 3e8]))
+        elif kind == 'past':
+            t -= float(rng.choice([0.03, 0.5, 1e4]))
+        ns = int(round(t * NS_PER_S))
+        sec, nsec = ns // NS_PER_S, ns % NS_PER_S
+        if kind == 'clock_back':
+            sec = int(rng.integers(0, 2 ** 31 - 1))
+        m = Imu()
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+        m.header.frame_id = 'kew_iru'
+        m.orientation_covariance[0] = -1.0
+        w = rng.normal(0.0, 5e-4, 3)
+        f = rng.normal(0.0, 5e-3, 3)
+        if (k // 20) % 5 == 1:
+            f[2] -= 15.57
+        if kind in ('nan', 'inf', 'huge', 'spike'):
+            w[int(rng.integers(3))] = {'nan': math.nan, 'inf': math.inf, 'huge': 1e308,
+                                       'spike': 1e6}[kind]
+        m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z = map(float, w)
+        m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z = \
+            map(float, f)
+        if kind == 'cov_garbage':
+            m.angular_velocity_covariance = [1e308] * 9
+            m.linear_acceleration_covariance = [math.nan] * 9
+        out.append(('/kew/iru', m))
+        if kind == 'duplicate':
+            out.append(('/kew/iru', m))
+        j = JointState()
+        j.header.stamp.sec, j.header.stamp.nanosec = sec, nsec
+        j.name = ['acs1', 'acs2', 'acs3', 'acs4', 'dvt1']
+        j.position = [0.0, 0.0, 0.0, 0.0, float((k // 20) % 5 == 1)]
+        if kind == 'valve_unknown':
+            j.name = ['warp_drive', 'dvt9', '']
+            j.position = [1.0, 1.0, 1.0]
+        elif kind == 'valve_mismatch':
+            j.position = [1.0]
+        elif kind == 'valve_range':
+            j.position = [float(v) for v in rng.choice(NASTY, 5)]
+        elif kind == 'valve_empty':
+            j.name, j.position = [], []
+        out.append(('/kew/valve_cmd', j))
+    return out[:n]
+
+
+def test_node_survives_ten_thousand_fuzzed_messages(tmp_path: Path,
+                                                    domain: int) -> None:  # noqa: F811
+    """
+    The node, with ``use_sim_time`` and no ``/clock``, takes 10,000 messages of which a
+    third are bad, then still estimates a clean flight and exits 0.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped
+    from sensor_msgs.msg import Imu, JointState
+
+    def edit(ros: dict) -> None:
+        ros['use_sim_time'] = True   # and nobody publishes /clock
+
+    params = write_params(tmp_path / 'p.yaml', edit=edit)
+    node = NodeProcess(params, ros_env(domain), tmp_path / 'node.log')
+    probe: Optional[Probe] = None
+    try:
+        probe = Probe(domain)
+        diags = probe.subscribe('/diagnostics', DiagnosticArray)
+        cg = probe.subscribe('/kew/estimate/cg', PointStamped)
+        iru = probe.publisher('/kew/iru', Imu)
+        valve = probe.publisher('/kew/valve_cmd', JointState)
+        assert probe.spin_until(lambda: iru.get_subscription_count() > 0
+                                and valve.get_subscription_count() > 0
+                                and probe.node.count_publishers('/kew/estimate/cg') > 0
+                                and len(diags) > 0), node.output()
+        msgs = node_messages(N_NODE_MESSAGES)
+        start = time.monotonic()
+        for i, (topic, msg) in enumerate(msgs):
+            (iru if topic == '/kew/iru' else valve).publish(msg)
+            if i % 50 == 49:
+                # about 1,000 messages/s: the node's design rate, not a flood test
+                while time.monotonic() - start < (i + 1) / 1000.0:
+                    probe.executor.spin_once(timeout_sec=0.005)
+        fuzz_time = time.monotonic() - start
+        assert node.proc.poll() is None, node.output()
+
+        # afterwards, a clean flight a little later on the same clock is still estimated
+        from test_node import flight_messages
+
+        n_cg = len(cg)
+        for _, topic, msg in flight_messages(duration=2.0, t0=T0 + 0.01 * len(msgs) + 5.0):
+            (iru if topic == '/kew/iru' else valve).publish(msg)
+            probe.executor.spin_once(timeout_sec=0.004)
+        assert probe.spin_until(lambda: len(cg) >= n_cg + 100), (len(cg), n_cg, node.output())
+        n_diag = len(diags)
+        assert probe.spin_until(lambda: len(diags) >= n_diag + 2), node.output()
+        lvl, vals = latest_status(diags, 'kew_estimator: filter')
+        assert node.proc.poll() is None, node.output()
+        rejected = sum(int(v) for k, v in vals.items()
+                       if k.startswith(('rejected_', 'valve_rejected_', 'late_')))
+        print(f'fuzz: {len(msgs)} messages in {fuzz_time:.1f} s; node processed '
+              f'{vals["samples_processed"]}, rejected or late {rejected}; '
+              f'{vals.get("resets")} resets')
+        assert int(vals['samples_processed']) > 1000, vals
+        assert rejected > 500, vals
+        assert vals['rejected_adapter_iru_implausible'] != '0', vals
+        assert vals['rejected_adapter_valve_valve_length_mismatch'] != '0', vals
+        assert vals['valve_rejected_unknown_name'] != '0', vals
+    finally:
+        if probe is not None:
+            probe.close()
+        rc = node.stop(signal.SIGINT)
+    assert rc == 0, node.output()
+    assert 'Traceback' not in node.output()
