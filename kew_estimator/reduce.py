@@ -66,6 +66,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument('--no-progress', action='store_true',
                     help='no progress display (it is shown only when stderr is a terminal)')
     ap.add_argument('--quiet', action='store_true', help='no summary on stdout')
+    ap.add_argument('--smooth', action='store_true',
+                    help='also write DIR/smoothed.csv, a fixed-interval (RTS) smoothing of the '
+                    'whole record, and a "smoothed" block in summary.json')
     ap.add_argument('--report', action='store_true',
                     help='also write DIR/report.html and DIR/report/*.png (kew-estimator report)')
     return ap
@@ -338,6 +341,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     next_diag = -math.inf
     process = guard.process
     write_record = outputs.write_record
+    smoother = None
+    if args.smooth:
+        from .smoother import RtsSmoother
+
+        # the guard hands the hook and the statistics on to a restarted estimator
+        smoother = RtsSmoother(est.state_names, out_dir, resets=est.stats.resets)
+        est.history = smoother.append
+        write_record = smoother.recording(write_record)
     n = 0
     try:
         try:
@@ -383,6 +394,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         summary['input'].update({'reordered': bag.reordered, 'clock_jumps': bag.clock_jumps,
                                  'gaps': guard.gaps, 'longest_gap_s': guard.longest_gap,
                                  'core_errors': dict(sorted(guard.errors.items()))})
+        if smoother is not None:
+            # the ICD keys stay the forward filter's; smoothed.csv is committed with the rest
+            summary['smoothed'] = smoother.write(outputs, truth=summary.get('truth'))
         outputs.commit(summary)
     except OutputError as exc:
         outputs.abort()
