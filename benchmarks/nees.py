@@ -10,7 +10,7 @@ of ``n`` (4); with N seeds the two-sided 95 % band of the seed-averaged value is
 ``chi2.ppf([0.025, 0.975], N n) / N``. A mean below the band means the reported sigmas
 are pessimistic (safe); above it, overconfident.
 
-Usage: python benchmarks/nees.py [--seeds 20] [--case 2] [--duration 10]
+Usage: python benchmarks/nees.py [--seeds 20] [--case 2] [--duration 10] [--params FILE]
 Exit status 1 when the mean NEES lies above the band's upper end.
 """
 from __future__ import annotations
@@ -32,9 +32,10 @@ from kew_estimator.sim.flight import SimOptions, simulate  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run(seeds: int, case: str, duration: float) -> tuple[float, tuple[float, float], list]:
+def run(seeds: int, case: str, duration: float, params_file: Path = ROOT / 'config'
+        / 'reference.yaml') -> tuple[float, tuple[float, float], list]:
     """Return the seed-averaged time-mean NEES, its 95 % band and per-seed values."""
-    params = load_params(ROOT / 'config' / 'reference.yaml')
+    params = load_params(params_file)
     names = params.parameter_names
     idx = [params.state_names.index(n) for n in names]
     per_seed = []
@@ -62,9 +63,10 @@ def main() -> int:
     ap.add_argument('--seeds', type=int, default=20)
     ap.add_argument('--case', default='2')
     ap.add_argument('--duration', type=float, default=10.0)
+    ap.add_argument('--params', type=Path, default=ROOT / 'config' / 'reference.yaml')
     a = ap.parse_args()
-    mean, band, _ = run(a.seeds, a.case, a.duration)
-    print(f'case {a.case}, {a.seeds} seeds: mean NEES {mean:.2f} (dof 4); '
+    mean, band, _ = run(a.seeds, a.case, a.duration, a.params)
+    print(f'{a.params.name}, case {a.case}, {a.seeds} seeds: mean NEES {mean:.2f} (dof 4); '
           f'95 % band [{band[0]:.2f}, {band[1]:.2f}] -> '
           + ('inside' if band[0] <= mean <= band[1] else
              'below (pessimistic)' if mean < band[0] else 'ABOVE (overconfident)'))

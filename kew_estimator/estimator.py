@@ -146,6 +146,39 @@ class Estimator:
         scale = np.full(self.n, 0.01)
         self._scale = scale
         self._cg_fixed = np.array([0.0, 0.0, veh.z_cg])
+        # per state: kind, divert number (misalignments), valve index (factors)
+        self._kind = np.full(self.n, KIND_RATE, dtype=np.int64)
+        self._sdiv = np.zeros(self.n, dtype=np.int64)
+        self._svalve = np.zeros(self.n, dtype=np.int64)
+        self._kind[self.i_cg] = KIND_CG
+        for d, idx in self.i_mis.items():
+            self._kind[idx] = KIND_MIS
+            self._sdiv[idx] = d
+        for vi, si in self.i_k.items():
+            self._kind[si] = KIND_FACTOR if vi in self._k_estimated else KIND_CONSIDERED
+            self._svalve[si] = vi
+        self._param_slice = slice(3, 3 + len(self.i_cg) + len(self._mis_state))
+        flt = params.filter
+        cfg = np.zeros(16)
+        cfg[_C_RATE_Q] = flt.rate_process_noise
+        cfg[_C_CG_Q] = flt.cg_process_noise
+        cfg[_C_CG_Q_OFF] = flt.cg_process_noise_off
+        cfg[_C_MIS_Q] = flt.misalignment_process_noise
+        cfg[_C_K_Q] = flt.thrust_factor_process_noise
+        cfg[_C_TAU] = iru.delay
+        cfg[_C_LAG] = 0.5 * flt.lag_model_error
+        cfg[_C_SIGMA_T] = flt.timing_uncertainty
+        cfg[_C_FRAC] = flt.thrust_on_fraction
+        cfg[_C_BOUND] = max(flt.switch_threshold * float(self.f_ss[4:].max()),
+                            flt.switch_threshold_min)
+        cfg[_C_GATE] = flt.gate_threshold
+        cfg[_C_ADAPTIVE] = float(flt.adaptive_switching)
+        cfg[_C_FREEZE_CG] = float(flt.freeze_cg)
+        cfg[_C_FREEZE_MIS] = float(flt.freeze_misalignment)
+        if flt.noise_adaptation_time > 0.0:
+            cfg[_C_ADAPT_ALPHA] = min(1.0, iru.sample_period / flt.noise_adaptation_time)
+        cfg[_C_GRAVITY] = veh.gravity
+        self._fcfg = cfg
         self.stats = EstimatorStats()
         self.last_record: Optional[Record] = None
         #: Optional callable receiving every transition of the filter, for a fixed-
@@ -184,6 +217,8 @@ class Estimator:
         self._frozen = False
         self._mode = 'off'
         self._lag_prev = np.zeros(6)
+        self._var_key: tuple = (None, None)
+        self._var_value = np.zeros(6)
         flt = self.params.filter
         iru = self.params.iru
         self._base_var = np.array([(iru.gyro_noise or flt.gyro_noise_default) ** 2] * 3
@@ -386,128 +421,65 @@ class Estimator:
             q[si] = flt.thrust_factor_process_noise ** 2
         return np.diag(q * inp.dt)
 
-    def _R(self, ev: IruSample, inp: IntervalInputs, y0: np.ndarray,
-           y1: np.ndarray) -> np.ndarray:
-        """Measurement noise of one sample (known part: sensor, rate noise, IRU lag)."""
-        iru, flt = self.params.iru, self.params.filter
-        base = self._base_var
-        if flt.use_message_covariance and (ev.gyro_var is not None
-                                           or ev.accel_var is not None):
-            base = base.copy()
-            for var, sl in ((ev.gyro_var, slice(0, 3)), (ev.accel_var, slice(3, 6))):
-                if var is None:
-                    continue
-                v = np.asarray(var, dtype=float)
-                if v.shape == (3,) and np.all((v >= _VAR_BOUNDS[0]) & (v <= _VAR_BOUNDS[1])):
-                    base[sl] = v
-                else:
-                    self.stats.message_covariance_ignored += 1
-        R, self._lag_prev = _known_noise(
-            base, flt.rate_process_noise ** 2 * inp.dt / 3.0, y0, y1, self.tm.C0,
-            inp.inertia, inp.mass, inp.dt, self.r_iru, iru.delay, 0.5 * flt.lag_model_error,
-            flt.timing_uncertainty, self._lag_prev)
-        return R
-
-    def _adapt_noise(self, y: np.ndarray, S: np.ndarray, R_known: np.ndarray,
-                     rows: slice, dt: float) -> None:
-        """
-        Covariance matching: track the measurement error the model does not explain.
-
-        With the prior innovation ``y`` and ``S = H P H^T + R``, ``E[y_i^2] = S_ii`` when R
-        is right, so ``y_i^2 - (S_ii - extra_i)`` estimates the variance of what the known
-        sensor noise and lag allowance leave unexplained (vibration, unmodelled dynamics).
-        Its exponentially weighted mean (time constant ``noise_adaptation_time``) is
-        added to R from the next sample on; it never falls below zero.
-        """
-        tau = self.params.filter.noise_adaptation_time
-        if tau > 0.0:
-            _adapt_extra(self.extra_var, y, S, R_known, rows.stop, min(1.0, dt / tau))
-
     def _step(self, t0: float, t1: float, z: np.ndarray, ev: IruSample) -> Optional[Record]:
         """Update with the interval measurement ``z`` and propagate to ``t1``."""
-        flt, n = self.params.filter, self.n
         inp, y0, y1, _ = self._inputs(t1)
-        act = self._activity(inp)
-        x0 = self.x
-        x1, F, hx, H = self._linearize(x0, inp)
-        R_known = self._R(ev, inp, y0, y1)
-        R = R_known + np.diag(self.extra_var)
-
-        # seed modification 3: accelerometer-implied divert force vs valve model
-        residual_force = inp.mass * (z[3:] - hx[3:])
-        div_pred = inp.div_j0 @ DIVERT_AXES / inp.dt
-        mismatch = float(np.linalg.norm(residual_force))
-        bound = max(flt.switch_threshold * float(self.f_ss[4:].max()), flt.switch_threshold_min)
-        frozen = flt.adaptive_switching and mismatch > bound
+        base = self._base_var
+        if self.params.filter.use_message_covariance and (ev.gyro_var is not None
+                                                          or ev.accel_var is not None):
+            base = self._message_variances(ev)
+        (x, P, hx, S_full, nis, dof, frozen, active, inactive, x0p, P0p, F, mismatch,
+         residual, div_pred, self._lag_prev, gated, self.attitude, self.velocity,
+         self.position) = _filter_step(
+            self.x, self.P, z, inp.u, inp.dt, inp.mass, inp.inertia, self.r_iru, self.tm.C0,
+            self.tm.C1, self._embed, self._embed0, self._steps(self.x), base, y0, y1,
+            self._lag_prev, self.extra_var, self._kind, self._sdiv, self._svalve, self.f_ss,
+            self._fcfg, self.attitude, self.velocity, self.position)
+        self.x, self.P = x, P
         if frozen != self._frozen:
             self.stats.switches.append((t1, 'freeze' if frozen else 'resume'))
             self._frozen = frozen
-
-        # seed modifications 1 and 2: what the update may change on this interval
-        active = np.ones(n, dtype=bool)
-        if frozen or (flt.freeze_cg and not act['any_divert']):
-            active[self.i_cg] = False
-        for k, idx in self.i_mis.items():
-            if frozen or (flt.freeze_misalignment and not act['firing'][k - 1]):
-                active[idx] = False
-        # thrust-level factors: estimated ones only while their thruster fires (divert
-        # factors also held on a timing mismatch), decoupled like the misalignments;
-        # considered ones never updated and never decoupled (their correlations carry
-        # the thrust-level uncertainty into the other states' sigma)
-        considered = np.zeros(n, dtype=bool)
-        for vi, si in self.i_k.items():
-            if vi not in self._k_estimated:
-                considered[si] = True
-                active[si] = False
-            elif not act['thrusting'][vi] or (frozen and vi >= 4):
-                active[si] = False
-        inactive = ~active & ~considered
-        P0 = ekf.decouple(self.P, inactive)
-
-        rows = slice(0, 3) if frozen else slice(0, 6)
-        Hr = np.ascontiguousarray(H[rows])
-        Rr = np.ascontiguousarray(R[rows, rows])
-        y, S, nis = ekf.innovation(z[rows], hx[rows], Hr, P0, Rr)
-        dof = y.size
-        if flt.gate_threshold > 0.0 and nis > flt.gate_threshold:
-            self.stats.rejected['gated'] += 1
-            self.x, self.P = ekf.predict(x1, F, P0, self._Q(inp, act))
-            if self.history is not None:
-                self.history(t0, t1, x0, P0, F, self.x, self.P, inactive)
-            self._advance_record(x0[:3], x1[:3], inp)
-            self.t = t1
-            return None
-        self._adapt_noise(y, S, R_known, rows, inp.dt)
-        x0p, P0p, _ = ekf.joseph_update(x0, P0, y, Hr, Rr, S, ~active)
-        P0p = ekf.decouple(P0p, inactive)
-        self.x, self.P = ekf.predict(x1, F, P0p, self._Q(inp, act), x0p - x0)
         if self.history is not None:
-            self.history(t0, t1, x0p, P0p, F, self.x, self.P, inactive)
-        self._advance_record(x0p[:3], self.x[:3], inp)
+            self.history(t0, t1, x0p, P0p, F, x, P, inactive)
         self.t = t1
-
-        mode = 'frozen' if frozen else ('active' if active[3:3 + len(self.i_cg) + len(
-            self._mis_state)].any() else 'off')
+        if gated:
+            self.stats.rejected['gated'] += 1
+            return None
+        mode = 'frozen' if frozen else ('active' if active[self._param_slice].any() else 'off')
         self._mode = mode
         stats = self.stats
         stats.processed += 1
         stats.mode_time[mode] += inp.dt
-        S_full = np.full((6, 6), np.nan)
-        S_full[rows, rows] = S
-        innov = z - hx
         rec = Record(
-            t=t1, stamp=ev.t, x=self.x.copy(), P=self.P.copy(), mode=mode, active=active,
-            innovation=innov, S=S_full, nis=nis, nis_dof=dof,
-            divert_predicted=div_pred, divert_implied=div_pred + residual_force,
-            mismatch=mismatch, switch_bound=bound, mass=self.mass,
+            t=t1, stamp=ev.t, x=x, P=P, mode=mode, active=active,
+            innovation=z - hx, S=S_full, nis=nis, nis_dof=dof,
+            divert_predicted=div_pred, divert_implied=div_pred + residual,
+            mismatch=mismatch, switch_bound=self._fcfg[_C_BOUND], mass=self.mass,
             inertia=self.inertia0 + self.k_inertia * (self.mass
                                                       - self.params.vehicle.mass_initial),
-            attitude=self.attitude.copy(), velocity=self.velocity.copy(),
-            position=self.position.copy(),
+            attitude=self.attitude, velocity=self.velocity, position=self.position,
             thrust=inp.u[0] / inp.dt,
         )
         self.last_record = rec
         return rec
+
+    def _message_variances(self, ev: IruSample) -> np.ndarray:
+        """Sensor variances of a sample: the message's when plausible, else configured."""
+        key = (ev.gyro_var, ev.accel_var)
+        if key == self._var_key:
+            return self._var_value
+        base = self._base_var.copy()
+        for var, sl in ((ev.gyro_var, slice(0, 3)), (ev.accel_var, slice(3, 6))):
+            if var is None:
+                continue
+            v = np.asarray(var, dtype=float)
+            if v.shape == (3,) and np.all((v >= _VAR_BOUNDS[0]) & (v <= _VAR_BOUNDS[1])):
+                base[sl] = v
+            else:
+                self.stats.message_covariance_ignored += 1
+                return base
+        self._var_key, self._var_value = key, base
+        return base
 
     def _advance_record(self, w0: np.ndarray, w1: np.ndarray, inp: IntervalInputs) -> None:
         """Integrate attitude, velocity and position for the record (not estimated)."""
@@ -517,6 +489,107 @@ class Estimator:
         self.attitude, self.velocity, self.position = _kinematics(
             self.attitude, self.velocity, self.position, w0, w1, f_imp, inp.mass, inp.dt,
             self.params.vehicle.gravity)
+
+
+# indices into the filter configuration vector handed to _filter_step
+(_C_RATE_Q, _C_CG_Q, _C_CG_Q_OFF, _C_MIS_Q, _C_K_Q, _C_TAU, _C_LAG, _C_SIGMA_T, _C_FRAC,
+ _C_BOUND, _C_GATE, _C_ADAPTIVE, _C_FREEZE_CG, _C_FREEZE_MIS, _C_ADAPT_ALPHA,
+ _C_GRAVITY) = range(16)
+#: state kinds handed to _filter_step
+KIND_RATE, KIND_CG, KIND_MIS, KIND_FACTOR, KIND_CONSIDERED = range(5)
+
+
+@jit
+def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, embed, embed0, steps, base,
+                 y0, y1, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg, att, vel, pos):
+    """
+    One filter step over an IRU interval: the seed's modifications, update, predict.
+
+    Everything numeric of :meth:`Estimator._step` in one compiled call (see the module
+    docstring for the method): linearisation by central differences, the
+    accelerometer-implied divert force against the valve model (adaptive switching),
+    which states the update may change (seed modifications 1 and 2, thrust-level
+    factors), the decoupling of held states' cross-covariances before and after the
+    update (a block-diagonal part of a PSD matrix stays PSD), the NIS gate, the
+    Joseph-form update of the start state, the prediction to the interval end, and the
+    attitude/velocity/position record. ``kind``, ``sdiv`` and ``svalve`` describe each
+    state (kind, divert number of a misalignment, valve index of a factor); ``cfg``
+    holds the tuning (``_C_*`` indices).
+    """
+    n = x0.size
+    f0, J = _linearize_kernel(x0, steps, embed, embed0, u, dt, mass, inertia, r_iru, C0, C1)
+    x1, F = f0[:n], np.ascontiguousarray(J[:n])
+    hx, H = f0[n:], np.ascontiguousarray(J[n:])
+    R_known, lag = _known_noise(base, cfg[_C_RATE_Q] ** 2 * dt / 3.0, y0, y1, C0, inertia,
+                                mass, dt, r_iru, cfg[_C_TAU], cfg[_C_LAG], cfg[_C_SIGMA_T],
+                                lag_prev)
+    R = R_known.copy()
+    for i in range(6):
+        R[i, i] += extra[i]
+    # seed modification 3: accelerometer-implied divert force vs the valve model
+    residual = mass * (z[3:] - hx[3:])
+    div_pred = u[0, 4:] @ DIVERT_AXES / dt
+    mismatch = np.sqrt(np.sum(residual * residual))
+    frozen = cfg[_C_ADAPTIVE] > 0.0 and mismatch > cfg[_C_BOUND]
+    # which thrusters produce thrust on this interval
+    thrusting = u[0] > cfg[_C_FRAC] * f_ss * dt
+    any_divert = thrusting[4] or thrusting[5] or thrusting[6] or thrusting[7]
+    # seed modifications 1 and 2, and the thrust-level factors: estimated factors only
+    # while their thruster fires (divert ones also held on a timing mismatch), decoupled
+    # like the misalignments; considered factors never updated and never decoupled
+    active = np.ones(n, dtype=np.bool_)
+    inactive = np.zeros(n, dtype=np.bool_)
+    q = np.empty(n)
+    for i in range(n):
+        k = kind[i]
+        if k == KIND_RATE:
+            q[i] = cfg[_C_RATE_Q] ** 2
+        elif k == KIND_CG:
+            on = any_divert or cfg[_C_FREEZE_CG] == 0.0
+            active[i] = on and not frozen
+            q[i] = (cfg[_C_CG_Q] if on else cfg[_C_CG_Q_OFF]) ** 2
+        elif k == KIND_MIS:
+            active[i] = (thrusting[3 + sdiv[i]] or cfg[_C_FREEZE_MIS] == 0.0) and not frozen
+            q[i] = cfg[_C_MIS_Q] ** 2
+        elif k == KIND_FACTOR:
+            v = svalve[i]
+            active[i] = thrusting[v] and not (frozen and v >= 4)
+            q[i] = cfg[_C_K_Q] ** 2
+        else:
+            active[i] = False
+            q[i] = cfg[_C_K_Q] ** 2
+        inactive[i] = not active[i] and k != KIND_CONSIDERED
+    Q = np.zeros((n, n))
+    for i in range(n):
+        Q[i, i] = q[i] * dt
+    P0 = ekf.decouple(P, inactive)
+    m = 3 if frozen else 6
+    Hr = np.ascontiguousarray(H[:m])
+    Rr = np.ascontiguousarray(R[:m, :m])
+    y, S, nis = ekf.innovation(z[:m], hx[:m], Hr, P0, Rr)
+    S_full = np.full((6, 6), np.nan)
+    S_full[:m, :m] = S
+    gated = cfg[_C_GATE] > 0.0 and nis > cfg[_C_GATE]
+    if gated:
+        x0p, P0p = x0.copy(), P0
+        x, P1 = ekf.predict(x1, F, P0, Q, None)
+    else:
+        if cfg[_C_ADAPT_ALPHA] > 0.0:
+            _adapt_extra(extra, y, S, R_known, m, cfg[_C_ADAPT_ALPHA])
+        held = np.ones(n, dtype=np.bool_)
+        for i in range(n):
+            held[i] = not active[i]
+        x0p, P0p, _ = ekf.joseph_update(x0, P0, y, Hr, Rr, S, held)
+        P0p = ekf.decouple(P0p, inactive)
+        x, P1 = ekf.predict(x1, F, P0p, Q, x0p - x0)
+    # the record's attitude, velocity and position (not estimated)
+    zrow = np.empty((1, embed.shape[1]))
+    zrow[0] = x @ embed + embed0
+    f_imp = interval_model(zrow, u, dt, mass, inertia, r_iru, C0, C1)[3][0]
+    att1, vel1, pos1 = _kinematics(att, vel, pos, x0p[:3], x[:3], f_imp, mass, dt,
+                                   cfg[_C_GRAVITY])
+    return (x, P1, hx, S_full, nis, m, frozen, active, inactive, x0p, P0p, F, mismatch,
+            residual, div_pred, lag, gated, att1, vel1, pos1)
 
 
 @jit

@@ -312,17 +312,28 @@ class Valve:
 
     def _pieces(self, t0: float, t1: float) -> list[tuple[float, float, float]]:
         """Split ``[t0, t1]`` into pieces ``(a, b, u)`` of constant delayed command."""
-        edges = {t0, t1}
+        # pulses are in start order with non-decreasing ends, so one sweep unites them
+        pieces: list[tuple[float, float, float]] = []
+        t = t0
         for s, e in zip(self._starts, self._ends):
-            if e <= t0 or s >= t1:
+            if e <= t:
                 continue
-            if s > t0:
-                edges.add(s)
-            if e < t1:
-                edges.add(e)
-        cuts = sorted(edges)
-        return [(a, b, self.delayed_command(0.5 * (a + b)))
-                for a, b in zip(cuts[:-1], cuts[1:])]
+            if s >= t1:
+                break
+            if s > t:
+                pieces.append((t, s, 0.0))
+                t = s
+            end = e if e < t1 else t1
+            if pieces and pieces[-1][2] == 1.0:
+                pieces[-1] = (pieces[-1][0], end, 1.0)
+            else:
+                pieces.append((t, end, 1.0))
+            t = end
+            if t >= t1:
+                break
+        if t < t1:
+            pieces.append((t, t1, 0.0))
+        return pieces
 
     def advance(self, t1: float) -> tuple[float, float, float, float]:
         """

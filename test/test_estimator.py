@@ -1,13 +1,15 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
 """Properties of the adaptive EKF: covariance algebra, the seed's modifications, inputs."""
+import os
+import subprocess
+import sys
 from dataclasses import replace
 
 import numpy as np
 import pytest
-from filterpy.kalman import ExtendedKalmanFilter
 
 from flights import self_flight, TRUTH
-from kew_estimator import ekf, estimator as estimator_module
+from kew_estimator import ekf
 from kew_estimator.config import load_params
 from kew_estimator.estimator import Estimator
 from kew_estimator.events import IruSample, ValveCommand
@@ -97,15 +99,31 @@ def test_zero_noise_self_consistent_flight_is_tracked(params):
         assert x[params.state_names.index(name)] == pytest.approx(TRUTH[name], rel=0.01), name
 
 
-def _fp_update(x, P, y, H, R, S, frozen=None):
+FILTERPY_SCRIPT = r'''
+import sys
+from dataclasses import replace
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+sys.path.insert(0, {test!r})
+from flights import self_flight
+from kew_estimator import _jit, estimator as estimator_module
+from kew_estimator.config import load_params
+from kew_estimator.estimator import Estimator
+assert not _jit.ENABLED
+calls = {{'update': 0, 'predict': 0}}
+
+
+def fp_update(x, P, y, H, R, S, frozen=None):
     assert frozen is None or not frozen.any()
+    calls['update'] += 1
     kf = ExtendedKalmanFilter(dim_x=x.size, dim_z=y.size)
     kf.x, kf.P = x.copy(), P.copy()
     kf.update(y, HJacobian=lambda _: H, Hx=lambda _: np.zeros(y.size), R=R)
     return kf.x, kf.P, kf.K
 
 
-def _fp_predict(x1, F, P, Q, dx0=None):
+def fp_predict(x1, F, P, Q, dx0=None):
+    calls['predict'] += 1
     kf = ExtendedKalmanFilter(dim_x=x1.size, dim_z=1)
     kf.x = np.zeros(x1.size) if dx0 is None else dx0.copy()
     kf.P, kf.F, kf.Q, kf.B = P.copy(), F, Q, np.eye(x1.size)
@@ -113,19 +131,43 @@ def _fp_predict(x1, F, P, Q, dx0=None):
     return kf.x, kf.P
 
 
-def test_update_and_predict_agree_with_filterpy(params, monkeypatch):
-    """With the seed's modifications off, the core's EKF is filterpy's EKF."""
-    p = _with_filter(params, freeze_cg=False, freeze_misalignment=False,
-                     adaptive_switching=False, consider_thrust_factors=False)
-    ev = self_flight(params, duration=1.5, seed=3, noise=True)
-    _, ours = _run(p, ev)
-    monkeypatch.setattr(estimator_module.ekf, 'joseph_update', _fp_update)
-    monkeypatch.setattr(estimator_module.ekf, 'predict', _fp_predict)
-    _, theirs = _run(p, ev)
-    assert len(ours) == len(theirs)
-    for a, b in zip(ours, theirs):
-        np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(a.P, b.P, rtol=1e-9, atol=1e-15)
+p = load_params({config!r})
+p = replace(p, filter=replace(p.filter, freeze_cg=False, freeze_misalignment=False,
+                                  adaptive_switching=False, consider_thrust_factors=False))
+ev = self_flight(p, duration=1.0, seed=3, noise=True)
+
+
+def run():
+    est = Estimator(p)
+    return [r for r in (est.process(e) for e in ev) if r is not None]
+
+
+ours = run()
+estimator_module.ekf.joseph_update = fp_update
+estimator_module.ekf.predict = fp_predict
+theirs = run()
+assert calls['update'] >= len(ours) > 50 and calls['predict'] >= len(ours), calls
+assert len(ours) == len(theirs)
+for a, b in zip(ours, theirs):
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.P, b.P, rtol=1e-9, atol=1e-15)
+print('ok', len(ours), calls)
+'''
+
+
+def test_update_and_predict_agree_with_filterpy():
+    """
+    With the seed's modifications off, the core's EKF is filterpy's EKF.
+
+    Run with compilation off, so that the filter step looks the update and prediction
+    up at call time and filterpy's can be swapped in (the script checks they were).
+    """
+    root = Path(__file__).resolve().parents[1]
+    code = FILTERPY_SCRIPT.format(test=str(root / 'test'), config=str(CONFIG))
+    out = subprocess.run([sys.executable, '-c', code], env=dict(os.environ, KEW_NO_JIT='1'),
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.startswith('ok')
 
 
 def test_central_difference_jacobian_matches_analytic():
