@@ -154,11 +154,17 @@ class EstimateParams:
     thrust_factors : tuple of str
         Valves (``acs1..acs4``, ``dvt1..dvt4``) whose thrust-level factor (true / nominal
         thrust, state ``k_<valve>``) is estimated. Empty in the seed-faithful set-up.
+    mode : str
+        ``full`` (rates, c.g. offsets, misalignments from gyros and accelerometers) or
+        ``rate_only`` (the seed's alternative for untrusted accelerometers: rates and
+        the divert-induced disturbance torque of one divert thruster, from the gyros
+        alone; states ``torque_<axis>_dvtN``, N m at steady thrust).
     """
 
     divert_thrusters: tuple[int, ...] = (1,)
     z_cg: bool = False
     thrust_factors: tuple[str, ...] = ()
+    mode: str = 'full'
 
 
 @dataclass(frozen=True)
@@ -285,6 +291,10 @@ class Params:
     @property
     def state_names(self) -> tuple[str, ...]:
         """Names of the filter states in order (ICD section 1)."""
+        if self.estimate.mode == 'rate_only':
+            n = self.estimate.divert_thrusters[0]
+            axes = ('x', 'y') if n in (1, 3) else ('x', 'z')
+            return ('p', 'q', 'r') + tuple(f'torque_{a}_dvt{n}' for a in axes)
         names = ['p', 'q', 'r', 'x_cg', 'y_cg']
         if self.estimate.z_cg:
             names.append('z_cg')
@@ -303,6 +313,8 @@ class Params:
         thrust levels): with ``filter.consider_thrust_factors``, every ACS thruster and
         every divert thruster whose misalignments are estimated.
         """
+        if self.estimate.mode == 'rate_only':
+            return ()
         valves = set(self.estimate.thrust_factors)
         if self.filter.consider_thrust_factors:
             valves |= {v for v, f in zip(ACS_NAMES, self.thrusters.acs_thrust) if f > 0}
@@ -311,7 +323,7 @@ class Params:
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
-        """The c.g. offsets and misalignments among the states."""
+        """The c.g. offsets and misalignments (rate-only: the torques) among the states."""
         return tuple(s for s in self.state_names[3:] if not s.startswith('k_'))
 
     @property
@@ -535,7 +547,7 @@ def params_from_mapping(root: Mapping[str, Any], *, source_sha256: str = '',
 
     est_sec = _section(root, 'estimate')
     for key in est_sec:
-        if key not in ('divert_thrusters', 'z_cg', 'thrust_factors'):
+        if key not in ('divert_thrusters', 'z_cg', 'thrust_factors', 'mode'):
             raise ParamError(f'estimate.{key}: unknown key')
     dts = est_sec.get('divert_thrusters', [1])
     if isinstance(dts, (str, bytes)) or not hasattr(dts, '__iter__'):
@@ -568,8 +580,19 @@ def params_from_mapping(root: Mapping[str, Any], *, source_sha256: str = '',
             raise ParamError(f'estimate.thrust_factors[{i}]: {name} has zero thrust')
         if name not in tf_list:
             tf_list.append(name)
+    mode = est_sec.get('mode', 'full')
+    if mode not in ('full', 'rate_only'):
+        raise ParamError(f"estimate.mode: expected 'full' or 'rate_only', got {mode!r}")
+    if mode == 'rate_only':
+        if len(dt_list) != 1:
+            raise ParamError('estimate.divert_thrusters: rate_only mode takes exactly one '
+                             f'divert thruster, got {dt_list!r}')
+        if z_cg or tf_list:
+            raise ParamError('estimate.mode: rate_only cannot estimate z_cg or thrust '
+                             'factors (rates cannot separate them)')
     estimate = EstimateParams(divert_thrusters=tuple(sorted(dt_list)), z_cg=z_cg,
-                              thrust_factors=tuple(v for v in VALVE_NAMES if v in tf_list))
+                              thrust_factors=tuple(v for v in VALVE_NAMES if v in tf_list),
+                              mode=mode)
 
     filt_sec = _section(root, 'filter')
     fvals = {}

@@ -124,9 +124,14 @@ class Estimator:
         self._mis_state = [names.index(s) for s in MISALIGNMENT_NAMES if s in names]
         self._mis_cols = [MISALIGNMENT_NAMES.index(s) for s in MISALIGNMENT_NAMES
                           if s in names]
-        #: state indices of each estimated divert thruster's two misalignments
-        self.i_mis = {n: [names.index(IN_PLANE[n]), names.index(ROLL_PLANE[n])]
-                      for n in params.estimate.divert_thrusters}
+        self.rate_only = params.estimate.mode == 'rate_only'
+        #: state indices of each estimated divert thruster's two misalignments (rate-only
+        #: mode: of its two disturbance torques), updated only while it fires
+        if self.rate_only:
+            self.i_mis = {params.estimate.divert_thrusters[0]: [3, 4]}
+        else:
+            self.i_mis = {n: [names.index(IN_PLANE[n]), names.index(ROLL_PLANE[n])]
+                          for n in params.estimate.divert_thrusters}
         #: state index of each thrust-level factor, by valve index 0..7
         self.i_k = {VALVE_NAMES.index(v): names.index(f'k_{v}') for v in params.factor_valves}
         self._k_estimated = {VALVE_NAMES.index(v) for v in params.estimate.thrust_factors}
@@ -143,6 +148,21 @@ class Estimator:
             self._embed0[14 + vi] = 0.0
         if not params.estimate.z_cg:
             self._embed0[5] = veh.z_cg
+        if self.rate_only:
+            # the torque T (N m at steady thrust F) of a divert thruster along unit axis a
+            # with c.g. offset cg is, to first order, F a x cg: the effective c.g.
+            # cg = (T x a) / F reproduces any torque perpendicular to a, which is all the
+            # gyros see (c.g. and misalignment effects cannot be told apart)
+            n = params.estimate.divert_thrusters[0]
+            a = DIVERT_AXES[n - 1]
+            f = thr.divert_thrust[n - 1]
+            comps = [('x', 'y', 'z').index(s.split('_')[1]) for s in names[3:]]
+            for si, j in zip((3, 4), comps):
+                for i in range(3):
+                    for k in range(3):
+                        eps = np.linalg.det(np.eye(3)[[i, j, k]]) if len({i, j, k}) == 3 \
+                            else 0.0
+                        self._embed[si, 3 + i] += eps * a[k] / f
         scale = np.full(self.n, 0.01)
         self._scale = scale
         self._cg_fixed = np.array([0.0, 0.0, veh.z_cg])
@@ -157,9 +177,10 @@ class Estimator:
         for vi, si in self.i_k.items():
             self._kind[si] = KIND_FACTOR if vi in self._k_estimated else KIND_CONSIDERED
             self._svalve[si] = vi
-        self._param_slice = slice(3, 3 + len(self.i_cg) + len(self._mis_state))
+        self._param_slice = slice(3, 5 if self.rate_only
+                                  else 3 + len(self.i_cg) + len(self._mis_state))
         flt = params.filter
-        cfg = np.zeros(16)
+        cfg = np.zeros(17)
         cfg[_C_RATE_Q] = flt.rate_process_noise
         cfg[_C_CG_Q] = flt.cg_process_noise
         cfg[_C_CG_Q_OFF] = flt.cg_process_noise_off
@@ -178,6 +199,10 @@ class Estimator:
         if flt.noise_adaptation_time > 0.0:
             cfg[_C_ADAPT_ALPHA] = min(1.0, iru.sample_period / flt.noise_adaptation_time)
         cfg[_C_GRAVITY] = veh.gravity
+        if self.rate_only:
+            # accelerometers untrusted: gyro rows only, and no accelerometer-based switching
+            cfg[_C_RATE_ONLY] = 1.0
+            cfg[_C_ADAPTIVE] = 0.0
         self._fcfg = cfg
         self.stats = EstimatorStats()
         self.last_record: Optional[Record] = None
@@ -203,6 +228,10 @@ class Estimator:
         sig[:3] = flt.initial_rate_sigma
         sig[self.i_cg] = flt.initial_cg_sigma
         sig[self._mis_state] = flt.initial_misalignment_sigma
+        if self.rate_only:
+            # prior of the torques: what the prior c.g. sigma gives at steady thrust
+            n = p.estimate.divert_thrusters[0]
+            sig[3:5] = flt.initial_cg_sigma * p.thrusters.divert_thrust[n - 1]
         for si in self.i_k.values():
             x[si] = 1.0
             sig[si] = flt.thrust_factor_sigma
@@ -494,7 +523,7 @@ class Estimator:
 # indices into the filter configuration vector handed to _filter_step
 (_C_RATE_Q, _C_CG_Q, _C_CG_Q_OFF, _C_MIS_Q, _C_K_Q, _C_TAU, _C_LAG, _C_SIGMA_T, _C_FRAC,
  _C_BOUND, _C_GATE, _C_ADAPTIVE, _C_FREEZE_CG, _C_FREEZE_MIS, _C_ADAPT_ALPHA,
- _C_GRAVITY) = range(16)
+ _C_GRAVITY, _C_RATE_ONLY) = range(17)
 #: state kinds handed to _filter_step
 KIND_RATE, KIND_CG, KIND_MIS, KIND_FACTOR, KIND_CONSIDERED = range(5)
 
@@ -563,7 +592,7 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, embed, embed0, s
     for i in range(n):
         Q[i, i] = q[i] * dt
     P0 = ekf.decouple(P, inactive)
-    m = 3 if frozen else 6
+    m = 3 if frozen or cfg[_C_RATE_ONLY] > 0.0 else 6
     Hr = np.ascontiguousarray(H[:m])
     Rr = np.ascontiguousarray(R[:m, :m])
     y, S, nis = ekf.innovation(z[:m], hx[:m], Hr, P0, Rr)

@@ -48,6 +48,7 @@ from .stamps import sec_to_sec_nanosec
 BODY_FRAME = 'kew_body'
 TOPIC_CG = '/kew/estimate/cg'
 TOPIC_MISALIGNMENT = '/kew/estimate/misalignment/dvt{}'
+TOPIC_TORQUE = '/kew/estimate/disturbance_torque/dvt{}'
 TOPIC_STATE = '/kew/estimate/state'
 TOPIC_COVARIANCE = '/kew/estimate/covariance'
 TOPIC_RATES = '/kew/estimate/rates'
@@ -117,7 +118,12 @@ class EstimateMessages:
         names = tuple(state_names if state_names is not None else params.state_names)
         self.state_names = names
         idx = {n: i for i, n in enumerate(names)}
-        self._i_cg = (idx['x_cg'], idx['y_cg'], idx.get('z_cg'))
+        # rate-only mode has no c.g. states: its disturbance torques take their place
+        self._i_cg = (idx['x_cg'], idx['y_cg'], idx.get('z_cg')) if 'x_cg' in idx else None
+        rate_only = any(s.startswith('torque_') for s in names)
+        self._torque = [(TOPIC_TORQUE.format(n),
+                         [idx.get(f'torque_{a}_dvt{n}') for a in ('x', 'y', 'z')])
+                        for n in params.estimate.divert_thrusters if rate_only]
         self._z_cg = float(params.vehicle.z_cg)
         self._i_rates = (idx['p'], idx['q'], idx['r'])
         self._mis = [(TOPIC_MISALIGNMENT.format(n), idx[IN_PLANE[n]], idx[ROLL_PLANE[n]])
@@ -142,8 +148,9 @@ class EstimateMessages:
 
     def topics(self) -> list[tuple[str, str]]:
         """Return ``(topic, type name)`` of every estimate topic, in build order."""
-        out = [(TOPIC_CG, T_POINT_STAMPED)]
+        out = [(TOPIC_CG, T_POINT_STAMPED)] if self._i_cg is not None else []
         out += [(t, T_VECTOR3_STAMPED) for t, _, _ in self._mis]
+        out += [(t, T_VECTOR3_STAMPED) for t, _ in self._torque]
         out += [(TOPIC_STATE, T_JOINT_STATE), (TOPIC_COVARIANCE, T_F64_ARRAY),
                 (TOPIC_RATES, T_VECTOR3_STAMPED), (TOPIC_INNOVATION, T_JOINT_STATE)]
         return out
@@ -174,14 +181,19 @@ class EstimateMessages:
         with np.errstate(invalid='ignore'):
             sigma = np.sqrt(np.diagonal(P))
             s_sig = np.sqrt(np.diagonal(np.asarray(record.S, dtype=np.float64)))
-        ix, iy, iz = self._i_cg
         V3 = self._Vector3
         V3S = self._Vector3Stamped
-        out = [(TOPIC_CG, self._PointStamped(
-            header=h, point=self._Point(x=xl[ix], y=xl[iy],
-                                        z=self._z_cg if iz is None else xl[iz])))]
+        out = []
+        if self._i_cg is not None:
+            ix, iy, iz = self._i_cg
+            out.append((TOPIC_CG, self._PointStamped(
+                header=h, point=self._Point(x=xl[ix], y=xl[iy],
+                                            z=self._z_cg if iz is None else xl[iz]))))
         for topic, i_a, i_b in self._mis:
             out.append((topic, V3S(header=h, vector=V3(x=xl[i_a], y=xl[i_b], z=0.0))))
+        for topic, ijk in self._torque:
+            tx, ty, tz = (0.0 if i is None else xl[i] for i in ijk)
+            out.append((topic, V3S(header=h, vector=V3(x=tx, y=ty, z=tz))))
         ip, iq, ir = self._i_rates
         JS = self._JointState
         out.append((TOPIC_STATE, JS(header=h, name=self._names, position=x, velocity=sigma,

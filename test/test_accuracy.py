@@ -82,3 +82,28 @@ def test_adaptive_switching_halves_error_under_timing_jitter():
         if p is params:
             assert est.stats.switches and est.stats.mode_time['frozen'] > 0.5
     assert errors[0] <= 0.5 * errors[1], errors
+
+
+def test_rate_only_mode_recovers_divert_torques(tmp_path):
+    """The seed's gyro-only alternative: divert-induced torques within 5 % of truth."""
+    import yaml
+
+    from kew_estimator.config import params_from_mapping
+    from kew_estimator.model import forces_moments, Geometry
+
+    doc = yaml.safe_load(CONFIG.read_text())['kew_estimator']['ros__parameters']
+    doc['estimate'] = dict(doc['estimate'], mode='rate_only')
+    params = params_from_mapping(doc)
+    assert params.state_names == ('p', 'q', 'r', 'torque_x_dvt1', 'torque_y_dvt1')
+    res = simulate(load_params(CONFIG), SimOptions.for_case('3', duration=10.0, seed=3))
+    tr = res.truth.states()
+    v = params.vehicle
+    mis = np.array([tr[n] for n in ('dtheta1', 'dphi1', 'dpsi2', 'dphi2', 'dtheta3', 'dphi3',
+                                    'dpsi4', 'dphi4')])
+    d = np.array([params.thrusters.divert_thrust[0], 0.0, 0.0, 0.0])
+    _, torque = forces_moments(np.zeros(4), d, tr['x_cg'], tr['y_cg'], tr['z_cg'], mis,
+                               Geometry(v.acs_roll_arm, v.acs_arm, v.acs_cant, v.divert_arm))
+    rec, est = final(params, sim_events(res))
+    assert rec.nis_dof == 3 and not est.stats.switches
+    np.testing.assert_allclose(rec.x[3:5], torque[:2], rtol=0.05)
+    assert np.all(np.abs(rec.x[3:5] - torque[:2]) <= 3 * np.sqrt(np.diag(rec.P)[3:5]))
