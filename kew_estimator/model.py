@@ -339,8 +339,15 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
     f_imp = np.empty((nb, 3))
     fm = np.empty((2, 6))
     for b in range(nb):
-        if b == 0 or factors:
-            # [F, M0] of each thrust integral without misalignment, and per misalignment
+        fresh = b == 0
+        if factors and not fresh:
+            for i in range(8):
+                if z[b, 14 + i] != z[b - 1, 14 + i]:
+                    fresh = True
+                    break
+        if fresh:
+            # [F, M0] of each thrust integral without misalignment, and per misalignment;
+            # only rows whose thrust-level factors differ from the previous row's need it
             for r in range(2):
                 for i in range(8):
                     uk[r, i] = u[r, i] * z[b, 14 + i] if factors else u[r, i]
