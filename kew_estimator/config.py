@@ -224,7 +224,11 @@ class FilterParams:
         A thruster produces thrust in an interval when its mean thrust exceeds this
         fraction of its steady thrust.
     gate_threshold : float
-        Mahalanobis (NIS) gate of one IRU sample; 0 disables gating.
+        Mahalanobis (NIS) gate of one IRU sample; 0 disables gating. Good samples of the
+        validation cases stay below 30; a 0.1 rad/s gyro spike gives several hundred.
+    gate_reset_count : float
+        After this many consecutive gated samples the rates restart from the measurement
+        and as many samples pass ungated, so the gate cannot lock a lost filter out.
     jacobian_step : float
         Central-difference half-steps are ``jacobian_step * max(|x_i|, scale_i)``.
     max_gap : float
@@ -264,7 +268,8 @@ class FilterParams:
     switch_threshold: float = 0.10
     switch_threshold_min: float = 20.0
     thrust_on_fraction: float = 0.02
-    gate_threshold: float = 0.0
+    gate_threshold: float = 100.0
+    gate_reset_count: float = 20.0
     jacobian_step: float = 1.0e-4
     max_gap: float = 0.5
     reorder_window: float = 0.05
@@ -408,6 +413,7 @@ _FILTER_KINDS: dict[str, tuple[str, int | None]] = {
     'switch_threshold_min': ('nonneg', None),
     'thrust_on_fraction': ('pos', None),
     'gate_threshold': ('nonneg', None),
+    'gate_reset_count': ('pos', None),
     'jacobian_step': ('pos', None),
     'max_gap': ('pos', None),
     'reorder_window': ('nonneg', None),

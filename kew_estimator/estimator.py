@@ -204,6 +204,9 @@ class Estimator:
             cfg[_C_RATE_ONLY] = 1.0
             cfg[_C_ADAPTIVE] = 0.0
         self._fcfg = cfg
+        self._fcfg_nogate = cfg.copy()
+        self._fcfg_nogate[_C_GATE] = 0.0
+        self._gate_reset = max(1, int(flt.gate_reset_count))
         self.stats = EstimatorStats()
         self.last_record: Optional[Record] = None
         #: Optional callable receiving every transition of the filter, for a fixed-
@@ -246,6 +249,8 @@ class Estimator:
         self._frozen = False
         self._mode = 'off'
         self._lag_prev = np.zeros(6)
+        self._gated_run = 0
+        self._gate_pause = 0
         self._var_key: tuple = (None, None)
         self._var_value = np.zeros(6)
         flt = self.params.filter
@@ -463,7 +468,8 @@ class Estimator:
             self.x, self.P, z, inp.u, inp.dt, inp.mass, inp.inertia, self.r_iru, self.tm.C0,
             self.tm.C1, self._embed, self._embed0, self._steps(self.x), base, y0, y1,
             self._lag_prev, self.extra_var, self._kind, self._sdiv, self._svalve, self.f_ss,
-            self._fcfg, self.attitude, self.velocity, self.position)
+            self._fcfg if not self._gate_pause else self._fcfg_nogate, self.attitude,
+            self.velocity, self.position)
         self.x, self.P = x, P
         if frozen != self._frozen:
             self.stats.switches.append((t1, 'freeze' if frozen else 'resume'))
@@ -473,7 +479,19 @@ class Estimator:
         self.t = t1
         if gated:
             self.stats.rejected['gated'] += 1
+            self._gated_run += 1
+            if self._gated_run >= self._gate_reset:
+                # a gate that rejects everything for this long is not seeing outliers but
+                # a filter that lost the vehicle: restart the rates from the measurement
+                # and let the next samples through ungated to re-acquire
+                self.stats.resets.append((t1, 'gated_run'))
+                self._reset_rates(z[:3])
+                self._gated_run = 0
+                self._gate_pause = self._gate_reset
             return None
+        self._gated_run = 0
+        if self._gate_pause:
+            self._gate_pause -= 1
         mode = 'frozen' if frozen else ('active' if active[self._param_slice].any() else 'off')
         self._mode = mode
         stats = self.stats

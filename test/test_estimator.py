@@ -252,3 +252,22 @@ def test_timing_mismatch_freezes_and_is_counted(params):
     off = _with_filter(params, adaptive_switching=False)
     est_off, recs_off = _run(off, ev)
     assert not est_off.stats.switches and all(r.mode != 'frozen' for r in recs_off)
+
+
+def test_gate_rejects_a_spike_and_recovers_from_a_lost_filter(params):
+    ev = self_flight(params, duration=2.0, seed=1, noise=True)
+    irus = [i for i, e in enumerate(ev) if isinstance(e, IruSample)]
+    spiked = list(ev)
+    k = irus[100]
+    e = spiked[k]
+    spiked[k] = IruSample(e.t, (e.rate[0] + 0.5, e.rate[1], e.rate[2]), e.accel)
+    clean_est, clean = _run(params, ev)
+    est, recs = _run(params, spiked)
+    assert est.stats.rejected['gated'] == 1
+    np.testing.assert_allclose(recs[-1].x[3:7], clean[-1].x[3:7], rtol=0.02)
+    # a sustained offset of every gyro sample: gated for a while, then re-acquired
+    shifted = [IruSample(x.t, (x.rate[0] + 0.5, x.rate[1], x.rate[2]), x.accel)
+               if isinstance(x, IruSample) and x.t > e.t else x for x in ev]
+    est2, recs2 = _run(params, shifted)
+    assert any(reason == 'gated_run' for _, reason in est2.stats.resets)
+    assert recs2[-1].x[0] == pytest.approx(0.5 + clean[-1].x[0], abs=0.05)
