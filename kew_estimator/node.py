@@ -409,6 +409,21 @@ def _make_node_class() -> type:
             self.buffer = ReorderBuffer(self.window, clock_jump_threshold(self.params))
             self._types = import_types()
             self._builder = EstimateMessages(self.params, self._types)
+            # the reducer's byte template of the estimate messages (verified against
+            # rosbags' serialiser at start): publishing its CDR payloads skips building
+            # and converting six rclpy messages per sample, most of the node's latency
+            self._framer = None
+            try:
+                from rosbags.typesys import get_typestore, Stores
+
+                from kew_estimator.cdrtemplate import RecordFramer
+                store = get_typestore(Stores.ROS2_JAZZY)
+                framer = RecordFramer(EstimateMessages(self.params, store.types), store,
+                                      list(range(len(self._builder.topics()))))
+                if framer.ok:
+                    self._framer = framer
+            except Exception as exc:  # the message path below still works
+                self.get_logger().warn(f'publishing built messages ({exc!r})')
             self._throttle = _Throttle(self.get_logger(), self.settings.warn_period)
 
             reliable = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=INPUT_DEPTH,
@@ -609,6 +624,8 @@ def _make_node_class() -> type:
                 self.processing.append(done - max(trigger, receipt))
 
         def _publish_record(self, record: Any) -> None:
+            if self._framer is not None and self._publish_raw(record):
+                return
             try:
                 msgs = self._builder.build(record)
             except Exception as exc:
@@ -627,14 +644,41 @@ def _make_node_class() -> type:
                     self.errors['publish'] += 1
                     self._throttle.warn('publish', f'{topic}: publish failed ({exc!r})')
             self.published += 1
-            if self._recorder is not None:
+            self._record_outputs(record)
+
+        def _record_outputs(self, record: Any) -> None:
+            """Write the record's outputs to the record bag, when recording."""
+            if self._recorder is None:
+                return
+            try:
+                now = self.get_clock().now().nanoseconds
+                for topic, msg in self._rec_builder.build(record):
+                    self._recorder.write_message(topic, msg, now)
+            except Exception as exc:
+                self._recorder.errors += 1
+                self._throttle.warn('record', f'node.record_bag: write failed ({exc!r})')
+
+        def _publish_raw(self, record: Any) -> bool:
+            """Publish the record's serialised messages from the byte template."""
+            from kew_estimator.mcapwriter import MESSAGE_HEADER
+
+            try:
+                block = self._framer.frame(record, 0, 0)
+            except Exception:
+                return False
+            head = MESSAGE_HEADER.size
+            layout = self._framer.layout
+            for (topic, _), (_, start, end) in zip(self._builder.topics(), layout):
+                pub = self._pubs[topic]
                 try:
-                    now = self.get_clock().now().nanoseconds
-                    for topic, msg in self._rec_builder.build(record):
-                        self._recorder.write_message(topic, msg, now)
-                except Exception as exc:
-                    self._recorder.errors += 1
-                    self._throttle.warn('record', f'node.record_bag: write failed ({exc!r})')
+                    if pub.get_subscription_count():
+                        pub.publish(block[start + head:end])
+                except Exception as exc:  # e.g. the context was shut down meanwhile
+                    self.errors['publish'] += 1
+                    self._throttle.warn('publish', f'{topic}: publish failed ({exc!r})')
+            self.published += 1
+            self._record_outputs(record)
+            return True
 
         # --- diagnostics ---------------------------------------------------------------
 
