@@ -39,7 +39,7 @@ from .events import Event, IruSample, Record, ValveCommand
 from ._jit import jit
 from .model import euler_321_rates, Geometry, inertial_to_body, interval_model
 from .model import IntervalInputs, MISALIGNMENT_NAMES, state_model, thrust_matrices
-from .valve import Valve, ValveDynamics
+from .valve import ValveBank, ValveDynamics
 
 #: Nominal body-axis direction of each divert thruster's force (ICD section 1).
 DIVERT_AXES = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0],
@@ -47,6 +47,7 @@ DIVERT_AXES = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0],
 #: Plausible bounds of message variances; outside them the configured noise is used.
 _VAR_BOUNDS = (1e-16, 1e4)
 MODES = ('active', 'off', 'frozen')
+_VALVE_INDEX = {name: i for i, name in enumerate(VALVE_NAMES)}
 
 
 @dataclass
@@ -222,7 +223,7 @@ class Estimator:
         """Forget everything but the configuration (start, or a clock jump)."""
         p = self.params
         flt = p.filter
-        self.valves = {name: Valve(self._valve_dyn[name]) for name in VALVE_NAMES}
+        self.valves = ValveBank([self._valve_dyn[name] for name in VALVE_NAMES])
         x = np.zeros(self.n)
         x[:3] = p.initial.rates
         for i, col in zip(self.i_cg, self._cg_cols):
@@ -287,9 +288,10 @@ class Estimator:
         if not math.isfinite(ev.t):
             self.stats.valve_rejected['non_finite'] += 1
             return
+        bank = self.valves
         for name, value in ev.commands:
-            valve = self.valves.get(name)
-            if valve is None:
+            i = _VALVE_INDEX.get(name)
+            if i is None:
                 self.stats.valve_rejected['unknown_name'] += 1
                 continue
             try:
@@ -303,11 +305,11 @@ class Estimator:
             if not 0.0 <= value <= 1.0:
                 self.stats.valve_rejected['out_of_range'] += 1
                 continue
-            if valve.t is not None and ev.t + min(valve.dyn.on_delay, valve.dyn.off_delay) \
-                    < valve.t:
+            dyn = bank.dyns[i]
+            if bank.t is not None and ev.t + min(dyn.on_delay, dyn.off_delay) < bank.t:
                 # its effect would start in the already integrated past
                 self.stats.valve_rejected['late'] += 1
-            valve.set_command(ev.t, value >= 0.5)
+            bank.set_command(i, ev.t, value >= 0.5)
 
     def _iru(self, ev: IruSample) -> Optional[Record]:
         stats, flt, T = self.stats, self.params.filter, self.params.iru.sample_period
@@ -352,11 +354,11 @@ class Estimator:
     # ------------------------------------------------------------------ filter
     def _start(self, t0: float) -> None:
         """Begin the record at ``t0`` (start of the first IRU interval)."""
-        for v in self.valves.values():
-            if v.t is None or v.t > t0:
-                v.t = t0
-            else:
-                v.advance(t0)
+        bank = self.valves
+        if bank.t is None or bank.t > t0:
+            bank.t = t0
+        else:
+            bank.advance(t0)
         self.t = t0
 
     def _reset_rates(self, rates: np.ndarray) -> None:
@@ -369,22 +371,16 @@ class Estimator:
     def _inputs(self, t1: float) -> tuple[IntervalInputs, np.ndarray, np.ndarray, float]:
         """Advance the valves and the mass to ``t1``; return the interval's inputs."""
         dt = t1 - self.t
-        j0 = np.empty(8)
-        j1 = np.empty(8)
-        y0 = np.empty(8)
-        y1 = np.empty(8)
-        for i, name in enumerate(VALVE_NAMES):
-            j0[i], j1[i], y0[i], y1[i] = self.valves[name].advance(t1)
-        j0 *= self.f_ss
-        j1 *= self.f_ss
+        out = self.valves.advance(t1) * self.f_ss
+        j0, y0, y1 = out[0], out[2], out[3]
         veh = self.params.vehicle
         s = self.isp_scale
         dm = -(j0[4:].sum() / (G0 * veh.isp_divert * s) + j0[:4].sum() / (G0 * veh.isp_acs * s))
         m_mid = self.mass + 0.5 * dm
         inertia = self.inertia0 + self.k_inertia * (m_mid - veh.mass_initial)
         self.mass += dm
-        inp = IntervalInputs(float(dt), np.array((j0, j1)), float(m_mid), inertia)
-        return inp, y0 * self.f_ss, y1 * self.f_ss, dm
+        inp = IntervalInputs(float(dt), out[:2], float(m_mid), inertia)
+        return inp, y0, y1, dm
 
     def _coast(self, t1: float) -> None:
         """Propagate without measurements to ``t1`` (gaps), in steps of at most T."""
@@ -786,12 +782,9 @@ def isp_scale_from_commands(params: Params, commands: Iterable[ValveCommand], t_
         if ev.t > t_end:
             break
         est.process(ev)
-    impulse = np.zeros(8)
-    for i, name in enumerate(VALVE_NAMES):
-        v = est.valves[name]
-        v.t = min(t_start, v.t) if v.t is not None else t_start
-        impulse[i] = v.advance(t_end)[0]
-    impulse *= est.f_ss
+    bank = est.valves
+    bank.t = min(t_start, bank.t) if bank.t is not None else t_start
+    impulse = bank.advance(t_end)[0] * est.f_ss
     used = impulse[4:].sum() / veh.isp_divert + impulse[:4].sum() / veh.isp_acs
     if used <= 0.0:
         return 1.0

@@ -20,11 +20,12 @@ the filter state, so it runs once per IRU interval, not once per Jacobian column
 """
 from __future__ import annotations
 
-import bisect
 import cmath
 import math
 from dataclasses import dataclass
 from typing import Optional
+
+import numpy as np
 
 from ._jit import jit
 
@@ -252,13 +253,177 @@ def _segment(y0: float, v0: float, u: float, tau_s: float, wn: float, l1: comple
     return u + e1, v1, i0, i1
 
 
+@jit
+def _advance_bank(y: np.ndarray, v: np.ndarray, t0: float, t1: float, starts: np.ndarray,
+                  ends: np.ndarray, count: np.ndarray, wn: np.ndarray, l1: np.ndarray,
+                  l2: np.ndarray, out: np.ndarray) -> None:
+    """
+    Integrate every valve of a bank from ``t0`` to ``t1`` (in place).
+
+    ``out[0..3, i]``: integral of ``max(y, 0)`` (s), integral of ``(t1 - s) max(y, 0)``
+    (s^2), ``max(y, 0)`` at ``t0`` and at ``t1`` of valve ``i``. Pulses that ended by
+    ``t1`` are dropped. Pulses are in start order with non-decreasing ends, so one
+    sweep unites overlapping ones.
+    """
+    for i in range(y.size):
+        out[2, i] = max(y[i], 0.0)
+        j0 = 0.0
+        j1 = 0.0
+        n = count[i]
+        if v[i] == 0.0 and y[i] == 0.0 and (n == 0 or starts[i, 0] >= t1):
+            out[0, i], out[1, i], out[3, i] = 0.0, 0.0, 0.0
+            continue
+        if v[i] == 0.0 and y[i] == 1.0 and n == 1 and starts[i, 0] <= t0 and ends[i, 0] >= t1:
+            span = t1 - t0
+            out[0, i], out[1, i], out[3, i] = span, 0.5 * span * span, 1.0
+            continue
+        yy, vv, t = y[i], v[i], t0
+        for k in range(n):
+            # closed until the next pulse starts, then open until it ends
+            s, e = starts[i, k], ends[i, k]
+            if e <= t:
+                continue
+            if s >= t1:
+                break
+            if s > t:
+                yy, vv, i0, i1 = _segment(yy, vv, 0.0, s - t, wn[i], l1[i], l2[i])
+                j0 += i0
+                j1 += (t1 - t) * i0 - i1
+                t = s
+            end = e if e < t1 else t1
+            if end > t:
+                yy, vv, i0, i1 = _segment(yy, vv, 1.0, end - t, wn[i], l1[i], l2[i])
+                j0 += i0
+                j1 += (t1 - t) * i0 - i1
+                t = end
+            if t >= t1:
+                break
+        if t < t1:
+            yy, vv, i0, i1 = _segment(yy, vv, 0.0, t1 - t, wn[i], l1[i], l2[i])
+            j0 += i0
+            j1 += (t1 - t) * i0 - i1
+        y[i], v[i] = yy, vv
+        out[0, i], out[1, i], out[3, i] = j0, j1, max(yy, 0.0)
+        # pulses that ended before t1 can no longer matter
+        drop = 0
+        while drop < n and ends[i, drop] <= t1:
+            drop += 1
+        if drop:
+            for k in range(n - drop):
+                starts[i, k] = starts[i, k + drop]
+                ends[i, k] = ends[i, k + drop]
+            count[i] = n - drop
+
+
+class ValveBank:
+    """
+    Valves integrated together: command histories, delayed pulses and response states.
+
+    Commands must be applied in time order; a command older than the time the bank has
+    already been integrated to cannot change the past and is applied from the bank's
+    current time on (the caller counts it as late). All valves share the bank's time.
+
+    Parameters
+    ----------
+    dyns : sequence of ValveDynamics
+        Each valve's family delays and response.
+    """
+
+    def __init__(self, dyns: list[ValveDynamics]) -> None:
+        self.dyns = list(dyns)
+        nv = len(self.dyns)
+        roots = [d.roots() for d in self.dyns]
+        self._wn = np.array([d.natural_frequency for d in self.dyns])
+        self._l1 = np.array([r[0] for r in roots], dtype=np.complex128)
+        self._l2 = np.array([r[1] for r in roots], dtype=np.complex128)
+        self._on = [d.on_delay for d in self.dyns]
+        self._off = [d.off_delay for d in self.dyns]
+        self.command = [False] * nv
+        self.y = np.zeros(nv)
+        self.v = np.zeros(nv)
+        self.t: Optional[float] = None
+        # delayed pulses [start, end) per valve in start order; end inf while open
+        self._starts = np.zeros((nv, 8))
+        self._ends = np.zeros((nv, 8))
+        self._count = np.zeros(nv, dtype=np.int64)
+        self._out = np.zeros((4, nv))
+
+    def set_command(self, i: int, t: float, is_open: bool) -> None:
+        """
+        Apply a command to valve ``i`` taking effect at the driver at time ``t`` (s).
+
+        Parameters
+        ----------
+        i : int
+            Valve index.
+        t : float
+            Command time, s.
+        is_open : bool
+            True to open, False to close.
+        """
+        if is_open == self.command[i]:
+            return
+        self.command[i] = is_open
+        n = int(self._count[i])
+        if is_open:
+            if n == self._starts.shape[1]:
+                grow = np.zeros((self._starts.shape[0], 2 * n))
+                grow[:, :n] = self._starts
+                self._starts = grow
+                grow = np.zeros_like(self._starts)
+                grow[:, :n] = self._ends
+                self._ends = grow
+            self._starts[i, n] = t + self._on[i]
+            self._ends[i, n] = math.inf
+            self._count[i] = n + 1
+        else:
+            end = t + self._off[i]
+            if end <= self._starts[i, n - 1]:
+                # the delayed close falls before the delayed open: no thrust at all
+                self._count[i] = n - 1
+            else:
+                self._ends[i, n - 1] = end
+
+    def delayed_command(self, i: int, t: float) -> float:
+        """Return ``u(t)`` of valve ``i``, the delayed command (union of its pulses)."""
+        for k in range(int(self._count[i])):
+            if self._starts[i, k] <= t < self._ends[i, k]:
+                return 1.0
+        return 0.0
+
+    def advance(self, t1: float) -> np.ndarray:
+        """
+        Integrate every valve from the bank's time to ``t1``.
+
+        Parameters
+        ----------
+        t1 : float
+            New time, s.
+
+        Returns
+        -------
+        ndarray, shape (4, n_valves)
+            Per valve: integral of ``max(y, 0)`` over the span (s; multiply by F_ss for
+            N s), integral of ``(t1 - s) max(y, 0) ds`` (s^2), and ``max(y, 0)`` at the
+            start and at the end of the span. Reused by the next call: copy to keep.
+        """
+        if self.t is None:
+            self.t = t1
+        t0 = self.t
+        out = self._out
+        if t1 <= t0:
+            out[0:2] = 0.0
+            out[2] = out[3] = np.maximum(self.y, 0.0)
+            return out
+        _advance_bank(self.y, self.v, t0, t1, self._starts, self._ends, self._count,
+                      self._wn, self._l1, self._l2, out)
+        self.t = t1
+        return out
+
+
 class Valve:
     """
-    One valve: command history, delayed pulses and response state.
-
-    Commands must be applied in time order; a command older than the time the valve
-    has already been integrated to cannot change the past and is applied from the
-    valve's current time on (the caller counts it as late).
+    One valve: a :class:`ValveBank` of one.
 
     Parameters
     ----------
@@ -268,120 +433,38 @@ class Valve:
 
     def __init__(self, dyn: ValveDynamics) -> None:
         self.dyn = dyn
-        self._l1, self._l2 = dyn.roots()
-        self.command = False
-        self.y = 0.0
-        self.v = 0.0
-        self.t: Optional[float] = None
-        # delayed pulses [start, end) in start order; end is inf while the valve is open
-        self._starts: list[float] = []
-        self._ends: list[float] = []
+        self.bank = ValveBank([dyn])
+
+    @property
+    def t(self) -> Optional[float]:
+        """Time the valve has been integrated to, s (None before the first advance)."""
+        return self.bank.t
+
+    @t.setter
+    def t(self, value: Optional[float]) -> None:
+        self.bank.t = value
+
+    @property
+    def y(self) -> float:
+        """Normalised thrust (unclamped)."""
+        return float(self.bank.y[0])
 
     def set_command(self, t: float, is_open: bool) -> None:
-        """
-        Apply a command taking effect at the valve driver at time ``t`` (s).
-
-        Parameters
-        ----------
-        t : float
-            Command time, s.
-        is_open : bool
-            True to open, False to close.
-        """
-        if is_open == self.command:
-            return
-        self.command = is_open
-        if is_open:
-            self._starts.append(t + self.dyn.on_delay)
-            self._ends.append(math.inf)
-        else:
-            end = t + self.dyn.off_delay
-            if end <= self._starts[-1]:
-                # the delayed close falls before the delayed open: no thrust at all
-                self._starts.pop()
-                self._ends.pop()
-            else:
-                self._ends[-1] = end
+        """Apply a command taking effect at the valve driver at time ``t`` (s)."""
+        self.bank.set_command(0, t, is_open)
 
     def delayed_command(self, t: float) -> float:
         """Return ``u(t)``, the delayed command (union of the pulses) at ``t``."""
-        for s, e in zip(self._starts, self._ends):
-            if s <= t < e:
-                return 1.0
-        return 0.0
-
-    def _pieces(self, t0: float, t1: float) -> list[tuple[float, float, float]]:
-        """Split ``[t0, t1]`` into pieces ``(a, b, u)`` of constant delayed command."""
-        # pulses are in start order with non-decreasing ends, so one sweep unites them
-        pieces: list[tuple[float, float, float]] = []
-        t = t0
-        for s, e in zip(self._starts, self._ends):
-            if e <= t:
-                continue
-            if s >= t1:
-                break
-            if s > t:
-                pieces.append((t, s, 0.0))
-                t = s
-            end = e if e < t1 else t1
-            if pieces and pieces[-1][2] == 1.0:
-                pieces[-1] = (pieces[-1][0], end, 1.0)
-            else:
-                pieces.append((t, end, 1.0))
-            t = end
-            if t >= t1:
-                break
-        if t < t1:
-            pieces.append((t, t1, 0.0))
-        return pieces
+        return self.bank.delayed_command(0, t)
 
     def advance(self, t1: float) -> tuple[float, float, float, float]:
         """
         Integrate the response from the valve's time to ``t1``.
 
-        Parameters
-        ----------
-        t1 : float
-            New valve time, s.
-
         Returns
         -------
-        j0 : float
-            Integral of ``max(y, 0)`` over the span, s (multiply by F_ss for N s).
-        j1 : float
-            Integral of ``(t1 - s) max(y, 0) ds`` over the span, s^2.
-        y0, y1 : float
-            Normalised thrust ``max(y, 0)`` at the start and at the end of the span.
+        j0, j1, y0, y1 : float
+            As :meth:`ValveBank.advance` for this valve.
         """
-        if self.t is None:
-            self.t = t1
-        t0 = self.t
-        y_start = max(self.y, 0.0)
-        if t1 <= t0:
-            return 0.0, 0.0, y_start, y_start
-        if self.v == 0.0:
-            # fast paths: at rest closed with no pulse ahead, or at rest fully open
-            # inside one pulse (segment_response snaps settled valves to rest exactly)
-            if self.y == 0.0 and (not self._starts or self._starts[0] >= t1):
-                self.t = t1
-                return 0.0, 0.0, 0.0, 0.0
-            if self.y == 1.0 and self._starts and self._starts[0] <= t0 \
-                    and self._ends[0] >= t1 and len(self._starts) == 1:
-                self.t = t1
-                span = t1 - t0
-                return span, 0.5 * span * span, 1.0, 1.0
-        j0 = j1 = 0.0
-        y, v = self.y, self.v
-        for a, b, u in self._pieces(t0, t1):
-            y, v, i0, i1 = _segment(y, v, u, b - a, self.dyn.natural_frequency,
-                                    self._l1, self._l2)
-            # integral of (t1 - s) y ds over [a, b] with s = a + tau
-            j0 += i0
-            j1 += (t1 - a) * i0 - i1
-        self.y, self.v, self.t = y, v, t1
-        # pulses that ended before t1 can no longer matter
-        k = bisect.bisect_right(self._ends, t1)
-        if k:
-            del self._starts[:k]
-            del self._ends[:k]
-        return j0, j1, y_start, max(y, 0.0)
+        out = self.bank.advance(t1)
+        return float(out[0, 0]), float(out[1, 0]), float(out[2, 0]), float(out[3, 0])
