@@ -228,7 +228,8 @@ class FilterParams:
         validation cases stay below 30; a 0.1 rad/s gyro spike gives several hundred.
     gate_reset_count : float
         After this many consecutive gated samples the rates restart from the measurement
-        and as many samples pass ungated, so the gate cannot lock a lost filter out.
+        and as many samples pass ungated, so the gate cannot lock a lost filter out; a
+        (re)started filter also runs that many samples ungated (its prior is arbitrary).
     jacobian_step : float
         Central-difference half-steps are ``jacobian_step * max(|x_i|, scale_i)``.
     max_gap : float

@@ -251,7 +251,8 @@ class Estimator:
         self._mode = 'off'
         self._lag_prev = np.zeros(6)
         self._gated_run = 0
-        self._gate_pause = 0
+        # no gating until the filter has seen some samples: the prior is arbitrary
+        self._gate_pause = max(1, int(self.params.filter.gate_reset_count))
         self._var_key: tuple = (None, None)
         self._var_value = np.zeros(6)
         flt = self.params.filter

@@ -232,7 +232,8 @@ def _finite_state(est: Any) -> bool:
     P = getattr(est, 'P', None)
     if x is None or P is None:
         return True
-    return bool(np.isfinite(x).all() and np.isfinite(P).all())
+    # a sum is finite only if every term is (an overflow to inf also counts as bad)
+    return math.isfinite(float(np.sum(x)) + float(np.sum(P)))
 
 
 class CoreGuard:
@@ -333,7 +334,8 @@ class CoreGuard:
             if not _finite_state(est):
                 self.restart(event.t, 'non_finite_state')
             return None
-        if not _finite_state(est):
+        if is_iru and not _finite_state(est):
+            # only IRU samples change the state; valve commands cannot make it non-finite
             self.restart(event.t, 'non_finite_state')
         if record is not None:
             last, self._last_stamp = self._last_stamp, event.t
