@@ -24,7 +24,7 @@ from typing import Any, Optional
 import pytest
 
 sys.path.insert(0, os.path.dirname(__file__))
-from test_node import (domain, kew_cmd, latest_status, NodeProcess, Probe,  # noqa: E402,F401
+from test_node import (kew_cmd, latest_status, NodeProcess, Probe,  # noqa: E402,F401
                        ros_env, TIMEOUT, write_params)
 
 REPO = Path(__file__).resolve().parents[1]

@@ -34,7 +34,7 @@ from kew_estimator.ordering import clock_jump_threshold, CoreGuard, ReorderBuffe
 from msg_adapters import AdapterError, imu_to_event, joint_state_to_event
 
 sys.path.insert(0, os.path.dirname(__file__))
-from test_node import (domain, latest_status, NodeProcess, Probe, ros_env,  # noqa: E402,F401
+from test_node import (latest_status, NodeProcess, Probe, ros_env,  # noqa: E402,F401
                        T0, TIMEOUT, write_params)
 
 REPO = Path(__file__).resolve().parents[1]

@@ -18,7 +18,6 @@ import io
 import json
 import math
 import os
-import random
 import shutil
 import signal
 import subprocess
@@ -453,26 +452,7 @@ def test_api_state(server: mon.MonitorServer) -> None:
 
 # --- over DDS ------------------------------------------------------------------------------
 
-def kew_cmd() -> list[str]:
-    """Return the command that runs ``kew-estimator`` with this interpreter."""
-    return [sys.executable, '-m', 'kew_estimator.cli']
-
-
-def ros_env(domain: int) -> dict[str, str]:
-    """Return an environment for a private DDS domain on this host only."""
-    env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(domain)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.pop('ROS_LOCALHOST_ONLY', None)
-    env['PYTHONUNBUFFERED'] = '1'
-    env['RCUTILS_COLORIZED_OUTPUT'] = '0'
-    return env
-
-
-@pytest.fixture
-def domain() -> int:
-    """Return a random private DDS domain id (1..200)."""
-    return random.SystemRandom().randint(1, 200)
+from test_node import kew_cmd, ros_env  # noqa: E402  (shared DDS helpers)
 
 
 class Proc:

@@ -12,7 +12,6 @@ bag, sample for sample.
 from __future__ import annotations
 
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -47,12 +46,6 @@ def ros_env(domain: int) -> dict[str, str]:
     env['PYTHONUNBUFFERED'] = '1'
     env['RCUTILS_COLORIZED_OUTPUT'] = '0'
     return env
-
-
-@pytest.fixture
-def domain() -> int:
-    """Return a random private DDS domain id (1..200)."""
-    return random.SystemRandom().randint(1, 200)
 
 
 def write_params(path: Path, node: Optional[dict] = None, edit: Optional[Callable] = None
