@@ -225,7 +225,8 @@ class FilterParams:
         fraction of its steady thrust.
     gate_threshold : float
         Mahalanobis (NIS) gate of one IRU sample; 0 disables gating. Good samples of the
-        validation cases stay below 30; a 0.1 rad/s gyro spike gives several hundred.
+        reference vehicle's cases stay below 30 and of a 3x heavier vehicle with a 200-Hz
+        IRU below 300; a 0.1 rad/s gyro spike gives 300-900, a 1 rad/s one 1e4-1e5.
     gate_reset_count : float
         After this many consecutive gated samples the rates restart from the measurement
         and as many samples pass ungated, so the gate cannot lock a lost filter out; a
@@ -269,7 +270,7 @@ class FilterParams:
     switch_threshold: float = 0.10
     switch_threshold_min: float = 20.0
     thrust_on_fraction: float = 0.02
-    gate_threshold: float = 100.0
+    gate_threshold: float = 1000.0
     gate_reset_count: float = 20.0
     jacobian_step: float = 1.0e-4
     max_gap: float = 0.5

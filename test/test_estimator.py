@@ -265,9 +265,10 @@ def test_gate_rejects_a_spike_and_recovers_from_a_lost_filter(params):
     est, recs = _run(params, spiked)
     assert est.stats.rejected['gated'] == 1
     np.testing.assert_allclose(recs[-1].x[3:7], clean[-1].x[3:7], rtol=0.02)
-    # a sustained offset of every gyro sample: gated for a while, then re-acquired
-    shifted = [IruSample(x.t, (x.rate[0] + 0.5, x.rate[1], x.rate[2]), x.accel)
+    # a sustained offset the gate keeps rejecting (a lost filter): after gate_reset_count
+    # gated samples the rates restart from the measurement and the filter re-acquires
+    shifted = [IruSample(x.t, (x.rate[0] + 5.0, x.rate[1], x.rate[2]), x.accel)
                if isinstance(x, IruSample) and x.t > e.t else x for x in ev]
     est2, recs2 = _run(params, shifted)
     assert any(reason == 'gated_run' for _, reason in est2.stats.resets)
-    assert recs2[-1].x[0] == pytest.approx(0.5 + clean[-1].x[0], abs=0.05)
+    assert recs2[-1].x[0] == pytest.approx(5.0 + clean[-1].x[0], abs=0.05)
