@@ -45,7 +45,7 @@ TOPIC_IRU = '/kew/iru'
 TOPIC_VALVE = '/kew/valve_cmd'
 INPUT_TOPICS = {TOPIC_IRU: 'sensor_msgs/msg/Imu', TOPIC_VALVE: 'sensor_msgs/msg/JointState'}
 #: s, reorder window of the offline reader
-OFFLINE_REORDER_WINDOW = 1.0
+OFFLINE_REORDER_WINDOW = 5.0
 _NS = 1_000_000_000
 
 

@@ -36,7 +36,8 @@ from pathlib import Path
 from typing import Any, Optional, Sequence
 
 from . import __version__
-from .bagio import BagError, BagTruncated, InputBag, TOPIC_IRU, TOPIC_VALVE
+from .bagio import BagError, BagTruncated, InputBag, OFFLINE_REORDER_WINDOW, TOPIC_IRU
+from .bagio import TOPIC_VALVE
 from .config import load_params, ParamError
 from .diagnostics import filter_status, NisMonitor
 from .events import IruSample, ValveCommand
@@ -318,7 +319,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     out_dir = Path(args.out)
     core = _load_core()
     try:
-        bag = InputBag(bag_path, jump=clock_jump_threshold(params))
+        # offline, stamps are put in order over OFFLINE_REORDER_WINDOW (5 s of stamps); a
+        # stamp further off than twice that is a clock jump, not a late message
+        bag = InputBag(bag_path, jump=max(clock_jump_threshold(params),
+                                          2.0 * OFFLINE_REORDER_WINDOW))
     except BagError as exc:
         return _fail(str(exc), EXIT_BAG)
     try:

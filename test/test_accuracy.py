@@ -107,3 +107,20 @@ def test_rate_only_mode_recovers_divert_torques(tmp_path):
     assert rec.nis_dof == 3 and not est.stats.switches
     np.testing.assert_allclose(rec.x[3:5], torque[:2], rtol=0.05)
     assert np.all(np.abs(rec.x[3:5] - torque[:2]) <= 3 * np.sqrt(np.diag(rec.P)[3:5]))
+
+
+def test_bag_delivered_seconds_out_of_order_loses_nothing(tmp_path):
+    """Offline, messages logged up to 2.5 s away from their stamp order are all used."""
+    from kew_estimator.sim.bagwriter import write_bag
+
+    params = load_params(CONFIG)
+    res = simulate(params, SimOptions.for_case('2', duration=4.0, seed=4, latency=2.5))
+    logs = [r.log_ns for r in res.iru]
+    assert any(b < a - 500_000_000 for a, b in zip(logs, logs[1:])), 'not scrambled enough'
+    bag = write_bag(res, tmp_path / 'late')
+    out = tmp_path / 'out'
+    assert reduce_main([str(bag), '--params', str(CONFIG), '--out', str(out), '--quiet',
+                        '--no-progress']) == 0
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['samples'] == {'processed': len(res.iru), 'rejected': 0}
+    assert not summary['valve_rejected_by_reason']
