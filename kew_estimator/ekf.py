@@ -10,7 +10,7 @@ The estimator's measurement is an IRU *interval mean*, a function of the state a
 start of the interval, while the filter carries the state at its end. The update is
 therefore made on the start state and carried forward with the transition Jacobian,
 which is the stochastic-cloning form of the EKF for such measurements
-(:func:`update_then_predict`): with ``x1 = f(x0)``,
+(:func:`joseph_update` then :func:`predict`): with ``x1 = f(x0)``,
 
     x0+ = x0 + K y,   P0+ = (I - K H) P (I - K H)^T + K R K^T     (Joseph form)
     x1  = f(x0) + F (x0+ - x0),   P1 = F P0+ F^T + Q.
@@ -241,39 +241,3 @@ def predict(x1: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray,
     """
     x = x1 if dx0 is None else x1 + F @ dx0
     return x, symmetrize(F @ P @ F.T + Q)
-
-
-def update_then_predict(x0: np.ndarray, P0: np.ndarray, z: np.ndarray, hx: np.ndarray,
-                        H: np.ndarray, R: np.ndarray, x1: np.ndarray, F: np.ndarray,
-                        Q: np.ndarray, frozen: Optional[np.ndarray] = None
-                        ) -> tuple[np.ndarray, np.ndarray]:
-    """
-    One full step for an interval measurement (see the module docstring).
-
-    Parameters
-    ----------
-    x0, P0 : ndarray
-        State and covariance at the start of the interval.
-    z, hx : ndarray, shape (m,)
-        Measurement and its prediction from ``x0``.
-    H : ndarray, shape (m, n)
-        Jacobian of the prediction with respect to ``x0``.
-    R : ndarray, shape (m, m)
-        Measurement noise.
-    x1 : ndarray, shape (n,)
-        ``f(x0)``.
-    F : ndarray, shape (n, n)
-        Jacobian of ``f`` at ``x0``.
-    Q : ndarray, shape (n, n)
-        Process noise over the interval.
-    frozen : ndarray of bool, optional
-        States held by the update.
-
-    Returns
-    -------
-    x, P : ndarray
-        State and covariance at the end of the interval.
-    """
-    y, S, _ = innovation(z, hx, H, P0, R)
-    x0p, P0p, _ = joseph_update(x0, P0, y, H, R, S, frozen)
-    return predict(x1, F, P0p, Q, x0p - x0)

@@ -12,7 +12,7 @@ thrusts, random walks for the parameters. Measurement: the IRU's interval means 
 rate and specific force over ``[t_k - T - delay, t_k - delay]`` (ICD section 4).
 
 The seed's three modifications, each switchable in the ``filter`` parameters, all live
-in :meth:`Estimator._activity` and :meth:`Estimator._step`:
+in the compiled step :func:`_filter_step`:
 
 1. a divert thruster's misalignments are updated only on intervals in which it
    produces thrust; otherwise (in particular at the end of each pulse) their
@@ -207,6 +207,9 @@ class Estimator:
         self._fcfg = cfg
         self._fcfg_nogate = cfg.copy()
         self._fcfg_nogate[_C_GATE] = 0.0
+        # a gate below any NIS: the step's predict-only branch, for coasting across gaps
+        self._fcfg_predict = cfg.copy()
+        self._fcfg_predict[_C_GATE] = -1.0
         self._gate_reset = max(1, int(flt.gate_reset_count))
         self.stats = EstimatorStats()
         self.last_record: Optional[Record] = None
@@ -388,91 +391,25 @@ class Estimator:
         T = self.params.iru.sample_period
         while self.t < t1 - 1e-12:
             tb = min(self.t + T, t1)
-            inp, _, _, _ = self._inputs(tb)
-            active = self._activity(inp)
-            x1, F, _, _ = self._linearize(self.x, inp)
-            w0, x0, P0 = self.x[:3], self.x, self.P
-            self.x, self.P = ekf.predict(x1, F, self.P, self._Q(inp, active))
-            if self.history is not None:
-                self.history(self.t, tb, x0, P0, F, self.x, self.P,
-                             np.zeros(self.n, dtype=bool))
-            self._advance_record(w0, self.x[:3], inp)
+            # the filter step with a gate that rejects everything: its predict-only branch
+            self._kernel(self.t, tb, np.zeros(6), self._base_var, self._fcfg_predict)
             self.t = tb
-
-    def _linearize(self, x0: np.ndarray, inp: IntervalInputs
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """
-        Propagated state, transition Jacobian, predicted measurement and its Jacobian.
-
-        Central differences (as the seed), all columns in one batched model call.
-
-        Parameters
-        ----------
-        x0 : ndarray, shape (n,)
-            State at the start of the interval.
-        inp : IntervalInputs
-            The interval's thrust integrals, mass and inertia.
-
-        Returns
-        -------
-        x1 : ndarray, shape (n,)
-            State at the end of the interval.
-        F : ndarray, shape (n, n)
-            d x1 / d x0.
-        hx : ndarray, shape (6,)
-            Predicted IRU interval means [p, q, r, fx, fy, fz].
-        H : ndarray, shape (6, n)
-            d hx / d x0.
-        """
-        n = self.n
-        f0, J = _linearize_kernel(x0, self._steps(x0), self._embed, self._embed0, inp.u,
-                                  inp.dt, inp.mass, inp.inertia, self.r_iru, self.tm.C0,
-                                  self.tm.C1)
-        return f0[:n], J[:n], f0[n:], J[n:]
 
     def _steps(self, x: np.ndarray) -> np.ndarray:
         return self.params.filter.jacobian_step * np.maximum(np.abs(x), self._scale)
 
-    def _activity(self, inp: IntervalInputs) -> dict:
-        """Which thrusters produce thrust on this interval (seed modifications 1, 2)."""
-        frac = self.params.filter.thrust_on_fraction
-        f_ss_div = self.f_ss[4:]
-        firing = inp.div_j0 > frac * f_ss_div * inp.dt
-        thrusting = inp.u[0] > frac * self.f_ss * inp.dt
-        return {'any_divert': bool(firing.any()), 'firing': firing, 'thrusting': thrusting}
-
-    def _Q(self, inp: IntervalInputs, act: dict) -> np.ndarray:
-        flt = self.params.filter
-        q = np.empty(self.n)
-        q[:3] = flt.rate_process_noise ** 2
-        q[self.i_cg] = (flt.cg_process_noise if act['any_divert'] or not flt.freeze_cg
-                        else flt.cg_process_noise_off) ** 2
-        q[self._mis_state] = flt.misalignment_process_noise ** 2
-        for si in self.i_k.values():
-            q[si] = flt.thrust_factor_process_noise ** 2
-        return np.diag(q * inp.dt)
-
     def _step(self, t0: float, t1: float, z: np.ndarray, ev: IruSample) -> Optional[Record]:
         """Update with the interval measurement ``z`` and propagate to ``t1``."""
-        inp, y0, y1, _ = self._inputs(t1)
         base = self._base_var
         if self.params.filter.use_message_covariance and (ev.gyro_var is not None
                                                           or ev.accel_var is not None):
             base = self._message_variances(ev)
-        (x, P, hx, S_full, nis, dof, frozen, active, inactive, x0p, P0p, F, mismatch,
-         residual, div_pred, self._lag_prev, gated, self.attitude, self.velocity,
-         self.position) = _filter_step(
-            self.x, self.P, z, inp.u, inp.dt, inp.mass, inp.inertia, self.r_iru, self.tm.C0,
-            self.tm.C1, self._embed, self._embed0, self._steps(self.x), base, y0, y1,
-            self._lag_prev, self.extra_var, self._kind, self._sdiv, self._svalve, self.f_ss,
-            self._fcfg if not self._gate_pause else self._fcfg_nogate, self.attitude,
-            self.velocity, self.position)
-        self.x, self.P = x, P
+        cfg = self._fcfg if not self._gate_pause else self._fcfg_nogate
+        inp, x, P, hx, S_full, nis, dof, frozen, active, residual, div_pred, gated = \
+            self._kernel(t0, t1, z, base, cfg)
         if frozen != self._frozen:
             self.stats.switches.append((t1, 'freeze' if frozen else 'resume'))
             self._frozen = frozen
-        if self.history is not None:
-            self.history(t0, t1, x0p, P0p, F, x, P, inactive)
         self.t = t1
         if gated:
             self.stats.rejected['gated'] += 1
@@ -498,7 +435,8 @@ class Estimator:
             t=t1, stamp=ev.t, x=x, P=P, mode=mode, active=active,
             innovation=z - hx, S=S_full, nis=nis, nis_dof=dof,
             divert_predicted=div_pred, divert_implied=div_pred + residual,
-            mismatch=mismatch, switch_bound=self._fcfg[_C_BOUND], mass=self.mass,
+            mismatch=self._mismatch, switch_bound=self._fcfg[_C_BOUND],
+            mass=self.mass,
             inertia=self.inertia0 + self.k_inertia * (self.mass
                                                       - self.params.vehicle.mass_initial),
             attitude=self.attitude, velocity=self.velocity, position=self.position,
@@ -506,6 +444,23 @@ class Estimator:
         )
         self.last_record = rec
         return rec
+
+    def _kernel(self, t0: float, t1: float, z: np.ndarray, base: np.ndarray,
+                cfg: np.ndarray) -> tuple:
+        """Advance the valves and mass to ``t1`` and run one compiled filter step."""
+        inp, y0, y1, _ = self._inputs(t1)
+        (x, P, hx, S_full, nis, dof, frozen, active, inactive, x0p, P0p, F, mismatch,
+         residual, div_pred, self._lag_prev, gated, self.attitude, self.velocity,
+         self.position) = _filter_step(
+            self.x, self.P, z, inp.u, inp.dt, inp.mass, inp.inertia, self.r_iru, self.tm.C0,
+            self.tm.C1, self._embed, self._embed0, self._steps(self.x), base, y0, y1,
+            self._lag_prev, self.extra_var, self._kind, self._sdiv, self._svalve, self.f_ss,
+            cfg, self.attitude, self.velocity, self.position)
+        self.x, self.P = x, P
+        if self.history is not None:
+            self.history(t0, t1, x0p, P0p, F, x, P, inactive)
+        self._mismatch = mismatch
+        return inp, x, P, hx, S_full, nis, dof, frozen, active, residual, div_pred, gated
 
     def _message_variances(self, ev: IruSample) -> np.ndarray:
         """Sensor variances of a sample: the message's when plausible, else configured."""
@@ -524,15 +479,6 @@ class Estimator:
                 return base
         self._var_key, self._var_value = key, base
         return base
-
-    def _advance_record(self, w0: np.ndarray, w1: np.ndarray, inp: IntervalInputs) -> None:
-        """Integrate attitude, velocity and position for the record (not estimated)."""
-        z = (self.x @ self._embed + self._embed0)[None, :]
-        f_imp = interval_model(z, inp.u, inp.dt, inp.mass, inp.inertia, self.r_iru,
-                               self.tm.C0, self.tm.C1)[3][0]
-        self.attitude, self.velocity, self.position = _kinematics(
-            self.attitude, self.velocity, self.position, w0, w1, f_imp, inp.mass, inp.dt,
-            self.params.vehicle.gravity)
 
 
 # indices into the filter configuration vector handed to _filter_step
@@ -613,7 +559,7 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, embed, embed0, s
     y, S, nis = ekf.innovation(z[:m], hx[:m], Hr, P0, Rr)
     S_full = np.full((6, 6), np.nan)
     S_full[:m, :m] = S
-    gated = cfg[_C_GATE] > 0.0 and nis > cfg[_C_GATE]
+    gated = cfg[_C_GATE] != 0.0 and nis > cfg[_C_GATE]
     if gated:
         x0p, P0p = x0.copy(), P0
         x, P1 = ekf.predict(x1, F, P0, Q, None)

@@ -267,16 +267,6 @@ class IntervalInputs(NamedTuple):
     mass: float
     inertia: np.ndarray
 
-    @property
-    def acs_j0(self) -> np.ndarray:
-        """ACS thrust impulses, N s."""
-        return self.u[0, :4]
-
-    @property
-    def div_j0(self) -> np.ndarray:
-        """Divert thrust impulses, N s."""
-        return self.u[0, 4:]
-
 
 @jit
 def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia: np.ndarray,
