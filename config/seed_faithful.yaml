@@ -1,6 +1,7 @@
 # The seed paper's filter on the ICD reference vehicle: the seven states of the paper and
-# its three modifications, with the ICD's interval-mean IRU model, and no considered
-# thrust-level factors (the default configuration carries them for honest sigmas).
+# its three modifications, with the ICD's interval-mean IRU model and its pure delay,
+# and no considered thrust-level factors (the default configuration carries them for
+# honest sigmas).
 # Otherwise identical to reference.yaml (ICD section 6).
 # Used by `ros2 run kew_estimator node --ros-args --params-file config/reference.yaml`
 # and by `kew-estimator reduce BAG --params config/reference.yaml --out DIR`.
@@ -47,3 +48,4 @@ kew_estimator:
       z_cg: false                         # estimate z_cg too (second-order observable)
     filter:
       consider_thrust_factors: false      # sigma then ignores thrust-level uncertainty
+      iru_lag: delay                      # the IRU lag as the seed and ICD model it

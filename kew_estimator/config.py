@@ -207,6 +207,11 @@ class FilterParams:
         ``iru.delay`` makes at a step inside the sample (``0.5 tau/T`` of a specific-force
         step, ``0.5 tau^2/T`` of an angular-acceleration step), also on the next
         sample; 0 trusts the pure-delay model exactly.
+    iru_lag : str
+        How the filter models the IRU's lag (ICD section 4): ``first_order`` (a lag
+        ``tau s' = x - s`` with ``tau = iru.delay``; the interval is
+        ``[t_k - T, t_k]`` and the estimate time is the stamp) or ``delay`` (the
+        ICD's pure delay: the interval is ``[t_k - T - delay, t_k - delay]``).
     use_message_covariance : bool
         Use the Imu message's diagonal variances when present and plausible.
     freeze_misalignment : bool
@@ -263,6 +268,7 @@ class FilterParams:
     noise_adaptation_time: float = 0.0
     timing_uncertainty: float = 0.002
     lag_model_error: float = 1.0
+    iru_lag: str = 'first_order'
     use_message_covariance: bool = True
     freeze_misalignment: bool = True
     freeze_cg: bool = True
@@ -407,6 +413,7 @@ _FILTER_KINDS: dict[str, tuple[str, int | None]] = {
     'noise_adaptation_time': ('nonneg', None),
     'timing_uncertainty': ('nonneg', None),
     'lag_model_error': ('nonneg', None),
+    'iru_lag': ('lag', None),
     'use_message_covariance': ('bool', None),
     'freeze_misalignment': ('bool', None),
     'freeze_cg': ('bool', None),
@@ -439,6 +446,10 @@ def _check(key: str, v: Any, kind: str, length: int | None) -> Any:
     if kind == 'bool':
         if not isinstance(v, bool):
             raise ParamError(f'{key}: expected true or false, got {v!r}')
+        return v
+    if kind == 'lag':
+        if v not in ('delay', 'first_order'):
+            raise ParamError(f"{key}: expected 'delay' or 'first_order', got {v!r}")
         return v
     if length is not None:
         if isinstance(v, (str, bytes)) or not hasattr(v, '__len__'):

@@ -107,6 +107,11 @@ class Estimator:
         self.geo = Geometry(veh.acs_roll_arm, veh.acs_arm, veh.acs_cant, veh.divert_arm)
         self.tm = thrust_matrices(self.geo)
         self.r_iru = np.array(iru.position)
+        #: IRU lag: a modelled first-order lag of time constant tau_lag (s), or (0) a
+        #: pure delay that shifts the interval by the estimate-time offset (s)
+        first_order = params.filter.iru_lag == 'first_order'
+        self.tau_lag = float(iru.delay) if first_order else 0.0
+        self.time_offset = 0.0 if first_order else float(iru.delay)
         acs = ValveDynamics(thr.acs_on_delay, thr.acs_off_delay, thr.acs_natural_frequency,
                             thr.acs_damping)
         div = ValveDynamics(thr.divert_on_delay, thr.divert_off_delay,
@@ -226,7 +231,8 @@ class Estimator:
         """Forget everything but the configuration (start, or a clock jump)."""
         p = self.params
         flt = p.filter
-        self.valves = ValveBank([self._valve_dyn[name] for name in VALVE_NAMES])
+        self.valves = ValveBank([self._valve_dyn[name] for name in VALVE_NAMES],
+                                lag_time_constant=self.tau_lag)
         x = np.zeros(self.n)
         x[:3] = p.initial.rates
         for i, col in zip(self.i_cg, self._cg_cols):
@@ -333,7 +339,7 @@ class Estimator:
                 else:
                     stats.rejected['out_of_order'] += 1
                     return None
-        t_end = ev.t - self.params.iru.delay
+        t_end = ev.t - self.time_offset
         if self.t is None:
             self._start(t_end - T)
         elif t_end <= self.t + 0.5 * T:
@@ -377,13 +383,14 @@ class Estimator:
         dt = t1 - self.t
         out = self.valves.advance(t1) * self.f_ss
         j0, y0, y1 = out[0], out[2], out[3]
+        u = out[_U_ROWS] if self.tau_lag > 0.0 else out[:2]
         veh = self.params.vehicle
         s = self.isp_scale
         dm = -(j0[4:].sum() / (G0 * veh.isp_divert * s) + j0[:4].sum() / (G0 * veh.isp_acs * s))
         m_mid = self.mass + 0.5 * dm
         inertia = self.inertia0 + self.k_inertia * (m_mid - veh.mass_initial)
         self.mass += dm
-        inp = IntervalInputs(float(dt), out[:2], float(m_mid), inertia)
+        inp = IntervalInputs(float(dt), u, float(m_mid), inertia)
         return inp, y0, y1, dm
 
     def _coast(self, t1: float) -> None:
@@ -453,9 +460,9 @@ class Estimator:
          residual, div_pred, self._lag_prev, gated, self.attitude, self.velocity,
          self.position) = _filter_step(
             self.x, self.P, z, inp.u, inp.dt, inp.mass, inp.inertia, self.r_iru, self.tm.C0,
-            self.tm.C1, self._embed, self._embed0, self._steps(self.x), base, y0, y1,
-            self._lag_prev, self.extra_var, self._kind, self._sdiv, self._svalve, self.f_ss,
-            cfg, self.attitude, self.velocity, self.position)
+            self.tm.C1, self.tau_lag, self._embed, self._embed0, self._steps(self.x), base,
+            y0, y1, self._lag_prev, self.extra_var, self._kind, self._sdiv, self._svalve,
+            self.f_ss, cfg, self.attitude, self.velocity, self.position)
         self.x, self.P = x, P
         if self.history is not None:
             self.history(t0, t1, x0p, P0p, F, x, P, inactive)
@@ -481,6 +488,8 @@ class Estimator:
         return base
 
 
+#: rows of ValveBank.advance that make the model input with a first-order IRU lag
+_U_ROWS = np.array([0, 1, 4])
 # indices into the filter configuration vector handed to _filter_step
 (_C_RATE_Q, _C_CG_Q, _C_CG_Q_OFF, _C_MIS_Q, _C_K_Q, _C_TAU, _C_LAG, _C_SIGMA_T, _C_FRAC,
  _C_BOUND, _C_GATE, _C_ADAPTIVE, _C_FREEZE_CG, _C_FREEZE_MIS, _C_ADAPT_ALPHA,
@@ -490,8 +499,8 @@ KIND_RATE, KIND_CG, KIND_MIS, KIND_FACTOR, KIND_CONSIDERED = range(5)
 
 
 @jit
-def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, embed, embed0, steps, base,
-                 y0, y1, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg, att, vel, pos):
+def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, embed0, steps,
+                 base, y0, y1, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg, att, vel, pos):
     """
     One filter step over an IRU interval: the seed's modifications, update, predict.
 
@@ -507,7 +516,8 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, embed, embed0, s
     holds the tuning (``_C_*`` indices).
     """
     n = x0.size
-    f0, J = _linearize_kernel(x0, steps, embed, embed0, u, dt, mass, inertia, r_iru, C0, C1)
+    f0, J = _linearize_kernel(x0, steps, embed, embed0, u, dt, mass, inertia, r_iru, C0, C1,
+                              tau_lag)
     x1, F = f0[:n], np.ascontiguousarray(J[:n])
     hx, H = f0[n:], np.ascontiguousarray(J[n:])
     R_known, lag = _known_noise(base, cfg[_C_RATE_Q] ** 2 * dt / 3.0, y0, y1, C0, inertia,
@@ -575,7 +585,7 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, embed, embed0, s
     # the record's attitude, velocity and position (not estimated)
     zrow = np.empty((1, embed.shape[1]))
     zrow[0] = x @ embed + embed0
-    f_imp = interval_model(zrow, u, dt, mass, inertia, r_iru, C0, C1)[3][0]
+    f_imp = interval_model(zrow, u, dt, mass, inertia, r_iru, C0, C1, tau_lag)[3][0]
     att1, vel1, pos1 = _kinematics(att, vel, pos, x0p[:3], x[:3], f_imp, mass, dt,
                                    cfg[_C_GRAVITY])
     return (x, P1, hx, S_full, nis, m, frozen, active, inactive, x0p, P0p, F, mismatch,
@@ -586,10 +596,10 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, embed, embed0, s
 def _linearize_kernel(x0: np.ndarray, steps: np.ndarray, embed: np.ndarray,
                       embed0: np.ndarray, u: np.ndarray, dt: float, mass: float,
                       inertia: np.ndarray, r_iru: np.ndarray, C0: np.ndarray,
-                      C1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                      C1: np.ndarray, tau_lag: float) -> tuple[np.ndarray, np.ndarray]:
     """Central differences of :func:`~kew_estimator.model.state_model` at ``x0``."""
     out = state_model(ekf.perturbation_batch(x0, steps), embed, embed0, u, dt, mass, inertia,
-                      r_iru, C0, C1)
+                      r_iru, C0, C1, tau_lag)
     return ekf.difference_quotient(out, steps)
 
 

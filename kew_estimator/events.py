@@ -72,7 +72,8 @@ class Record:
     Attributes
     ----------
     t : float
-        Estimate time, s: the end of the delayed interval, ``stamp - iru.delay``.
+        Estimate time, s: the end of the modelled IRU interval (``stamp`` with the
+        first-order lag model, ``stamp - iru.delay`` with the pure delay).
     stamp : float
         The IRU sample's ``header.stamp``.
     x : ndarray, shape (n,)

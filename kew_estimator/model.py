@@ -270,7 +270,7 @@ class IntervalInputs(NamedTuple):
 
 @jit
 def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia: np.ndarray,
-                   r_iru: np.ndarray, C0: np.ndarray, C1: np.ndarray
+                   r_iru: np.ndarray, C0: np.ndarray, C1: np.ndarray, tau: float = 0.0
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """
     Propagate rates across one IRU interval and predict the IRU's interval means.
@@ -284,6 +284,13 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
     Forces and moments come from :class:`ThrustMatrices`, i.e. from
     :func:`forces_moments`. Written row by row so that it compiles (``_jit``).
 
+    With an IRU lag time constant ``tau > 0`` the measurements are the interval means
+    of the first-order-lagged signals (``tau s' = x - s``, ICD section 4): the thrust
+    terms of the specific force use the lagged thrust integrals of ``u[2]``, the
+    angular acceleration its lagged moments, and the gyro mean is
+    ``mean w - tau (w_lag(t1) - w_lag(t0)) / T`` (exact for the thrust-driven part, the
+    small gyroscopic term taken unlagged).
+
     Parameters
     ----------
     z : ndarray, shape (B, 14) or (B, 22)
@@ -291,9 +298,10 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
         x_cg, y_cg, z_cg (m), the eight misalignments in ICD order (rad) and, optionally,
         the thrust-level factors of acs1..acs4, dvt1..dvt4 (true / nominal thrust;
         1 when absent).
-    u : ndarray, shape (2, 8)
+    u : ndarray, shape (2, 8) or (3, 8)
         Row 0: thrust impulses over the interval of acs1..4, dvt1..4 (N s); row 1:
-        ``integral (t1 - s) thrust(s) ds`` (N s^2).
+        ``integral (t1 - s) thrust(s) ds`` (N s^2); row 2 (needed when ``tau > 0``):
+        integrals of the thrusts' first-order lags (N s).
     dt : float
         Interval length, s.
     mass : float
@@ -304,13 +312,15 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
         IRU position from the nominal c.g., m.
     C0, C1 : ndarray
         :class:`ThrustMatrices` of the geometry.
+    tau : float
+        IRU first-order lag time constant, s (0: no lag, the interval means themselves).
 
     Returns
     -------
     omega1 : ndarray, shape (B, 3)
         Rates at the end of the interval, rad/s.
     omega_mean : ndarray, shape (B, 3)
-        Mean rate over the interval, rad/s (the gyro measurement).
+        Mean rate over the interval as the gyro sees it, rad/s.
     f_mean : ndarray, shape (B, 3)
         Mean specific force at the IRU over the interval, m/s^2.
     f_impulse : ndarray, shape (B, 3)
@@ -318,16 +328,18 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
     """
     nb = z.shape[0]
     factors = z.shape[1] >= 22
-    base = np.empty((2, 6))
-    dmat = np.empty((2, 8, 6))
-    uk = u.copy()
+    lagged = tau > 0.0
+    nr = 3 if lagged else 2
+    base = np.empty((nr, 6))
+    dmat = np.empty((nr, 8, 6))
+    uk = np.ascontiguousarray(u[:nr]).copy()
     ix, iy, iz = inertia[0], inertia[1], inertia[2]
     cx, cy, cz = (iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz
     omega1 = np.empty((nb, 3))
     omega_mean = np.empty((nb, 3))
     f_mean = np.empty((nb, 3))
     f_imp = np.empty((nb, 3))
-    fm = np.empty((2, 6))
+    fm = np.empty((nr, 6))
     for b in range(nb):
         fresh = b == 0
         if factors and not fresh:
@@ -338,19 +350,19 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
         if fresh:
             # [F, M0] of each thrust integral without misalignment, and per misalignment;
             # only rows whose thrust-level factors differ from the previous row's need it
-            for r in range(2):
+            for r in range(nr):
                 for i in range(8):
                     uk[r, i] = u[r, i] * z[b, 14 + i] if factors else u[r, i]
             base[:, :] = uk @ C0
             dmat[:, :, :] = 0.0
-            for r in range(2):
+            for r in range(nr):
                 for i in range(4):
                     d = uk[r, 4 + i]
                     if d != 0.0:
                         for m in range(8):
                             for k in range(6):
                                 dmat[r, m, k] += d * C1[i, m * 6 + k]
-        for r in range(2):
+        for r in range(nr):
             for k in range(6):
                 acc = base[r, k]
                 for m in range(8):
@@ -377,12 +389,22 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
         # specific force at the IRU: F/m + w' x l + w x (w x l), l = r_iru - cg
         lx, ly, lz = r_iru[0] - gx, r_iru[1] - gy, r_iru[2] - gz
         ax, ay, az = (p1 - p0) / dt, (q1 - q0) / dt, (r1 - r0) / dt
+        fr = 0
+        if lagged:
+            # the lagged angular acceleration and gyro mean, from the lagged moments
+            fr = 2
+            ax = (fm[2, 3] + fm[2, 1] * gz - fm[2, 2] * gy) / (ix * dt) + 0.5 * (g0x + g1x)
+            ay = (fm[2, 4] + fm[2, 2] * gx - fm[2, 0] * gz) / (iy * dt) + 0.5 * (g0y + g1y)
+            az = (fm[2, 5] + fm[2, 0] * gy - fm[2, 1] * gx) / (iz * dt) + 0.5 * (g0z + g1z)
+            pm -= tau * ax
+            qm -= tau * ay
+            rm -= tau * az
         wl = pm * lx + qm * ly + rm * lz
         ww = pm * pm + qm * qm + rm * rm
         md = mass * dt
-        f_mean[b, 0] = fm[0, 0] / md + (ay * lz - az * ly) + pm * wl - lx * ww
-        f_mean[b, 1] = fm[0, 1] / md + (az * lx - ax * lz) + qm * wl - ly * ww
-        f_mean[b, 2] = fm[0, 2] / md + (ax * ly - ay * lx) + rm * wl - lz * ww
+        f_mean[b, 0] = fm[fr, 0] / md + (ay * lz - az * ly) + pm * wl - lx * ww
+        f_mean[b, 1] = fm[fr, 1] / md + (az * lx - ax * lz) + qm * wl - ly * ww
+        f_mean[b, 2] = fm[fr, 2] / md + (ax * ly - ay * lx) + rm * wl - lz * ww
         omega1[b, 0], omega1[b, 1], omega1[b, 2] = p1, q1, r1
         omega_mean[b, 0], omega_mean[b, 1], omega_mean[b, 2] = pm, qm, rm
         f_imp[b, 0], f_imp[b, 1], f_imp[b, 2] = fm[0, 0], fm[0, 1], fm[0, 2]
@@ -392,7 +414,7 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
 @jit
 def state_model(X: np.ndarray, embed: np.ndarray, embed0: np.ndarray, u: np.ndarray,
                 dt: float, mass: float, inertia: np.ndarray, r_iru: np.ndarray,
-                C0: np.ndarray, C1: np.ndarray) -> np.ndarray:
+                C0: np.ndarray, C1: np.ndarray, tau: float = 0.0) -> np.ndarray:
     """
     The filter's process and measurement model over one interval, for a batch of states.
 
@@ -403,7 +425,7 @@ def state_model(X: np.ndarray, embed: np.ndarray, embed0: np.ndarray, u: np.ndar
     embed, embed0 : ndarray, shapes (n, 22) and (22,)
         Map of a state to the :func:`interval_model` row: ``X @ embed + embed0``
         (fixed parameters such as an unestimated z_cg sit in ``embed0``).
-    u, dt, mass, inertia, r_iru, C0, C1
+    u, dt, mass, inertia, r_iru, C0, C1, tau
         As :func:`interval_model`.
 
     Returns
@@ -413,7 +435,7 @@ def state_model(X: np.ndarray, embed: np.ndarray, embed0: np.ndarray, u: np.ndar
         constant), then the predicted IRU means [p, q, r, fx, fy, fz].
     """
     z = X @ embed + embed0
-    w1, wm, fmean, _ = interval_model(z, u, dt, mass, inertia, r_iru, C0, C1)
+    w1, wm, fmean, _ = interval_model(z, u, dt, mass, inertia, r_iru, C0, C1, tau)
     n = X.shape[1]
     out = np.empty((X.shape[0], n + 6))
     out[:, :3] = w1

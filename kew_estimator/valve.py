@@ -108,6 +108,31 @@ def _piece(a: float, b: float, u: float, c1: complex, c2: complex, l1: complex,
 
 
 @jit
+def _lag_piece(a: float, b: float, u: float, c1: complex, c2: complex, l1: complex,
+               l2: complex, inv_tau: float, ell: float) -> float:
+    """
+    Carry a first-order lag ``tau l' = y - l`` of ``y`` across ``[a, b]`` (no clamp).
+
+    With ``y = u + c1 exp(l1 s) + c2 exp(l2 s)`` the lag at ``b`` is exact:
+    ``l(b) = l(a) E + u (1 - E) + sum c (exp(lam b) - exp(lam a) E) / (tau lam + 1)``
+    with ``E = exp(-(b - a) / tau)``.
+    """
+    h = b - a
+    E = math.exp(-h * inv_tau)
+    out = ell * E + u * (1.0 - E)
+    for c, lam in ((c1, l1), (c2, l2)):
+        x = (lam + inv_tau) * h
+        eb = c * cmath.exp(lam * b)
+        if abs(x) < 1e-4:
+            # (1 - exp(-x)) / x by its series: no cancellation near lam = -1/tau
+            g = h * (1.0 - 0.5 * x + x * x / 6.0)
+        else:
+            g = (1.0 - cmath.exp(-x)) / (lam + inv_tau)
+        out += (inv_tau * eb * g).real
+    return out
+
+
+@jit
 def _zero_crossings(tau_s: float, u: float, c1: complex, c2: complex, l1: complex,
                     l2: complex, underdamped: bool) -> list[float]:
     """Zero crossings of ``y = u + e(tau)`` inside ``(0, tau_s)``, sorted."""
@@ -226,11 +251,27 @@ def segment_response(y0: float, v0: float, u: float, tau_s: float,
 def _segment(y0: float, v0: float, u: float, tau_s: float, wn: float, l1: complex,
              l2: complex) -> tuple[float, float, float, float]:
     """:func:`segment_response` with the characteristic roots given."""
+    y1, v1, i0, i1, _ = _segment_lag(y0, v0, u, tau_s, wn, l1, l2, 0.0, 0.0)
+    return y1, v1, i0, i1
+
+
+@jit
+def _segment_lag(y0: float, v0: float, u: float, tau_s: float, wn: float, l1: complex,
+                 l2: complex, inv_tau: float, ell: float
+                 ) -> tuple[float, float, float, float, float]:
+    """
+    :func:`_segment`, also carrying a first-order lag of ``max(y, 0)``.
+
+    ``inv_tau`` is the lag's 1/time constant (0: no lag carried, ``ell`` returned as
+    given); ``ell`` the lag's value at the start. Returns ``y1, v1, i0, i1, ell1``.
+    """
     if tau_s <= 0.0:
-        return y0, v0, 0.0, 0.0
+        return y0, v0, 0.0, 0.0, ell
     e0 = y0 - u
     if abs(e0) < _REST and abs(v0) < _REST * wn:
-        return u, 0.0, u * tau_s, 0.5 * u * tau_s * tau_s
+        if inv_tau > 0.0:
+            ell = u + (ell - u) * math.exp(-tau_s * inv_tau)
+        return u, 0.0, u * tau_s, 0.5 * u * tau_s * tau_s, ell
     underdamped = l1.imag != 0.0
     c1, c2 = _coeffs(e0, v0, l1, l2)
     ex1, ex2 = cmath.exp(l1 * tau_s), cmath.exp(l2 * tau_s)
@@ -250,34 +291,46 @@ def _segment(y0: float, v0: float, u: float, tau_s: float, wn: float, l1: comple
             p0, p1 = _piece(a, b, u, c1, c2, l1, l2)
             i0 += p0
             i1 += p1
-    return u + e1, v1, i0, i1
+            if inv_tau > 0.0:
+                ell = _lag_piece(a, b, u, c1, c2, l1, l2, inv_tau, ell)
+        elif inv_tau > 0.0:
+            ell *= math.exp(-(b - a) * inv_tau)
+    return u + e1, v1, i0, i1, ell
 
 
 @jit
 def _advance_bank(y: np.ndarray, v: np.ndarray, t0: float, t1: float, starts: np.ndarray,
                   ends: np.ndarray, count: np.ndarray, wn: np.ndarray, l1: np.ndarray,
-                  l2: np.ndarray, out: np.ndarray) -> None:
+                  l2: np.ndarray, out: np.ndarray, ell: np.ndarray, tau: float) -> None:
     """
     Integrate every valve of a bank from ``t0`` to ``t1`` (in place).
 
-    ``out[0..3, i]``: integral of ``max(y, 0)`` (s), integral of ``(t1 - s) max(y, 0)``
-    (s^2), ``max(y, 0)`` at ``t0`` and at ``t1`` of valve ``i``. Pulses that ended by
-    ``t1`` are dropped. Pulses are in start order with non-decreasing ends, so one
-    sweep unites overlapping ones.
+    ``out[0..4, i]``: integral of ``max(y, 0)`` (s), integral of ``(t1 - s) max(y, 0)``
+    (s^2), ``max(y, 0)`` at ``t0`` and at ``t1``, and the integral of the first-order
+    lag ``tau l' = max(y, 0) - l`` (s; equal to row 0 when ``tau`` is 0) of valve ``i``.
+    ``ell`` holds the lag states. Pulses that ended by ``t1`` are dropped. Pulses are in
+    start order with non-decreasing ends, so one sweep unites overlapping ones.
     """
+    inv_tau = 1.0 / tau if tau > 0.0 else 0.0
+    span = t1 - t0
+    decay = math.exp(-span * inv_tau) if tau > 0.0 else 1.0
     for i in range(y.size):
         out[2, i] = max(y[i], 0.0)
+        ell0 = ell[i]
         j0 = 0.0
         j1 = 0.0
         n = count[i]
         if v[i] == 0.0 and y[i] == 0.0 and (n == 0 or starts[i, 0] >= t1):
             out[0, i], out[1, i], out[3, i] = 0.0, 0.0, 0.0
+            ell[i] = ell0 * decay
+            out[4, i] = tau * (ell0 - ell[i])
             continue
         if v[i] == 0.0 and y[i] == 1.0 and n == 1 and starts[i, 0] <= t0 and ends[i, 0] >= t1:
-            span = t1 - t0
             out[0, i], out[1, i], out[3, i] = span, 0.5 * span * span, 1.0
+            ell[i] = 1.0 - (1.0 - ell0) * decay
+            out[4, i] = span - tau * (ell[i] - ell0)
             continue
-        yy, vv, t = y[i], v[i], t0
+        yy, vv, t, lg = y[i], v[i], t0, ell0
         for k in range(n):
             # closed until the next pulse starts, then open until it ends
             s, e = starts[i, k], ends[i, k]
@@ -286,24 +339,29 @@ def _advance_bank(y: np.ndarray, v: np.ndarray, t0: float, t1: float, starts: np
             if s >= t1:
                 break
             if s > t:
-                yy, vv, i0, i1 = _segment(yy, vv, 0.0, s - t, wn[i], l1[i], l2[i])
+                yy, vv, i0, i1, lg = _segment_lag(yy, vv, 0.0, s - t, wn[i], l1[i], l2[i],
+                                                  inv_tau, lg)
                 j0 += i0
                 j1 += (t1 - t) * i0 - i1
                 t = s
             end = e if e < t1 else t1
             if end > t:
-                yy, vv, i0, i1 = _segment(yy, vv, 1.0, end - t, wn[i], l1[i], l2[i])
+                yy, vv, i0, i1, lg = _segment_lag(yy, vv, 1.0, end - t, wn[i], l1[i], l2[i],
+                                                  inv_tau, lg)
                 j0 += i0
                 j1 += (t1 - t) * i0 - i1
                 t = end
             if t >= t1:
                 break
         if t < t1:
-            yy, vv, i0, i1 = _segment(yy, vv, 0.0, t1 - t, wn[i], l1[i], l2[i])
+            yy, vv, i0, i1, lg = _segment_lag(yy, vv, 0.0, t1 - t, wn[i], l1[i], l2[i],
+                                              inv_tau, lg)
             j0 += i0
             j1 += (t1 - t) * i0 - i1
-        y[i], v[i] = yy, vv
+        y[i], v[i], ell[i] = yy, vv, lg
         out[0, i], out[1, i], out[3, i] = j0, j1, max(yy, 0.0)
+        # integral of the lag: int l = int y - tau (l(t1) - l(t0)), exactly
+        out[4, i] = j0 - tau * (lg - ell0)
         # pulses that ended before t1 can no longer matter
         drop = 0
         while drop < n and ends[i, drop] <= t1:
@@ -327,10 +385,15 @@ class ValveBank:
     ----------
     dyns : sequence of ValveDynamics
         Each valve's family delays and response.
+    lag_time_constant : float
+        Time constant (s) of a first-order lag of each valve's thrust, as an IRU with a
+        first-order lag sees it; its integral over each span is row 4 of
+        :meth:`advance`. 0 (default): no lag, row 4 equals row 0.
     """
 
-    def __init__(self, dyns: list[ValveDynamics]) -> None:
+    def __init__(self, dyns: list[ValveDynamics], lag_time_constant: float = 0.0) -> None:
         self.dyns = list(dyns)
+        self.lag_time_constant = float(lag_time_constant)
         nv = len(self.dyns)
         roots = [d.roots() for d in self.dyns]
         self._wn = np.array([d.natural_frequency for d in self.dyns])
@@ -346,7 +409,9 @@ class ValveBank:
         self._starts = np.zeros((nv, 8))
         self._ends = np.zeros((nv, 8))
         self._count = np.zeros(nv, dtype=np.int64)
-        self._out = np.zeros((4, nv))
+        self._out = np.zeros((5, nv))
+        #: first-order lag of each valve's normalised thrust (see ``lag_time_constant``)
+        self.ell = np.zeros(nv)
 
     def set_command(self, i: int, t: float, is_open: bool) -> None:
         """
@@ -402,10 +467,11 @@ class ValveBank:
 
         Returns
         -------
-        ndarray, shape (4, n_valves)
+        ndarray, shape (5, n_valves)
             Per valve: integral of ``max(y, 0)`` over the span (s; multiply by F_ss for
-            N s), integral of ``(t1 - s) max(y, 0) ds`` (s^2), and ``max(y, 0)`` at the
-            start and at the end of the span. Reused by the next call: copy to keep.
+            N s), integral of ``(t1 - s) max(y, 0) ds`` (s^2), ``max(y, 0)`` at the
+            start and at the end of the span, and the integral of its first-order lag
+            (s; row 0 again without a lag). Reused by the next call: copy to keep.
         """
         if self.t is None:
             self.t = t1
@@ -413,10 +479,11 @@ class ValveBank:
         out = self._out
         if t1 <= t0:
             out[0:2] = 0.0
+            out[4] = 0.0
             out[2] = out[3] = np.maximum(self.y, 0.0)
             return out
         _advance_bank(self.y, self.v, t0, t1, self._starts, self._ends, self._count,
-                      self._wn, self._l1, self._l2, out)
+                      self._wn, self._l1, self._l2, out, self.ell, self.lag_time_constant)
         self.t = t1
         return out
 

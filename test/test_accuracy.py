@@ -4,7 +4,7 @@ Accuracy against the independent validation simulator (issue acceptance numbers)
 
 - the shipped case bags, reduced end to end through ``kew-estimator reduce``: final
   x_cg, y_cg, dtheta1, dphi1 within 10 % of truth (case 3: 15 %), truth inside 3 sigma;
-- the exact-model, zero-noise case within 1 %;
+- the exact-model, zero-noise case within 1 % (each IRU lag model on its own flight);
 - with +-8 ms divert timing jitter unknown to the filter, adaptive switching on gives
   at most half the final error of switching off, on the same data.
 """
@@ -57,9 +57,17 @@ def test_shipped_case_bags(case, tol, tmp_path):
         assert abs(est - truth[name]) <= 3 * sig, (name, est, sig, truth[name])
 
 
-def test_exact_model_zero_noise_within_one_percent():
+@pytest.mark.parametrize('iru_lag, case', [('first_order', '1'), ('delay', 'exact')])
+def test_exact_model_zero_noise_within_one_percent(iru_lag, case):
+    """
+    Noise-free flights whose IRU is the filter's own lag model are tracked within 1 %.
+
+    The default model is a first-order lag (case 1 of the simulator: lag only); the
+    ICD's pure delay (``filter.iru_lag: delay``) matches the simulator's exact case.
+    """
     params = load_params(CONFIG)
-    res = simulate(params, SimOptions.for_case('exact', duration=10.0, seed=1))
+    params = replace(params, filter=replace(params.filter, iru_lag=iru_lag))
+    res = simulate(params, SimOptions.for_case(case, duration=10.0, seed=1))
     rec, _ = final(params, sim_events(res))
     truth = res.truth.states()
     for name in PARAMS:

@@ -88,3 +88,51 @@ def test_clamp_at_zero_after_shutdown():
     e = np.exp(-0.2 * 400.0 * t) * (np.cos(wd * t) + 0.2 * 400.0 / wd * np.sin(wd * t))
     assert i0 == pytest.approx(np.trapezoid(np.maximum(e, 0.0), t), rel=1e-6)
     assert i0 > np.trapezoid(e, t) + 1e-5
+
+
+@pytest.mark.parametrize('zeta', [0.3, 0.6, 1.0, 2.0])
+@pytest.mark.parametrize('tau', [0.002, 0.0025])
+def test_first_order_lag_integrals_match_numerical_integration(zeta, tau):
+    """Row 4 of the bank: integral of the IRU-side first-order lag of max(y, 0)."""
+    from kew_estimator.valve import ValveBank
+
+    rng = np.random.default_rng(7)
+    dyn = ValveDynamics(0.004, 0.006, 800.0, zeta)
+    bank = ValveBank([dyn, dyn], lag_time_constant=tau)
+    ref = Valve(dyn)
+    t, state = 0.0, False
+    while t < 0.1:
+        t += rng.uniform(0.0005, 0.02)
+        state = not state
+        bank.set_command(0, t, state)
+        ref.set_command(t, state)
+    wn = dyn.natural_frequency
+
+    def rhs(t, s):
+        y, v, lag, _ = s
+        return [v, wn * wn * (ref.delayed_command(t) - y) - 2 * zeta * wn * v,
+                (max(y, 0.0) - lag) / tau, lag]
+
+    sol = solve_ivp(rhs, (0.0, 0.13), [0.0] * 4, max_step=2e-6, rtol=1e-10, atol=1e-12,
+                    dense_output=True)
+    assert sol.status == 0, sol.message
+    bank.t = 0.0
+    for b in np.arange(0.01, 0.12, 0.01):
+        out = bank.advance(b)
+        want = sol.sol(b)[3] - sol.sol(b - 0.01)[3]
+        assert out[4, 0] == pytest.approx(want, abs=1e-8)     # of ~1e-2 s
+        assert out[4, 1] == 0.0 and out[0, 1] == 0.0     # never commanded
+        assert bank.ell[0] == pytest.approx(sol.sol(b)[2], abs=1e-6)
+
+
+def test_without_lag_row_four_is_the_impulse():
+    from kew_estimator.valve import ValveBank
+
+    dyn = ValveDynamics(0.004, 0.006, 800.0, 0.6)
+    bank = ValveBank([dyn])
+    bank.set_command(0, 0.001, True)
+    bank.set_command(0, 0.013, False)
+    bank.t = 0.0
+    for b in (0.01, 0.02, 0.03):
+        out = bank.advance(b)
+        assert out[4, 0] == out[0, 0]
