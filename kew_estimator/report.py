@@ -1188,7 +1188,7 @@ def _header(summary: dict[str, Any], info: ParamInfo, out_dir: Path, fl: Flight,
     out.append('<p class="small">Shading in the figures: grey = a divert thruster produces '
                'thrust according to the valve model; orange = frozen by the adaptive switch. '
                'Bands: ±1σ (dark) and ±3σ (light) of the filter covariance. Times are '
-               f'estimate times (IRU stamp − delay) from the first estimate, '
+               f'estimate times from the first estimate, '
                f'{_utc(fl.t0)}.</p>')
     return '\n'.join(out)
 
