@@ -8,11 +8,15 @@ timed on its own, and the whole reduction end to end with the estimator replaced
 stand-in that returns ready-made records (its own cost is measured and subtracted):
 
 - ``read``: bag read, CDR decode, events, stamp reordering (``InputBag.events``);
-- ``csv``: one ``estimates.csv`` row per record;
-- ``messages``: the estimate messages of a record, serialised (template or rosbags);
+- ``batch``: copying each record's numbers into the writers' batch, then its columns;
+- ``csv``: the ``estimates.csv`` rows of a batch, formatted and written;
+- ``messages``: the estimate messages of a batch, serialised from the byte template;
 - ``mcap``: appending them to ``estimates.mcap`` (chunking, compression, indexes);
 - ``diagnostics``: the 1 Hz ``/diagnostics`` status, built and written;
 - ``reduce``: ``reduce.main`` end to end, minus the stand-in.
+
+Batches hold 100 records, as in a reduction, where ``/diagnostics`` (1 Hz of estimate
+time at a 100 Hz IRU) writes out the batch before it.
 
 Usage: ``python benchmarks/bench_io.py [--seconds S] [--budget US] [--repeat N]``.
 Exits 1 when the end-to-end I/O cost exceeds the budget (25 us per IRU sample).
@@ -37,11 +41,10 @@ sys.path.insert(0, str(ROOT))
 
 from kew_estimator import reduce  # noqa: E402
 from kew_estimator.bagio import InputBag  # noqa: E402
-from kew_estimator.cdrtemplate import record_arrays  # noqa: E402
 from kew_estimator.config import load_params  # noqa: E402
 from kew_estimator.diagnostics import filter_status, NisMonitor  # noqa: E402
 from kew_estimator.events import IruSample, Record, ValveCommand  # noqa: E402
-from kew_estimator.writers import _ns, Outputs, write_input_bag  # noqa: E402
+from kew_estimator.writers import Outputs, write_input_bag  # noqa: E402
 from msg_adapters import command_to_joint_state, sample_to_imu  # noqa: E402
 
 PARAMS_FILE = ROOT / 'config' / 'reference.yaml'
@@ -193,35 +196,51 @@ def main(argv: Any = None) -> int:
         def outputs() -> Outputs:
             return Outputs(tmp_path / 'out', params, params.state_names, typestore=ts)
 
+        per_batch = 100
+        o = outputs()
+        cols = []
+
+        def batch() -> None:
+            cols.clear()
+            b = o._batch
+            add = b.add
+            for i in range(0, len(recs), per_batch):
+                for r in recs[i:i + per_batch]:
+                    add(r)
+                cols.append(b.columns())
+                b.clear()
+
+        res['batch'] = best_of(args.repeat, batch) * per
+        o.abort()
+
         def csv() -> None:
             o = outputs()
-            write = o.csv.write
-            for r in recs:
-                write(r)
+            write = o.csv.write_rows
+            for c in cols:
+                write(c.t_list, c.stamp, c.modes, c.mid, c.nis_dof, c.tail)
             o.abort()
 
-        res['csv'] = best_of(args.repeat, csv) * per
         o = outputs()
-        blocks = []
-        seq = 0
+        res['csv'] = best_of(args.repeat, csv) * per
+        framed = []
 
         def messages() -> None:
-            nonlocal seq
-            blocks.clear()
-            frame = o.framer.frame
-            for r in recs:
-                blocks.append(frame(r, _ns(r.t), seq, record_arrays(r)))
-                seq += o.framer.count
+            framed.clear()
+            frame = o.framer.frame_rows
+            seq = 0
+            for c in cols:
+                framed.append(frame(c.t, c.x, c.sigma, c.P, c.innovation, c.s_sigma, seq))
+                seq += len(c.t_list) * o.framer.count
 
         res['messages'] = best_of(args.repeat, messages) * per
         o.abort()
 
         def mcap() -> None:
             o = outputs()
-            write = o.mcap.write_framed
+            write = o.mcap.write_framed_many
             layout, topics = o.framer.layout, o._topics
-            for r, block in zip(recs, blocks):
-                write(block, layout, topics, _ns(r.t))
+            for blocks, log_times in framed:
+                write(blocks, layout, topics, log_times)
             o.mcap.finish()
             o.abort()
 

@@ -198,6 +198,8 @@ class RecordFramer:
         self._template = np.frombuffer(block, np.uint8).copy()
         self._dst = np.array(dst_idx, np.intp)
         self._sel = np.array(src_idx, np.intp)
+        self._runs = _runs(self._dst, self._sel)
+        self.size = len(block)
 
     def _verify(self) -> bool:
         """Compare the template with rosbags on a record unlike the sentinel one."""
@@ -251,6 +253,103 @@ class RecordFramer:
         block = self._template
         block[self._dst] = self._src[self._sel]
         return block.tobytes()
+
+    def frame_rows(self, t: np.ndarray, x: np.ndarray, sigma: np.ndarray, P: np.ndarray,
+                   innovation: np.ndarray, s_sigma: np.ndarray,
+                   sequence: int) -> Optional[tuple[np.ndarray, np.ndarray]]:
+        """
+        Return the blocks of ``k`` records at once, one row of bytes per record.
+
+        Parameters
+        ----------
+        t : ndarray, shape (k,)
+            Estimate times (s); stamp, log and publish time of each record's messages.
+        x, sigma : ndarray, shape (k, n)
+            States and the square roots of the diagonals of their covariances.
+        P : ndarray, shape (k, n * n)
+            Covariances, row-major.
+        innovation, s_sigma : ndarray, shape (k, 6)
+            Innovations and the square roots of the diagonals of ``S``.
+        sequence : int
+            Sequence number of the first message of the first record.
+
+        Returns
+        -------
+        blocks : ndarray of uint8, shape (k, size)
+            Row ``i`` equals :meth:`frame` of record ``i`` at log time ``log_time[i]`` and
+            sequence ``sequence + i * count``.
+        log_time : ndarray of int64, shape (k,)
+            ns of each ``t`` (see :func:`stamp_fields`).
+
+        None when the template is not usable or a time does not fit the fields
+        (:meth:`frame`, one record at a time, then says why).
+        """
+        if not self.ok:
+            return None
+        k = len(t)
+        sec, nanosec, log_time = stamp_fields(t)
+        if sec is None:
+            return None
+        nf, count = self._nf, self.count
+        src = np.empty((k, nf + 2 + count), '<u8')
+        f = src.view('<f8')
+        n = self.n
+        f[:, :n] = x
+        f[:, n:2 * n] = sigma
+        f[:, 2 * n:2 * n + n * n] = P
+        f[:, nf - 12:nf - 6] = innovation
+        f[:, nf - 6:nf] = s_sigma
+        src[:, nf] = (sec & 0xFFFFFFFF).astype(np.uint64) | \
+            (nanosec.astype(np.uint64) << np.uint64(32))
+        src[:, nf + 1] = log_time
+        src[:, nf + 2:] = (sequence + count * np.arange(k, dtype=np.int64)[:, None]
+                           + np.arange(count, dtype=np.int64)) & 0xFFFFFFFF
+        sb = src.view(np.uint8)
+        out = np.empty((k, self.size), np.uint8)
+        out[:] = self._template
+        for dst, at, size in self._runs:
+            out[:, dst:dst + size] = sb[:, at:at + size]
+        return out, log_time
+
+
+def _runs(dst: np.ndarray, src: np.ndarray) -> list[tuple[int, int, int]]:
+    """Group byte moves ``dst[i] <- src[i]`` into runs ``(dst start, src start, length)``."""
+    if not len(dst):
+        return []
+    order = np.argsort(dst, kind='stable')
+    d, s = dst[order], src[order]
+    breaks = np.flatnonzero((np.diff(d) != 1) | (np.diff(s) != 1)) + 1
+    starts = np.concatenate(([0], breaks))
+    ends = np.concatenate((breaks, [len(d)]))
+    return [(int(d[a]), int(s[a]), int(b - a)) for a, b in zip(starts, ends)]
+
+
+_INT32 = 2.0 ** 31
+
+
+def stamp_fields(t: np.ndarray) -> tuple[Any, Any, Any]:
+    """
+    Return ``(sec, nanosec, ns)`` of float seconds, element-wise, as int64 arrays.
+
+    ``(sec, nanosec)`` are :func:`~msg_adapters.stamps.sec_to_sec_nanosec` and ``ns`` the
+    log time ``floor(t) * 1e9 + round((t - floor(t)) * 1e9)`` of the writers, computed
+    with the same floating-point operations. ``(None, None, None)`` when a time is not
+    finite or outside the ``int32`` seconds of a ROS stamp, or before the epoch.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    with np.errstate(invalid='ignore'):
+        if not (np.all(t >= 0.0) and np.all(t < _INT32 - 1.0)):   # False for NaN too
+            return None, None, None
+    sec_f = np.floor(t)
+    frac = np.round((t - sec_f) * 1e9)      # half to even, as Python's round
+    sec = sec_f.astype(np.int64)
+    nanosec = frac.astype(np.int64)
+    ns = sec * 1_000_000_000 + nanosec
+    carry = nanosec >= 1_000_000_000
+    if carry.any():
+        sec = sec + carry
+        nanosec = nanosec - 1_000_000_000 * carry
+    return sec, nanosec, ns
 
 
 def record_arrays(record: Any) -> tuple[np.ndarray, ...]:

@@ -20,6 +20,7 @@ import zlib
 from collections import defaultdict
 from typing import Any, Mapping, Sequence
 
+import numpy as np
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Schema, \
@@ -227,6 +228,68 @@ class McapWriter:
         for cid, start, end in layout:     # the chunk closes somewhere in the block
             self._note(cid, log_time, self._size)
             self._append_record(bytes(view[start:end]))
+
+    def add_framed_many(self, blocks: Any, layout: Sequence[tuple[int, int, int]],
+                        log_times: Any) -> None:
+        """
+        Append ``k`` blocks of framed Message records that share one layout.
+
+        The same bytes as :meth:`add_framed` called on each block in turn, with the index
+        and statistics bookkeeping done for all of them at once.
+
+        Parameters
+        ----------
+        blocks : ndarray of uint8, shape (k, size)
+            One block per row (see :meth:`add_framed`).
+        layout : sequence of (channel id, start, end)
+            Where each record lies in every block.
+        log_times : ndarray of int, shape (k,)
+            ns; the log time written in the records of each block.
+        """
+        k, size = blocks.shape
+        lt = np.asarray(log_times, dtype=np.int64)
+        done = 0
+        while done < k:
+            room = self._chunk_size - self._size
+            # blocks that fit whole before the chunk could fill up
+            fit = min(k - done, max(room, -1) // size) if size else k - done
+            if fit > 0:
+                self._note_many(layout, size, lt[done:done + fit])
+                self._parts.append(blocks[done:done + fit].tobytes())
+                self._size += fit * size
+                done += fit
+            if done < k:        # the chunk closes inside this block: record by record
+                self.add_framed(blocks[done].tobytes(), layout, int(lt[done]))
+                done += 1
+
+    def _note_many(self, layout: Sequence[tuple[int, int, int]], size: int,
+                   log_times: np.ndarray) -> None:
+        """:meth:`_note` for every record of ``len(log_times)`` blocks at the chunk's end."""
+        k = len(log_times)
+        lo, hi = int(log_times.min()), int(log_times.max())
+        if self._message_count == 0 or lo < self._start_time:
+            self._start_time = lo
+        if hi > self._end_time:
+            self._end_time = hi
+        if self._chunk_messages == 0 or lo < self._chunk_start:
+            self._chunk_start = lo
+        if hi > self._chunk_end:
+            self._chunk_end = hi
+        self._message_count += k * len(layout)
+        self._chunk_messages += k * len(layout)
+        base = self._size + size * np.arange(k, dtype=np.int64)
+        starts: dict[int, list[int]] = {}
+        for cid, start, _ in layout:
+            starts.setdefault(cid, []).append(start)
+        for cid, offs in starts.items():
+            self._counts[cid] += k * len(offs)
+            pairs = np.empty((k, len(offs), 2), np.int64)
+            pairs[:, :, 0] = log_times[:, None]
+            pairs[:, :, 1] = base[:, None] + np.asarray(offs, np.int64)
+            entries = self._index.get(cid)
+            if entries is None:
+                entries = self._index[cid] = []
+            entries.extend(pairs.ravel().tolist())
 
     def finish(self) -> None:
         """Close the last chunk, write the summary section and the footer."""

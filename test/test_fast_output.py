@@ -9,6 +9,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 from mcap.writer import CompressionType, Writer
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
@@ -176,7 +177,7 @@ def test_outputs_mcap_equals_the_generic_path(tmp_path):
     fast = o._mcap_file.tmp.read_bytes()
     o.abort()
     ref = io.BytesIO()
-    w = Writer(ref, compression=CompressionType.ZSTD, chunk_size=1 << 20)
+    w = Writer(ref, compression=CompressionType.LZ4, chunk_size=1 << 20)
     from kew_estimator import __version__
     w.start(profile='ros2', library=f'kew_estimator {__version__}')
     cids = {}
@@ -203,18 +204,7 @@ def test_outputs_mcap_equals_the_generic_path(tmp_path):
         assert sum(c.msgcount for c in r.connections) == 1500 * len(o._topics)
 
 
-def test_csv_row_format_is_unchanged(tmp_path):
-    """t and stamp with every digit (repr), the rest with 12 significant digits."""
-    from kew_estimator.writers import CsvWriter
-    from test_writers import record
-
-    rec = record(7)
-    rec.x[2] = np.nan
-    rec.P[1, 1] = -1.0
-    buf = io.StringIO()
-    p = params()
-    w = CsvWriter(buf, p.state_names)
-    w.write(rec)
+def _csv_expected_row(rec) -> list:
     with np.errstate(invalid='ignore'):
         sig = np.sqrt(np.diagonal(rec.P)).tolist()
         ssig = np.sqrt(np.diagonal(rec.S)).tolist()
@@ -223,6 +213,156 @@ def test_csv_row_format_is_unchanged(tmp_path):
             *rec.attitude.tolist(), *rec.velocity.tolist(), *rec.position.tolist(),
             *rec.divert_predicted.tolist(), *rec.divert_implied.tolist(), rec.mismatch,
             rec.switch_bound, *rec.thrust.tolist()]
-    want = ','.join([repr(rec.t), repr(rec.stamp), rec.mode, *('%.12g' % v for v in nums),
-                     str(rec.nis_dof), *('%.12g' % v for v in tail)]) + '\n'
-    assert buf.getvalue().splitlines(keepends=True)[1] == want
+    return [rec.t, rec.stamp, rec.mode, *nums, rec.nis_dof, *tail]
+
+
+def _same_number(text: str, value: float) -> bool:
+    """The text reads back as exactly ``value`` (NaN as nan, signed zeros kept)."""
+    if value != value:
+        return text == 'nan'
+    got = float(text)
+    return got == value and np.signbit(got) == np.signbit(value)
+
+
+def test_csv_row_format(tmp_path):
+    """t and stamp as repr, every other number reads back as the same double."""
+    from kew_estimator.writers import CsvWriter
+    from test_writers import record
+
+    rec = record(7)
+    rec.x[2] = np.nan
+    rec.x[3] = np.inf
+    rec.x[4] = -np.inf
+    rec.x[5] = -0.0
+    rec.x[6] = 1.0 / 3.0
+    rec.P[1, 1] = -1.0
+    rec.thrust[:] = [1e-300, 5e-324, 1.7976931348623157e308, 1e16, 1e-7, 123456.789, 0.1, 2.0]
+    buf = io.StringIO()
+    p = params()
+    w = CsvWriter(buf, p.state_names)
+    w.write(rec)
+    line = buf.getvalue().splitlines(keepends=True)[1]
+    assert line.endswith('\n')
+    toks = line[:-1].split(',')
+    want = _csv_expected_row(rec)
+    assert len(toks) == len(want) == len(w.columns)
+    assert toks[0] == repr(rec.t) and toks[1] == repr(rec.stamp) and toks[2] == 'active'
+    dof = w.columns.index('nis_dof')
+    assert toks[dof] == '3'
+    for j, (tok, val) in enumerate(zip(toks, want)):
+        if j not in (0, 1, 2, dof):
+            assert _same_number(tok, float(val)), (w.columns[j], tok, val)
+    names = p.state_names
+    assert toks[w.columns.index(names[3])] == 'inf'
+    assert toks[w.columns.index(names[4])] == '-inf'
+    assert toks[w.columns.index(names[5])] == '-0.0'
+    assert toks[w.columns.index(f'sigma_{names[1]}')] == 'nan'
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=1,
+                max_size=40), st.integers(1, 4))
+def test_number_rows_read_back_as_the_same_doubles(vals, rows):
+    from kew_estimator.writers import number_rows
+
+    M = np.resize(np.array(vals, dtype=np.float64), (rows, len(vals)))
+    M[rows - 1] = M[rows - 1][::-1]
+    out = number_rows(M)
+    assert len(out) == rows
+    for line, row in zip(out, M.tolist()):
+        toks = line.decode('ascii').split(',')
+        assert len(toks) == len(row)
+        for tok, v in zip(toks, row):
+            assert _same_number(tok, v), (tok, v)
+
+
+def test_number_rows_random_bit_patterns():
+    from kew_estimator.writers import number_rows
+
+    rng = np.random.default_rng(11)
+    M = rng.integers(0, 2**63, (200, 50), dtype=np.int64).view(np.float64)
+    M[::7] = np.negative(M[::7])
+    for line, row in zip(number_rows(M), M.tolist()):
+        assert all(_same_number(t, v) for t, v in zip(line.decode().split(','), row))
+
+
+def _full_record(rng, n: int, t: float, mode: str = 'active'):
+    from kew_estimator.events import Record
+
+    base = random_record(rng, n, t)
+    return Record(t=t, stamp=t + 0.002, x=base.x, P=base.P, mode=mode,
+                  active=np.ones(n, bool), innovation=base.innovation, S=base.S,
+                  nis=float(rng.chisquare(3)), nis_dof=int(rng.integers(0, 7)),
+                  divert_predicted=rng.normal(0, 1, 3), divert_implied=rng.normal(0, 1, 3),
+                  mismatch=float(rng.random()), switch_bound=20.0,
+                  mass=100.0 - float(rng.random()), inertia=rng.uniform(1, 30, 3),
+                  attitude=rng.normal(0, 1e-3, 3), velocity=rng.normal(0, 1e-2, 3),
+                  position=rng.normal(0, 1e-2, 3), thrust=rng.uniform(0, 1557, 8))
+
+
+@pytest.mark.parametrize('chunk_size', [1 << 20, 5000, 3000])
+def test_batched_outputs_equal_record_by_record(tmp_path, monkeypatch, chunk_size):
+    """Batches, diagnostics between them, odd records and chunk ends: the same bytes."""
+    from kew_estimator import mcapwriter
+    from kew_estimator.diagnostics import Status
+    from kew_estimator.writers import _ns, CsvWriter
+
+    real = mcapwriter.McapWriter.__init__
+
+    def small_chunks(self, stream, **kw):
+        kw['chunk_size'] = chunk_size
+        real(self, stream, **kw)
+
+    monkeypatch.setattr(mcapwriter.McapWriter, '__init__', small_chunks)
+    p = params()
+    n = len(p.state_names)
+    rng = np.random.default_rng(9)
+    recs = []
+    for k in range(700):
+        t = 1.7e9 + 0.01 * k + (0.9999999999 if k % 97 == 0 else 0.0)
+        recs.append(_full_record(rng, n, t, ('active', 'off', 'frozen')[k % 3]))
+    recs[300].innovation = recs[300].innovation[:3]          # another layout: on its own
+    fast = Outputs(tmp_path / 'fast', p, p.state_names)
+    slow = Outputs(tmp_path / 'slow', p, p.state_names)
+    for k, r in enumerate(recs):
+        fast.write_record(r)
+        arrays = record_arrays(r)
+        slow.csv.write(r, arrays[1], arrays[4])
+        ns = _ns(r.t)
+        block = slow.framer.frame(r, ns, slow.mcap.seq, arrays)
+        slow.mcap.write_framed(block, slow.framer.layout, slow._topics, ns)
+        r.x[:] = 0.0                    # the writer keeps numbers, not the record
+        if k % 100 == 99 or k == 450:
+            for o in (fast, slow):
+                o.write_diagnostics([Status(level=0, message='ok')], r.t)
+    for o in (fast, slow):
+        o.commit({'rows': len(recs)})
+    assert isinstance(slow.csv, CsvWriter)
+    for name in ('estimates.csv', 'estimates.mcap'):
+        assert (tmp_path / 'fast' / name).read_bytes() == \
+            (tmp_path / 'slow' / name).read_bytes(), name
+
+
+def test_frame_rows_equals_frame(tmp_path):
+    p = params(divert_thrusters=[1, 3])
+    em = EstimateMessages(p, TS.types)
+    framer = RecordFramer(em, TS, list(range(2, 2 + len(em.topics()))))
+    assert framer.ok
+    rng = np.random.default_rng(12)
+    n = len(p.state_names)
+    ts = np.array([1.7e9 + 0.9999999999, 0.0, 1e-9, 2.1e9, 1234.5] + [3.0 + k for k in range(40)])
+    recs = [random_record(rng, n, float(t)) for t in ts]
+    arrays = [record_arrays(r) for r in recs]
+    blocks, log_time = framer.frame_rows(ts, np.array([a[0] for a in arrays]),
+                                         np.array([a[1] for a in arrays]),
+                                         np.array([a[2].reshape(-1) for a in arrays]),
+                                         np.array([a[3] for a in arrays]),
+                                         np.array([a[4] for a in arrays]), 40)
+    from kew_estimator.writers import _ns
+    for i, r in enumerate(recs):
+        assert int(log_time[i]) == _ns(r.t)
+        assert blocks[i].tobytes() == framer.frame(r, _ns(r.t), 40 + i * framer.count)
+    assert framer.frame_rows(np.array([np.nan]), *(np.zeros((1, m)) for m in
+                                                   (n, n, n * n, 6, 6)), 0) is None
+    assert framer.frame_rows(np.array([-1.0]), *(np.zeros((1, m)) for m in
+                                                 (n, n, n * n, 6, 6)), 0) is None
