@@ -119,6 +119,13 @@ class Estimator:
         self._valve_dyn = {name: (acs if name.startswith('acs') else div)
                            for name in VALVE_NAMES}
         self.f_ss = np.array(thr.acs_thrust + thr.divert_thrust)
+        self._valve_min_delay = [min(self._valve_dyn[n].on_delay, self._valve_dyn[n].off_delay)
+                                 for n in VALVE_NAMES]
+        self._min_delay = min(self._valve_min_delay)
+        #: propellant mass per thrust impulse of each valve, kg / (N s)
+        s = self.isp_scale
+        self._mdot = np.array([1.0 / (G0 * params.vehicle.isp_acs * s)] * 4
+                              + [1.0 / (G0 * params.vehicle.isp_divert * s)] * 4)
         self.inertia0 = np.array(veh.inertia_initial)
         self.k_inertia = np.array(veh.inertia_slope)
         # state layout
@@ -186,7 +193,7 @@ class Estimator:
         self._param_slice = slice(3, 5 if self.rate_only
                                   else 3 + len(self.i_cg) + len(self._mis_state))
         flt = params.filter
-        cfg = np.zeros(17)
+        cfg = np.zeros(18)
         cfg[_C_RATE_Q] = flt.rate_process_noise
         cfg[_C_CG_Q] = flt.cg_process_noise
         cfg[_C_CG_Q_OFF] = flt.cg_process_noise_off
@@ -205,6 +212,7 @@ class Estimator:
         if flt.noise_adaptation_time > 0.0:
             cfg[_C_ADAPT_ALPHA] = min(1.0, iru.sample_period / flt.noise_adaptation_time)
         cfg[_C_GRAVITY] = veh.gravity
+        cfg[_C_JSTEP] = flt.jacobian_step
         if self.rate_only:
             # accelerometers untrusted: gyro rows only, and no accelerometer-based switching
             cfg[_C_RATE_ONLY] = 1.0
@@ -299,27 +307,32 @@ class Estimator:
             self.stats.valve_rejected['non_finite'] += 1
             return
         bank = self.valves
+        rejected = self.stats.valve_rejected
+        command = bank.command
+        # the earliest time this message's commands take effect; before it: late
+        late = bank.t is not None and ev.t + self._min_delay < bank.t
         for name, value in ev.commands:
             i = _VALVE_INDEX.get(name)
             if i is None:
-                self.stats.valve_rejected['unknown_name'] += 1
+                rejected['unknown_name'] += 1
                 continue
-            try:
-                value = float(value)
-            except (TypeError, ValueError):
-                self.stats.valve_rejected['non_finite'] += 1
-                continue
-            if not math.isfinite(value):
-                self.stats.valve_rejected['non_finite'] += 1
-                continue
+            if type(value) is not float:
+                try:
+                    value = float(value)
+                except (TypeError, ValueError):
+                    rejected['non_finite'] += 1
+                    continue
             if not 0.0 <= value <= 1.0:
-                self.stats.valve_rejected['out_of_range'] += 1
+                # NaN fails the comparison too
+                rejected['non_finite' if value != value or math.isinf(value)
+                         else 'out_of_range'] += 1
                 continue
-            dyn = bank.dyns[i]
-            if bank.t is not None and ev.t + min(dyn.on_delay, dyn.off_delay) < bank.t:
+            if late and ev.t + self._valve_min_delay[i] < bank.t:
                 # its effect would start in the already integrated past
-                self.stats.valve_rejected['late'] += 1
-            bank.set_command(i, ev.t, value >= 0.5)
+                rejected['late'] += 1
+            is_open = value >= 0.5
+            if is_open != command[i]:
+                bank.set_command(i, ev.t, is_open)
 
     def _iru(self, ev: IruSample) -> Optional[Record]:
         stats, flt, T = self.stats, self.params.filter, self.params.iru.sample_period
@@ -381,16 +394,11 @@ class Estimator:
     def _inputs(self, t1: float) -> tuple[IntervalInputs, np.ndarray, np.ndarray, float]:
         """Advance the valves and the mass to ``t1``; return the interval's inputs."""
         dt = t1 - self.t
-        out = self.valves.advance(t1) * self.f_ss
-        j0, y0, y1 = out[0], out[2], out[3]
-        u = out[_U_ROWS] if self.tau_lag > 0.0 else out[:2]
-        veh = self.params.vehicle
-        s = self.isp_scale
-        dm = -(j0[4:].sum() / (G0 * veh.isp_divert * s) + j0[:4].sum() / (G0 * veh.isp_acs * s))
-        m_mid = self.mass + 0.5 * dm
-        inertia = self.inertia0 + self.k_inertia * (m_mid - veh.mass_initial)
+        u, y0, y1, dm, m_mid, inertia = _interval_inputs(
+            self.valves.advance(t1), self.f_ss, self.tau_lag > 0.0, self.mass, self._mdot,
+            self.inertia0, self.k_inertia, self.params.vehicle.mass_initial)
         self.mass += dm
-        inp = IntervalInputs(float(dt), u, float(m_mid), inertia)
+        inp = IntervalInputs(dt, u, m_mid, inertia)
         return inp, y0, y1, dm
 
     def _coast(self, t1: float) -> None:
@@ -401,9 +409,6 @@ class Estimator:
             # the filter step with a gate that rejects everything: its predict-only branch
             self._kernel(self.t, tb, np.zeros(6), self._base_var, self._fcfg_predict)
             self.t = tb
-
-    def _steps(self, x: np.ndarray) -> np.ndarray:
-        return self.params.filter.jacobian_step * np.maximum(np.abs(x), self._scale)
 
     def _step(self, t0: float, t1: float, z: np.ndarray, ev: IruSample) -> Optional[Record]:
         """Update with the interval measurement ``z`` and propagate to ``t1``."""
@@ -460,7 +465,7 @@ class Estimator:
          residual, div_pred, self._lag_prev, gated, self.attitude, self.velocity,
          self.position) = _filter_step(
             self.x, self.P, z, inp.u, inp.dt, inp.mass, inp.inertia, self.r_iru, self.tm.C0,
-            self.tm.C1, self.tau_lag, self._embed, self._embed0, self._steps(self.x), base,
+            self.tm.C1, self.tau_lag, self._embed, self._embed0, self._scale, base,
             y0, y1, self._lag_prev, self.extra_var, self._kind, self._sdiv, self._svalve,
             self.f_ss, cfg, self.attitude, self.velocity, self.position)
         self.x, self.P = x, P
@@ -488,18 +493,45 @@ class Estimator:
         return base
 
 
-#: rows of ValveBank.advance that make the model input with a first-order IRU lag
-_U_ROWS = np.array([0, 1, 4])
+@jit
+def _interval_inputs(out: np.ndarray, f_ss: np.ndarray, lagged: bool, mass: float,
+                     mdot: np.ndarray, inertia0: np.ndarray, k_inertia: np.ndarray,
+                     mass_initial: float) -> tuple:
+    """
+    Model inputs of one interval from :meth:`ValveBank.advance`'s rows.
+
+    Returns the thrust integrals ``u`` (rows 0, 1 and, with a first-order IRU lag, the
+    lagged impulses of row 4; N s, N s^2), the thrust at both ends (N), the mass change
+    (kg), and the mass (kg) and inertia (kg m^2) at the middle of the interval.
+    """
+    nv = f_ss.size
+    u = np.empty((3 if lagged else 2, nv))
+    y0 = np.empty(nv)
+    y1 = np.empty(nv)
+    dm = 0.0
+    for i in range(nv):
+        u[0, i] = out[0, i] * f_ss[i]
+        u[1, i] = out[1, i] * f_ss[i]
+        if lagged:
+            u[2, i] = out[4, i] * f_ss[i]
+        y0[i] = out[2, i] * f_ss[i]
+        y1[i] = out[3, i] * f_ss[i]
+        dm -= u[0, i] * mdot[i]
+    m_mid = mass + 0.5 * dm
+    inertia = inertia0 + k_inertia * (m_mid - mass_initial)
+    return u, y0, y1, dm, m_mid, inertia
+
+
 # indices into the filter configuration vector handed to _filter_step
 (_C_RATE_Q, _C_CG_Q, _C_CG_Q_OFF, _C_MIS_Q, _C_K_Q, _C_TAU, _C_LAG, _C_SIGMA_T, _C_FRAC,
  _C_BOUND, _C_GATE, _C_ADAPTIVE, _C_FREEZE_CG, _C_FREEZE_MIS, _C_ADAPT_ALPHA,
- _C_GRAVITY, _C_RATE_ONLY) = range(17)
+ _C_GRAVITY, _C_RATE_ONLY, _C_JSTEP) = range(18)
 #: state kinds handed to _filter_step
 KIND_RATE, KIND_CG, KIND_MIS, KIND_FACTOR, KIND_CONSIDERED = range(5)
 
 
 @jit
-def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, embed0, steps,
+def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, embed0, scale,
                  base, y0, y1, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg, att, vel, pos):
     """
     One filter step over an IRU interval: the seed's modifications, update, predict.
@@ -513,9 +545,13 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
     Joseph-form update of the start state, the prediction to the interval end, and the
     attitude/velocity/position record. ``kind``, ``sdiv`` and ``svalve`` describe each
     state (kind, divert number of a misalignment, valve index of a factor); ``cfg``
-    holds the tuning (``_C_*`` indices).
+    holds the tuning (``_C_*`` indices); the central-difference half-steps are
+    ``jacobian_step * max(|x0|, scale)``.
     """
     n = x0.size
+    steps = np.empty(n)
+    for i in range(n):
+        steps[i] = cfg[_C_JSTEP] * max(abs(x0[i]), scale[i])
     f0, J = _linearize_kernel(x0, steps, embed, embed0, u, dt, mass, inertia, r_iru, C0, C1,
                               tau_lag)
     x1, F = f0[:n], np.ascontiguousarray(J[:n])
