@@ -30,14 +30,18 @@ from __future__ import annotations
 
 import math
 import struct
+import zlib
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Optional
 
+import numpy as np
+
 from msg_adapters.inputs import AdapterError, imu_to_event, iru_event, joint_state_to_event, \
     valve_event
 
+from .cdrbatch import imu_events, joint_state_events
 from .events import Event, ValveCommand
 from .ordering import ReorderBuffer
 
@@ -47,6 +51,23 @@ INPUT_TOPICS = {TOPIC_IRU: 'sensor_msgs/msg/Imu', TOPIC_VALVE: 'sensor_msgs/msg/
 #: s, reorder window of the offline reader
 OFFLINE_REORDER_WINDOW = 5.0
 _NS = 1_000_000_000
+#: events decoded one message at a time are handed to the reorder buffer this many at once
+_BATCH = 2048
+_JAZZY: list[Any] = []
+
+
+def jazzy_typestore() -> Any:
+    """
+    Return the process's ROS 2 Jazzy type store (made once).
+
+    A type store compiles the (de)serialisers of a type the first time it is used, so
+    the reader, the writers and every reduction in one process share this one.
+    """
+    if not _JAZZY:
+        from rosbags.typesys import Stores, get_typestore
+
+        _JAZZY.append(get_typestore(Stores.ROS2_JAZZY))
+    return _JAZZY[0]
 
 
 class BagError(RuntimeError):
@@ -289,6 +310,234 @@ class _McapStreamSource:
         pass
 
 
+#: parsed ros2msg schemas: (name, text) -> field definitions
+_SCHEMA_DEFS: dict[tuple[str, str], Any] = {}
+_LAYOUT_TYPES = ('sensor_msgs/msg/Imu', 'sensor_msgs/msg/JointState', 'std_msgs/msg/Header',
+                 'builtin_interfaces/msg/Time', 'geometry_msgs/msg/Quaternion',
+                 'geometry_msgs/msg/Vector3')
+
+
+def _standard_schema(name: str, text: str, ref: Any) -> bool:
+    """Whether a ros2msg schema defines the types the fast decoders know as ``ref`` does."""
+    key = (name, text)
+    defs = _SCHEMA_DEFS.get(key)
+    if defs is None:
+        from rosbags.typesys import get_types_from_msg
+
+        try:
+            defs = get_types_from_msg(text, name)
+        except Exception:  # noqa: BLE001 - a schema rosbags cannot parse is not standard
+            defs = {}
+        _SCHEMA_DEFS[key] = defs
+    if name not in defs:
+        return False
+    try:
+        return all(defs[n] == ref.fielddefs[n] for n in _LAYOUT_TYPES if n in defs)
+    except KeyError:
+        return False
+
+
+class _McapIndexedSource:
+    """
+    Indexed mcap files (rosbag2 mcap storage or a bare ``.mcap``), a chunk at a time.
+
+    The file's summary (``mcap`` library) gives channels, schemas, counts and the chunk
+    index. Each chunk holding an input topic is read and decompressed once; the
+    positions of its Message records are found in one pass, and :meth:`chunks` hands
+    them on, in the order rosbags' reader yields them (log time, then file order), for
+    decoding many at a time (:mod:`kew_estimator.cdrbatch`).
+
+    Only what rosbags would read the same way qualifies (:meth:`open` returns None
+    otherwise and the bag goes through ``AnyReader``): a single mcap file with profile
+    ``ros2``, a summary with statistics, chunks that do not overlap in time, CDR
+    channels, and ``Imu`` / ``JointState`` schemas equal to ROS 2 Jazzy's.
+    """
+
+    is_cdr = True
+
+    def __init__(self, file: Path, typestore: Any, summary: Any, fh: Any,
+                 channels: dict[int, str], chunks: list[Any]) -> None:
+        self.file = file
+        self.typestore = typestore
+        self._fh = fh
+        self._channels = channels
+        self._chunks = chunks
+        stats = summary.statistics
+        self.types: dict[str, str] = {}
+        self.counts: dict[str, int] = {}
+        for cid, topic in channels.items():
+            ch = summary.channels[cid]
+            name = summary.schemas[ch.schema_id].name if ch.schema_id in summary.schemas else ''
+            have = self.types.setdefault(topic, name)
+            if name != have:
+                self.types[topic] = f'{have} and {name}'
+            self.counts[topic] = self.counts.get(topic, 0) + \
+                stats.channel_message_counts.get(cid, 0)
+        self.start_ns = stats.message_start_time if stats.message_count else 0
+        self.end_ns = stats.message_end_time if stats.message_count else 0
+
+    @classmethod
+    def open(cls, path: Path, typestore: Any) -> Optional[_McapIndexedSource]:
+        """Return the source, or None when the bag is not one this reader takes."""
+        file = cls._mcap_file(path)
+        if file is None:
+            return None
+        from mcap.reader import make_reader
+
+        fh = None
+        try:
+            fh = file.open('rb')
+            reader = make_reader(fh)
+            if reader.get_header().profile != 'ros2':
+                raise ValueError('not a ros2 mcap')
+            summary = reader.get_summary()
+            src = cls._from_summary(file, typestore, summary, fh)
+        except Exception:  # noqa: BLE001 - anything unusual: the general reader decides
+            src = None
+        if src is None and fh is not None:
+            fh.close()
+        return src
+
+    @staticmethod
+    def _mcap_file(path: Path) -> Optional[Path]:
+        if path.is_file():
+            return path if path.suffix == '.mcap' else None
+        meta = path / 'metadata.yaml'
+        if not meta.is_file():
+            return None
+        import yaml
+
+        try:
+            loader = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+            info = yaml.load(meta.read_text(), Loader=loader)['rosbag2_bagfile_information']
+            files = info.get('relative_file_paths') or []
+            if info.get('storage_identifier') != 'mcap' or len(files) != 1 or \
+                    info.get('compression_format') or \
+                    str(info.get('compression_mode') or 'none').lower() != 'none':
+                return None
+        except Exception:  # noqa: BLE001
+            return None
+        file = path / files[0]
+        return file if file.is_file() and file.suffix == '.mcap' else None
+
+    @classmethod
+    def _from_summary(cls, file: Path, typestore: Any, summary: Any,
+                      fh: Any) -> Optional[_McapIndexedSource]:
+        if summary is None or summary.statistics is None or not summary.chunk_indexes:
+            return None
+        channels: dict[int, str] = {}
+        for cid, ch in summary.channels.items():
+            if ch.topic not in INPUT_TOPICS:
+                continue
+            schema = summary.schemas.get(ch.schema_id)
+            if ch.message_encoding != 'cdr' or schema is None or schema.encoding != 'ros2msg':
+                return None
+            if schema.name == INPUT_TOPICS[ch.topic] and not _standard_schema(
+                    schema.name, schema.data.decode(), jazzy_typestore()):
+                return None
+            channels[cid] = ch.topic
+        chunks = sorted((c for c in summary.chunk_indexes
+                         if channels.keys() & c.message_index_offsets.keys()),
+                        key=lambda c: c.chunk_start_offset)
+        for a, b in zip(chunks, chunks[1:]):
+            if b.message_start_time < a.message_end_time:
+                return None                  # overlapping chunks: merged by rosbags
+        return cls(file, typestore, summary, fh, channels, chunks)
+
+    def chunks(self, topics: frozenset[str]) -> Iterator[tuple[np.ndarray, ...]]:
+        """
+        Yield the input messages of each chunk, in reading order.
+
+        Yields
+        ------
+        tuple of ndarray
+            ``(buf, is_iru, start, length, log_time)``: the decompressed chunk as uint8,
+            and per message whether it is on the IRU topic, where its serialised data
+            begins and how long it is, and its log time (ns).
+        """
+        from mcap.data_stream import ReadDataStream
+        from mcap.records import Chunk
+
+        ids = {cid: topic == TOPIC_IRU for cid, topic in self._channels.items()
+               if topic in topics}
+        if not ids:
+            return
+        want = np.array(sorted(ids), np.int64)
+        iru_ids = np.array([cid for cid, is_iru in ids.items() if is_iru], np.int64)
+        fh = self._fh
+        for index in self._chunks:
+            if not ids.keys() & index.message_index_offsets.keys():
+                continue
+            fh.seek(index.chunk_start_offset + 9)
+            chunk = Chunk.read(ReadDataStream(fh))
+            data = _decompress(chunk)
+            buf = np.frombuffer(data, np.uint8)
+            pos = _message_records(data)
+            if not len(pos):
+                continue
+            length = _gather_u(buf, pos + 1, 8, '<u8').astype(np.int64)
+            if (length < 22).any():
+                raise ValueError('invalid message record length in chunk')
+            cid = _gather_u(buf, pos + 9, 2, '<u2').astype(np.int64)
+            log = _gather_u(buf, pos + 15, 8, '<u8').astype(np.int64)
+            keep = np.isin(cid, want) & (log >= index.message_start_time) & \
+                (log <= index.message_end_time)
+            sel = np.flatnonzero(keep)
+            sel = sel[np.argsort(log[sel], kind='stable')]
+            yield (buf, np.isin(cid[sel], iru_ids), pos[sel] + 31, length[sel] - 22,
+                   log[sel])
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def _gather_u(buf: np.ndarray, at: np.ndarray, size: int, dtype: str) -> np.ndarray:
+    """Return the little-endian unsigned integers of ``size`` bytes at each offset."""
+    idx = at[:, None] + np.arange(size)
+    return np.ascontiguousarray(buf[idx]).view(dtype)[:, 0]
+
+
+def _decompress(chunk: Any) -> bytes:
+    """Return a chunk's records, decompressed and checked as rosbags' reader does."""
+    if chunk.compression == 'zstd':
+        import zstandard
+
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == 'lz4':
+        import lz4.frame
+
+        data = lz4.frame.decompress(chunk.data)
+    elif chunk.compression == '':
+        data = chunk.data
+    else:
+        raise ValueError(f'unsupported chunk compression {chunk.compression!r}')
+    if len(data) != chunk.uncompressed_size:
+        raise ValueError('chunk size mismatch')
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise ValueError('chunk checksum mismatch')
+    return data
+
+
+_RECORD = struct.Struct('<BQ')
+
+
+def _message_records(data: bytes) -> np.ndarray:
+    """Return the offsets of the Message records among a chunk's records."""
+    unpack = _RECORD.unpack_from
+    end = len(data)
+    pos = 0
+    out = []
+    append = out.append
+    while pos < end:
+        op, size = unpack(data, pos)
+        if op == 5:
+            append(pos)
+        pos += 9 + size
+    if pos != end:
+        raise ValueError('chunk records run past the chunk')
+    return np.array(out, np.int64)
+
+
 def _open_source(path: Path, typestore: Any) -> Any:
     from rosbags.highlevel import AnyReaderError
 
@@ -301,6 +550,9 @@ def _open_source(path: Path, typestore: Any) -> Any:
         raise BagError(f'{path}: not a bag (no metadata.yaml and no .mcap file)')
     if path.is_file() and path.suffix not in ('.bag', '.mcap'):
         raise BagError(f'{path}: not a bag (expected a rosbag2 directory, .mcap or .bag)')
+    fast = _McapIndexedSource.open(path, typestore)
+    if fast is not None:
+        return fast
     try:
         return _AnySource(path, typestore)
     except Exception as exc:  # noqa: BLE001 - storage back ends raise their own types
@@ -356,14 +608,12 @@ class InputBag:
 
     def __init__(self, path: str | Path, reorder_window: float = OFFLINE_REORDER_WINDOW,
                  typestore: Any = None, jump: float = math.inf) -> None:
-        from rosbags.typesys import Stores, get_typestore
-
         self.path = Path(path)
         self.reorder_window = reorder_window
         self.jump = jump
         self.clock_jumps = 0
         self.reordered = 0
-        self.default_typestore = typestore or get_typestore(Stores.ROS2_JAZZY)
+        self.default_typestore = typestore or jazzy_typestore()
         self.stats = ReadStats()
         self.position_ns = 0
         self._src = _open_source(self.path, self.default_typestore)
@@ -471,14 +721,11 @@ class InputBag:
 
     def _standard_layout(self, ts: Any) -> bool:
         """Whether the bag's Imu/JointState definitions are the ones the fast path knows."""
-        from rosbags.typesys import Stores, get_typestore
-
-        ref = get_typestore(Stores.ROS2_JAZZY)
-        names = ('sensor_msgs/msg/Imu', 'sensor_msgs/msg/JointState', 'std_msgs/msg/Header',
-                 'builtin_interfaces/msg/Time', 'geometry_msgs/msg/Quaternion',
-                 'geometry_msgs/msg/Vector3')
+        ref = jazzy_typestore()
+        if ts is ref:
+            return True
         try:
-            return all(ts.fielddefs[n] == ref.fielddefs[n] for n in names
+            return all(ts.fielddefs[n] == ref.fielddefs[n] for n in _LAYOUT_TYPES
                        if n in ts.fielddefs)
         except KeyError:
             return False
@@ -504,35 +751,31 @@ class InputBag:
         BagError
             When a topic turns out to have the wrong type (unfinished mcap files).
         """
+        topics = frozenset(topics)
         iru, valve = self._decoders()
-        buf = ReorderBuffer(self.reorder_window, self.jump)
+        buf = _BatchReorder(self.reorder_window, self.jump)
         stats = self.stats
         src = self._src
         streaming_check = isinstance(src, _McapStreamSource) and not src.summary_ok
-        checked: set[str] = set()
+        if isinstance(src, _McapIndexedSource):
+            batches = self._chunk_batches(topics, iru, valve)
+        else:
+            batches = self._message_batches(topics, iru, valve, streaming_check)
         failure: Optional[BaseException] = None
-        it = src.messages(frozenset(topics))
         while True:
             try:
-                topic, ts, raw = next(it)
+                evs = next(batches)
             except StopIteration:
                 break
+            except BagError:
+                raise
             except Exception as exc:  # noqa: BLE001 - any storage failure ends the bag
                 failure = exc
                 break
-            self.position_ns = ts
-            if streaming_check and topic not in checked:
-                self._check_types(final=False)
-                checked.add(topic)
-            ev = iru(raw) if topic == TOPIC_IRU else valve(raw)
-            if ev is None:
-                continue
-            ready, late = buf.push(ev)
-            if ready:
-                yield from ready
+            out, late = buf.push_many(evs)
             if late:
-                stats.late += len(late)
-                yield from late
+                stats.late += late
+            yield from out
         yield from buf.flush()
         stats.iru_rejected['stamp_outlier'] += buf.outliers['iru']
         stats.valve_rejected['stamp_outlier'] += buf.outliers['valve']
@@ -549,3 +792,176 @@ class InputBag:
             raise BagTruncated(f'{self.path}: truncated or corrupt after '
                                f'{stats.iru_messages + stats.valve_messages} input messages '
                                f'({_one_line(failure)})')
+
+    def _message_batches(self, topics: frozenset[str], iru: Callable[[Any], Optional[Event]],
+                         valve: Callable[[Any], Optional[Event]],
+                         streaming_check: bool) -> Iterator[list[Event]]:
+        """Decode message by message; yield the events in arrival order, in batches."""
+        it = self._src.messages(topics)
+        checked: set[str] = set()
+        evs: list[Event] = []
+        while True:
+            try:
+                topic, ts, raw = next(it)
+            except StopIteration:
+                break
+            except Exception:
+                if evs:             # what was read before the damage goes on
+                    yield evs
+                raise
+            self.position_ns = ts
+            if streaming_check and topic not in checked:
+                self._check_types(final=False)
+                checked.add(topic)
+            ev = iru(raw) if topic == TOPIC_IRU else valve(raw)
+            if ev is not None:
+                evs.append(ev)
+                if len(evs) >= _BATCH:
+                    yield evs
+                    evs = []
+        if evs:
+            yield evs
+
+    def _chunk_batches(self, topics: frozenset[str], iru: Callable[[Any], Optional[Event]],
+                       valve: Callable[[Any], Optional[Event]]) -> Iterator[list[Event]]:
+        """Decode a chunk's messages together; yield its events in arrival order."""
+        stats = self.stats
+        for data, is_iru, start, length, log in self._src.chunks(topics):
+            evs: list[Optional[Event]] = [None] * len(start)
+            ii = np.flatnonzero(is_iru)
+            if len(ii):
+                got, fallback = imu_events(data, start[ii], length[ii], stats.notes,
+                                           stats.iru_rejected)
+                stats.iru_messages += len(ii) - int(fallback.sum())
+                for j, ev in zip(ii.tolist(), got):
+                    evs[j] = ev
+                for j in ii[fallback].tolist():
+                    evs[j] = iru(data[start[j]:start[j] + length[j]].tobytes())
+            vi = np.flatnonzero(~is_iru)
+            if len(vi):
+                self._valve_batch(data, start, length, vi, evs, valve)
+            self.position_ns = int(log[-1])
+            yield [ev for ev in evs if ev is not None]
+
+    def _valve_batch(self, data: np.ndarray, start: np.ndarray, length: np.ndarray,
+                     vi: np.ndarray, evs: list, valve: Callable[[Any], Optional[Event]]
+                     ) -> None:
+        """Decode the valve commands ``vi`` of a chunk into ``evs``."""
+        stats = self.stats
+        left = vi
+        for _ in range(_NAME_SECTIONS_MAX + 1):
+            got, fallback = joint_state_events(data, start[left], length[left], _NAME_SECTIONS)
+            stats.valve_messages += len(left) - int(fallback.sum())
+            for j, ev in zip(left.tolist(), got):
+                if ev is not None:
+                    evs[j] = ev
+            left = left[fallback]
+            if not len(left):
+                return
+            # a name list not seen yet: the one-message decoder learns it
+            j = int(left[0])
+            evs[j] = valve(data[start[j]:start[j] + length[j]].tobytes())
+            left = left[1:]
+            if not len(left):
+                return
+        for j in left.tolist():
+            evs[j] = valve(data[start[j]:start[j] + length[j]].tobytes())
+
+
+class _BatchReorder(ReorderBuffer):
+    """
+    A :class:`~kew_estimator.ordering.ReorderBuffer` that also takes events in batches.
+
+    :meth:`push_many` gives back exactly what pushing the events one at a time would
+    (the same events in the same order, the same counters), and does so for a run of
+    events at once whenever none of them can be late, a stamp outlier or a clock jump:
+    every stamp finite, above the release limit at its arrival (the newest stamp so far
+    less the window) and at most ``jump`` beyond the newest. Such a run only adds to
+    the heap, so what it releases is the stamp-order prefix of the heap and the run,
+    which is sorted with numpy. Any other event goes through :meth:`push`. ``max_size``
+    counts the run as held at once (an upper bound).
+    """
+
+    #: events looked at per vectorised check
+    RUN = 4096
+
+    def push_many(self, events: list[Event]) -> tuple[list[Event], int]:
+        """
+        Add events in arrival order; return what is released and how many were late.
+
+        Parameters
+        ----------
+        events : list
+            Events with a float ``t``.
+
+        Returns
+        -------
+        out : list
+            The events :meth:`push` would have released (``ready`` then ``late`` of
+            each push, in turn).
+        late : int
+            How many of ``out`` were late.
+        """
+        m = len(events)
+        out: list[Event] = []
+        late = 0
+        if not m:
+            return out, late
+        t = np.array([e.t for e in events], dtype=np.float64)
+        i = 0
+        while i < m:
+            if self._pending is None and self.window > 0.0:
+                j, below = self._clean_run(t, i)
+                if j > i:
+                    out.extend(self._take(events, t, i, j, below))
+                    i = j
+                    continue
+            ready, lt = self.push(events[i])
+            out.extend(ready)
+            if lt:
+                out.extend(lt)
+                late += len(lt)
+            i += 1
+        return out, late
+
+    def _clean_run(self, t: np.ndarray, i: int) -> tuple[int, int]:
+        """End of the run of events from ``i`` that may go at once; how many reordered."""
+        s = t[i:i + self.RUN]
+        prev = np.maximum.accumulate(np.concatenate(((self._newest,), s[:-1])))
+        with np.errstate(invalid='ignore'):
+            near = (s > prev - self.window) & (s <= prev + self.jump)
+            ok = np.isfinite(s) & ((prev == -math.inf) | near)
+        bad = np.flatnonzero(~ok)
+        n = int(bad[0]) if len(bad) else len(s)
+        return i + n, int(np.count_nonzero(s[:n] < prev[:n]))
+
+    def _take(self, events: list[Event], t: np.ndarray, i: int, j: int,
+              below: int) -> list[Event]:
+        """Insert the clean run ``events[i:j]`` and release what it frees."""
+        heap = self._heap
+        new = events[i:j]
+        s = t[i:j]
+        seq0 = self._seq
+        self._seq += j - i
+        self.reordered += below
+        all_t = np.concatenate(([it[0] for it in heap], s))
+        all_k = np.array([it[1] for it in heap]
+                         + [0 if type(e) is ValveCommand else 1 for e in new], np.int64)
+        all_q = np.concatenate((np.array([it[2] for it in heap], np.int64),
+                                np.arange(seq0, seq0 + j - i, dtype=np.int64)))
+        objs = [it[3] for it in heap] + new
+        order = np.lexsort((all_q, all_k, all_t))
+        newest = max(self._newest, float(s.max()))
+        self._newest = newest
+        n = int(np.searchsorted(all_t[order], newest - self.window, side='right'))
+        if len(objs) > self.max_size:
+            self.max_size = len(objs)
+        ol = order.tolist()
+        out = [objs[o] for o in ol[:n]]
+        # the held rest, in stamp order: a sorted list is a heap
+        at, ak, aq = all_t.tolist(), all_k.tolist(), all_q.tolist()
+        self._heap = [(at[o], ak[o], aq[o], objs[o]) for o in ol[n:]]
+        if out:
+            self.last_released = out[-1].t
+            self.released_count += n
+        return out
