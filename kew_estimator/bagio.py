@@ -44,6 +44,7 @@ from msg_adapters.inputs import AdapterError, imu_to_event, iru_event, joint_sta
 from .cdrbatch import imu_events, joint_state_events
 from .events import Event, ValveCommand
 from .ordering import ReorderBuffer
+from .rostypes import jazzy_typestore
 
 TOPIC_IRU = '/kew/iru'
 TOPIC_VALVE = '/kew/valve_cmd'
@@ -53,21 +54,6 @@ OFFLINE_REORDER_WINDOW = 5.0
 _NS = 1_000_000_000
 #: events decoded one message at a time are handed to the reorder buffer this many at once
 _BATCH = 2048
-_JAZZY: list[Any] = []
-
-
-def jazzy_typestore() -> Any:
-    """
-    Return the process's ROS 2 Jazzy type store (made once).
-
-    A type store compiles the (de)serialisers of a type the first time it is used, so
-    the reader, the writers and every reduction in one process share this one.
-    """
-    if not _JAZZY:
-        from rosbags.typesys import Stores, get_typestore
-
-        _JAZZY.append(get_typestore(Stores.ROS2_JAZZY))
-    return _JAZZY[0]
 
 
 class BagError(RuntimeError):

@@ -48,6 +48,7 @@ from msg_adapters.outputs import diagnostics_to_msg, EstimateMessages, T_DIAG_AR
 from .cdrtemplate import cdr_bytes, record_arrays, RecordFramer
 from .config import VALVE_NAMES
 from .mcapwriter import McapWriter
+from .rostypes import jazzy_typestore
 
 CSV_NAME = 'estimates.csv'
 SUMMARY_NAME = 'summary.json'
@@ -385,11 +386,9 @@ class McapOutput:
     """
 
     def __init__(self, fh: Any, typestore: Any = None, compression: str = 'zstd') -> None:
-        from rosbags.typesys import Stores, get_typestore
-
         from . import __version__
 
-        self.typestore = typestore or get_typestore(Stores.ROS2_JAZZY)
+        self.typestore = typestore or jazzy_typestore()
         self.writer = McapWriter(fh, chunk_size=1 << 20, compression=compression)
         self.writer.start(profile='ros2', library=f'kew_estimator {__version__}')
         self._schemas: dict[str, int] = {}
@@ -504,15 +503,13 @@ class Outputs:
 
     def __init__(self, out_dir: str | Path, params: Any, state_names: Sequence[str],
                  typestore: Any = None) -> None:
-        from rosbags.typesys import Stores, get_typestore
-
         self.dir = Path(out_dir)
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise OutputError(f'{self.dir}: cannot create output folder ({exc.strerror})') \
                 from None
-        self.typestore = typestore or get_typestore(Stores.ROS2_JAZZY)
+        self.typestore = typestore or jazzy_typestore()
         self._files: list[AtomicFile] = []
         try:
             self._csv_file = self._open(CSV_NAME, binary=True)
@@ -687,7 +684,7 @@ def write_input_bag(path: str | Path, messages: Iterable[tuple[str, int, Any]],
                     conns[topic] = w.add_connection(topic, typ, typestore=ts)
                 w.write(conns[topic], ns, ts.serialize_ros1(msg, typ))
         return path
-    ts = typestore or get_typestore(Stores.ROS2_JAZZY)
+    ts = typestore or jazzy_typestore()
     if storage == 'mcap_file':
         with path.open('wb') as fh:
             out = McapOutput(fh, ts)
