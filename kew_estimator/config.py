@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
@@ -636,6 +637,42 @@ def params_from_mapping(root: Mapping[str, Any], *, source_sha256: str = '',
     )
 
 
+def yaml_load(stream: Any) -> Any:
+    """
+    Parse YAML as the ROS 2 parameter parser reads numbers.
+
+    PyYAML follows YAML 1.1, where ``1e-5`` (no dot) is a string; ROS 2 (rcl) reads
+    it as a double. This safe loader resolves such unquoted scalars as floats too, so
+    that the node and the command line accept the same files.
+
+    Parameters
+    ----------
+    stream : bytes, str or file
+        The YAML text.
+
+    Returns
+    -------
+    Any
+        The parsed document.
+    """
+    import yaml
+
+    global _YamlLoader
+    if _YamlLoader is None:
+        class _Loader(yaml.SafeLoader):
+            pass
+
+        _Loader.add_implicit_resolver(
+            'tag:yaml.org,2002:float',
+            re.compile(r'^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$'),
+            list('-+0123456789.'))
+        _YamlLoader = _Loader
+    return yaml.load(stream, Loader=_YamlLoader)  # noqa: S506 - a SafeLoader subclass
+
+
+_YamlLoader: Any = None
+
+
 def load_params(path: str | Path, node_name: str = 'kew_estimator') -> Params:
     """
     Load and validate a ROS 2 parameter file.
@@ -666,7 +703,7 @@ def load_params(path: str | Path, node_name: str = 'kew_estimator') -> Params:
     except OSError as exc:
         raise ParamError(f'{p}: cannot read parameter file ({exc.strerror})') from None
     try:
-        doc = yaml.safe_load(raw)
+        doc = yaml_load(raw)
     except yaml.YAMLError as exc:
         first = str(exc).splitlines()[0] if str(exc) else 'invalid YAML'
         raise ParamError(f'{p}: not valid YAML ({first})') from None

@@ -200,9 +200,11 @@ def load_monitor_config(path: str, node_name: str = NODE_NAME) -> MonitorConfig:
     """
     import yaml
 
+    from kew_estimator.config import yaml_load
+
     try:
         with open(path, 'rb') as fh:
-            doc = yaml.safe_load(fh)
+            doc = yaml_load(fh)
     except OSError as exc:
         raise MonitorConfigError(f'{path}: cannot read parameter file ({exc.strerror})'
                                  ) from None

@@ -952,6 +952,8 @@ def _coerce_mixed_lists(args: Sequence[str]) -> tuple[list[str], list[str]]:
 
     import yaml
 
+    from kew_estimator.config import yaml_load
+
     def fix(node: Any) -> tuple[Any, bool]:
         if isinstance(node, dict):
             changed = False
@@ -972,7 +974,7 @@ def _coerce_mixed_lists(args: Sequence[str]) -> tuple[list[str], list[str]]:
             continue
         try:
             with open(args[i + 1], 'rb') as fh:
-                doc, changed = fix(yaml.safe_load(fh))
+                doc, changed = fix(yaml_load(fh))
         except Exception:
             continue   # rcl reports unreadable files itself
         if changed:

@@ -1,0 +1,40 @@
+# Copyright 2026 kew_estimator developers. Apache License 2.0.
+"""Parameter-file reading: numbers as ROS 2 reads them, refusals that name the key."""
+from pathlib import Path
+
+import pytest
+
+from kew_estimator.config import load_params, ParamError, yaml_load
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_exponent_without_dot_is_a_number_as_in_ros():
+    doc = yaml_load('a: 1e-5\nb: -2E+3\nc: .5e-2\nd: "1e-5"\ne: 3\nf: 0.25\n')
+    assert doc == {'a': 1e-5, 'b': -2000.0, 'c': 0.005, 'd': '1e-5', 'e': 3, 'f': 0.25}
+
+
+def _with_filter(tmp_path: Path, lines: str) -> Path:
+    text = (ROOT / 'config' / 'reference.yaml').read_text()
+    path = tmp_path / 'p.yaml'
+    path.write_text(text.rstrip('\n') + '\n    filter:\n' + lines)
+    return path
+
+
+def test_filter_keys_in_exponent_form_are_accepted(tmp_path):
+    params = load_params(_with_filter(tmp_path, '      cg_process_noise: 1e-5\n'
+                                                '      iru_lag: delay\n'))
+    assert params.filter.cg_process_noise == 1e-5
+    assert params.filter.iru_lag == 'delay'
+
+
+@pytest.mark.parametrize('line, named', [
+    ('      iru_lag: second_order\n', 'filter.iru_lag'),
+    ('      cg_process_noise: "1e-5"\n', 'filter.cg_process_noise'),
+    ('      cg_proces_noise: 1.0e-5\n', 'filter.cg_proces_noise'),
+])
+def test_bad_filter_keys_are_refused_by_name(tmp_path, line, named):
+    with pytest.raises(ParamError) as exc:
+        load_params(_with_filter(tmp_path, line))
+    assert str(exc.value).startswith(named + ':')
+    assert '\n' not in str(exc.value)
