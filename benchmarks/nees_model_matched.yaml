@@ -2,9 +2,10 @@
 # filter's noise model matched to the simulator's case 2 (first-order IRU lag and
 # quantisation, exact nominal thrust, constant truth). The model-error floors, the lag and
 # timing allowances and the considered thrust-level factors, which the default keeps for
-# unmodelled effects, are off, and the parameters' random walks are small. With it,
-# benchmarks/nees.py tests that the filter's covariance is consistent where its model is
-# right:  .venv/bin/python benchmarks/nees.py --seeds 20 --params benchmarks/nees_model_matched.yaml
+# unmodelled effects, are off, and the parameters' random walks are small (5e-6; the
+# README gives the NEES over a sweep of this one value). With it, benchmarks/nees.py
+# tests that the filter's covariance is consistent where its model is right:
+#   .venv/bin/python benchmarks/nees.py --seeds 20 --params benchmarks/nees_model_matched.yaml
 kew_estimator:
   ros__parameters:
     vehicle:
@@ -49,6 +50,6 @@ kew_estimator:
       lag_model_error: 0.0                # the IRU lag is the filter's first-order model
       timing_uncertainty: 0.0             # s, valve timing exactly as configured
       consider_thrust_factors: false      # thrust exactly nominal
-      cg_process_noise: 1.0e-6            # m/sqrt(s), truth constant
+      cg_process_noise: 5.0e-6            # m/sqrt(s), truth constant
       cg_process_noise_off: 1.0e-7        # m/sqrt(s)
-      misalignment_process_noise: 1.0e-6  # rad/sqrt(s)
+      misalignment_process_noise: 5.0e-6  # rad/sqrt(s)
