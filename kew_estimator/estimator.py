@@ -38,8 +38,8 @@ from .config import DIVERT_NAMES, G0, IN_PLANE, Params, ROLL_PLANE, VALVE_NAMES
 from .events import Event, IruSample, Record, ValveCommand
 from ._jit import jit
 from .model import euler_321_rates, Geometry, inertial_to_body, interval_model
-from .model import IntervalInputs, MISALIGNMENT_NAMES, state_model, thrust_matrices
-from .valve import ValveBank, ValveDynamics
+from .model import MISALIGNMENT_NAMES, state_model, thrust_matrices
+from .valve import _advance_bank, ValveBank, ValveDynamics
 
 #: Nominal body-axis direction of each divert thruster's force (ICD section 1).
 DIVERT_AXES = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0],
@@ -391,16 +391,6 @@ class Estimator:
         self.P = ekf.decouple(self.P, inactive)
         self.P[0:3, 0:3] = np.eye(3) * self.params.filter.initial_rate_sigma ** 2
 
-    def _inputs(self, t1: float) -> tuple[IntervalInputs, np.ndarray, np.ndarray, float]:
-        """Advance the valves and the mass to ``t1``; return the interval's inputs."""
-        dt = t1 - self.t
-        u, y0, y1, dm, m_mid, inertia = _interval_inputs(
-            self.valves.advance(t1), self.f_ss, self.tau_lag > 0.0, self.mass, self._mdot,
-            self.inertia0, self.k_inertia, self.params.vehicle.mass_initial)
-        self.mass += dm
-        inp = IntervalInputs(dt, u, m_mid, inertia)
-        return inp, y0, y1, dm
-
     def _coast(self, t1: float) -> None:
         """Propagate without measurements to ``t1`` (gaps), in steps of at most T."""
         T = self.params.iru.sample_period
@@ -417,8 +407,8 @@ class Estimator:
                                                           or ev.accel_var is not None):
             base = self._message_variances(ev)
         cfg = self._fcfg if not self._gate_pause else self._fcfg_nogate
-        inp, x, P, hx, S_full, nis, dof, frozen, active, residual, div_pred, gated = \
-            self._kernel(t0, t1, z, base, cfg)
+        x, P, hx, S_full, nis, dof, frozen, active, residual, div_pred, gated, thrust, \
+            inertia = self._kernel(t0, t1, z, base, cfg)
         if frozen != self._frozen:
             self.stats.switches.append((t1, 'freeze' if frozen else 'resume'))
             self._frozen = frozen
@@ -442,17 +432,15 @@ class Estimator:
         self._mode = mode
         stats = self.stats
         stats.processed += 1
-        stats.mode_time[mode] += inp.dt
+        stats.mode_time[mode] += t1 - t0
         rec = Record(
             t=t1, stamp=ev.t, x=x, P=P, mode=mode, active=active,
             innovation=z - hx, S=S_full, nis=nis, nis_dof=dof,
             divert_predicted=div_pred, divert_implied=div_pred + residual,
             mismatch=self._mismatch, switch_bound=self._fcfg[_C_BOUND],
-            mass=self.mass,
-            inertia=self.inertia0 + self.k_inertia * (self.mass
-                                                      - self.params.vehicle.mass_initial),
+            mass=self.mass, inertia=inertia,
             attitude=self.attitude, velocity=self.velocity, position=self.position,
-            thrust=inp.u[0] / inp.dt,
+            thrust=thrust,
         )
         self.last_record = rec
         return rec
@@ -460,19 +448,25 @@ class Estimator:
     def _kernel(self, t0: float, t1: float, z: np.ndarray, base: np.ndarray,
                 cfg: np.ndarray) -> tuple:
         """Advance the valves and mass to ``t1`` and run one compiled filter step."""
-        inp, y0, y1, _ = self._inputs(t1)
+        bank = self.valves
+        if bank.t is None:
+            bank.t = t0
         (x, P, hx, S_full, nis, dof, frozen, active, inactive, x0p, P0p, F, mismatch,
          residual, div_pred, self._lag_prev, gated, self.attitude, self.velocity,
-         self.position) = _filter_step(
-            self.x, self.P, z, inp.u, inp.dt, inp.mass, inp.inertia, self.r_iru, self.tm.C0,
-            self.tm.C1, self.tau_lag, self._embed, self._embed0, self._scale, base,
-            y0, y1, self._lag_prev, self.extra_var, self._kind, self._sdiv, self._svalve,
-            self.f_ss, cfg, self.attitude, self.velocity, self.position)
+         self.position, self.mass, inertia, thrust) = _sample_step(
+            bank.kernel_arrays(), bank.t, t1, t1 - t0, self.tau_lag, self.mass, self._mdot,
+            self.inertia0, self.k_inertia, self.params.vehicle.mass_initial,
+            self.x, self.P, z, self.r_iru, self.tm.C0, self.tm.C1, self._embed, self._embed0,
+            self._scale, base, self._lag_prev, self.extra_var, self._kind, self._sdiv,
+            self._svalve, self.f_ss, cfg, self.attitude, self.velocity, self.position)
+        if t1 > bank.t:
+            bank.t = t1
         self.x, self.P = x, P
         if self.history is not None:
             self.history(t0, t1, x0p, P0p, F, x, P, inactive)
         self._mismatch = mismatch
-        return inp, x, P, hx, S_full, nis, dof, frozen, active, residual, div_pred, gated
+        return x, P, hx, S_full, nis, dof, frozen, active, residual, div_pred, gated, thrust, \
+            inertia
 
     def _message_variances(self, ev: IruSample) -> np.ndarray:
         """Sensor variances of a sample: the message's when plausible, else configured."""
@@ -491,6 +485,34 @@ class Estimator:
                 return base
         self._var_key, self._var_value = key, base
         return base
+
+
+@jit
+def _sample_step(bank, t0, t1, dt, tau_lag, mass, mdot, inertia0, k_inertia, mass_initial, x0,
+                 P, z, r_iru, C0, C1, embed, embed0, scale, base, lag_prev, extra, kind, sdiv,
+                 svalve, f_ss, cfg, att, vel, pos):
+    """
+    One IRU interval of length ``dt`` in one compiled call: valves, mass, filter step.
+
+    ``bank`` is :meth:`ValveBank.kernel_arrays`, integrated in place from the bank's
+    time ``t0`` to ``t1`` (the filter's interval end).
+    Returns :func:`_filter_step`'s results, then the mass (kg) and inertia (kg m^2) at
+    ``t1`` and the mean thrust of each valve over the interval (N).
+    """
+    y, v, starts, ends, count, wn, l1, l2, out, ell = bank
+    if t1 > t0:
+        _advance_bank(y, v, t0, t1, starts, ends, count, wn, l1, l2, out, ell, tau_lag)
+    else:
+        for i in range(y.size):
+            out[0, i], out[1, i], out[4, i] = 0.0, 0.0, 0.0
+            out[2, i] = out[3, i] = max(y[i], 0.0)
+    u, y0, y1, dm, m_mid, inertia = _interval_inputs(out, f_ss, tau_lag > 0.0, mass, mdot,
+                                                     inertia0, k_inertia, mass_initial)
+    res = _filter_step(x0, P, z, u, dt, m_mid, inertia, r_iru, C0, C1, tau_lag, embed, embed0,
+                       scale, base, y0, y1, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg,
+                       att, vel, pos)
+    mass1 = mass + dm
+    return res + (mass1, inertia0 + k_inertia * (mass1 - mass_initial), u[0] / dt)
 
 
 @jit

@@ -449,6 +449,20 @@ class ValveBank:
             else:
                 self._ends[i, n - 1] = end
 
+    def kernel_arrays(self) -> tuple:
+        """
+        The bank's arrays in :func:`_advance_bank`'s order, for compiled callers.
+
+        Returns
+        -------
+        tuple
+            ``y, v, starts, ends, count, wn, l1, l2, out, ell`` (integrated in place;
+            the caller sets :attr:`t` afterwards). Fetch again after
+            :meth:`set_command`: the pulse arrays grow by replacement.
+        """
+        return (self.y, self.v, self._starts, self._ends, self._count, self._wn, self._l1,
+                self._l2, self._out, self.ell)
+
     def delayed_command(self, i: int, t: float) -> float:
         """Return ``u(t)`` of valve ``i``, the delayed command (union of its pulses)."""
         for k in range(int(self._count[i])):
