@@ -52,8 +52,10 @@ INPUT_TOPICS = {TOPIC_IRU: 'sensor_msgs/msg/Imu', TOPIC_VALVE: 'sensor_msgs/msg/
 #: s, reorder window of the offline reader
 OFFLINE_REORDER_WINDOW = 5.0
 _NS = 1_000_000_000
-#: events decoded one message at a time are handed to the reorder buffer this many at once
+#: messages decoded one at a time before their events go to the reorder buffer together
 _BATCH = 2048
+#: messages of a chunk decoded together (bounds the events in memory at once)
+_SLICE = 4096
 
 
 class BagError(RuntimeError):
@@ -812,22 +814,26 @@ class InputBag:
                        valve: Callable[[Any], Optional[Event]]) -> Iterator[list[Event]]:
         """Decode a chunk's messages together; yield its events in arrival order."""
         stats = self.stats
-        for data, is_iru, start, length, log in self._src.chunks(topics):
-            evs: list[Optional[Event]] = [None] * len(start)
-            ii = np.flatnonzero(is_iru)
-            if len(ii):
-                got, fallback = imu_events(data, start[ii], length[ii], stats.notes,
-                                           stats.iru_rejected)
-                stats.iru_messages += len(ii) - int(fallback.sum())
-                for j, ev in zip(ii.tolist(), got):
-                    evs[j] = ev
-                for j in ii[fallback].tolist():
-                    evs[j] = iru(data[start[j]:start[j] + length[j]].tobytes())
-            vi = np.flatnonzero(~is_iru)
-            if len(vi):
-                self._valve_batch(data, start, length, vi, evs, valve)
-            self.position_ns = int(log[-1])
-            yield [ev for ev in evs if ev is not None]
+        for data, is_iru_all, start_all, length_all, log in self._src.chunks(topics):
+            # a slice of the chunk at a time: only so many events exist at once
+            for a in range(0, len(start_all), _SLICE):
+                is_iru = is_iru_all[a:a + _SLICE]
+                start, length = start_all[a:a + _SLICE], length_all[a:a + _SLICE]
+                evs: list[Optional[Event]] = [None] * len(start)
+                ii = np.flatnonzero(is_iru)
+                if len(ii):
+                    got, fallback = imu_events(data, start[ii], length[ii], stats.notes,
+                                               stats.iru_rejected)
+                    stats.iru_messages += len(ii) - int(fallback.sum())
+                    for j, ev in zip(ii.tolist(), got):
+                        evs[j] = ev
+                    for j in ii[fallback].tolist():
+                        evs[j] = iru(data[start[j]:start[j] + length[j]].tobytes())
+                vi = np.flatnonzero(~is_iru)
+                if len(vi):
+                    self._valve_batch(data, start, length, vi, evs, valve)
+                self.position_ns = int(log[min(a + _SLICE, len(log)) - 1])
+                yield [ev for ev in evs if ev is not None]
 
     def _valve_batch(self, data: np.ndarray, start: np.ndarray, length: np.ndarray,
                      vi: np.ndarray, evs: list, valve: Callable[[Any], Optional[Event]]
@@ -924,29 +930,34 @@ class _BatchReorder(ReorderBuffer):
     def _take(self, events: list[Event], t: np.ndarray, i: int, j: int,
               below: int) -> list[Event]:
         """Insert the clean run ``events[i:j]`` and release what it frees."""
-        heap = self._heap
         new = events[i:j]
         s = t[i:j]
         seq0 = self._seq
         self._seq += j - i
         self.reordered += below
-        all_t = np.concatenate(([it[0] for it in heap], s))
-        all_k = np.array([it[1] for it in heap]
-                         + [0 if type(e) is ValveCommand else 1 for e in new], np.int64)
-        all_q = np.concatenate((np.array([it[2] for it in heap], np.int64),
-                                np.arange(seq0, seq0 + j - i, dtype=np.int64)))
-        objs = [it[3] for it in heap] + new
+        kinds = [0 if type(e) is ValveCommand else 1 for e in new]
+        if self._heap:
+            ht, hk, hq, ho = zip(*self._heap)
+            all_t = np.concatenate((ht, s))
+            all_k = np.array(hk + tuple(kinds), np.int64)
+            all_q = np.concatenate((np.array(hq, np.int64),
+                                    np.arange(seq0, seq0 + j - i, dtype=np.int64)))
+            objs = list(ho) + new
+        else:
+            all_t, all_k = s, np.array(kinds, np.int64)
+            all_q = np.arange(seq0, seq0 + j - i, dtype=np.int64)
+            objs = new
         order = np.lexsort((all_q, all_k, all_t))
         newest = max(self._newest, float(s.max()))
         self._newest = newest
         n = int(np.searchsorted(all_t[order], newest - self.window, side='right'))
         if len(objs) > self.max_size:
             self.max_size = len(objs)
-        ol = order.tolist()
-        out = [objs[o] for o in ol[:n]]
+        out = [objs[o] for o in order[:n].tolist()]
         # the held rest, in stamp order: a sorted list is a heap
-        at, ak, aq = all_t.tolist(), all_k.tolist(), all_q.tolist()
-        self._heap = [(at[o], ak[o], aq[o], objs[o]) for o in ol[n:]]
+        rest = order[n:]
+        self._heap = list(zip(all_t[rest].tolist(), all_k[rest].tolist(), all_q[rest].tolist(),
+                              [objs[o] for o in rest.tolist()]))
         if out:
             self.last_released = out[-1].t
             self.released_count += n

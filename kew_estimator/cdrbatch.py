@@ -15,11 +15,16 @@ encapsulation, a short or garbled message, a name list not seen before) are left
 the caller, which decodes them one at a time (``fallback`` in the results): there the
 generic rosbags path takes over. Both paths are checked against each other in the
 tests, on the same bytes.
+
+The events are frozen dataclasses; when :data:`FAST_EVENTS` (checked at import on the
+classes as they are) they are made by setting their ``__dict__``, which is what their
+``__init__`` leaves, at a third of its cost.
 """
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
-from typing import Optional, Sequence
+from typing import Any, Optional, Sequence
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
@@ -36,6 +41,42 @@ _IMU_SKIP = 8 * 13
 _IMU_BYTES = 8 * 24
 _DIAG = [0, 4, 8]
 _OFF = [1, 2, 3, 5, 6, 7]
+
+
+def _plain_frozen(cls: type, names: tuple[str, ...], sample: tuple) -> bool:
+    """
+    Whether ``cls`` instances may be made by filling ``__dict__`` instead of ``__init__``.
+
+    True for a frozen dataclass without slots, ``__post_init__`` or custom
+    ``__init__``/``__setattr__`` beyond the dataclass's own, whose fields are exactly
+    ``names``, and for which both ways give equal objects with equal hashes on
+    ``sample``. A frozen dataclass's ``__init__`` sets each field through
+    ``object.__setattr__`` (~1 us for six fields); the dictionary is what it leaves.
+    """
+    try:
+        params = getattr(cls, '__dataclass_params__', None)
+        if params is None or not params.frozen or '__slots__' in cls.__dict__ or \
+                hasattr(cls, '__post_init__'):
+            return False
+        if tuple(f.name for f in dataclasses.fields(cls)) != names or \
+                not all(f.init for f in dataclasses.fields(cls)):
+            return False
+        a = cls(*sample)
+        b = object.__new__(cls)
+        object.__setattr__(b, '__dict__', dict(zip(names, sample)))
+        return a == b and hash(a) == hash(b) and vars(a) == vars(b) and repr(a) == repr(b)
+    except Exception:  # noqa: BLE001 - anything unexpected: use the constructor
+        return False
+
+
+_IRU_FIELDS = ('t', 'rate', 'accel', 'gyro_var', 'accel_var', 'receipt')
+_VALVE_FIELDS = ('t', 'commands', 'receipt')
+#: whether events may be made without their dataclass __init__ (see _plain_frozen)
+FAST_EVENTS = _plain_frozen(IruSample, _IRU_FIELDS, (1.5, (1.0, 2.0, 3.0), (4.0, 5.0, 6.0),
+                                                     (1e-6, 2e-6, 3e-6), None, None)) and \
+    _plain_frozen(ValveCommand, _VALVE_FIELDS, (2.5, (('acs1', 1.0),), None))
+_new = object.__new__
+_set = object.__setattr__
 
 
 def _gather(buf: np.ndarray, offsets: np.ndarray, size: int) -> np.ndarray:
@@ -140,12 +181,25 @@ def imu_events(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
             notes['bad_accel_covariance'] += nb_a
     rows = np.concatenate((rate, accel, gcov[:, _DIAG], acov[:, _DIAG]), axis=1).tolist()
     events: list = [None] * m
-    for i, n, r, gk, ak, k in zip(idx.tolist(), ns[idx].tolist(), rows, g_known.tolist(),
-                                  a_known.tolist(), keep.tolist()):
-        if k:
-            events[i] = IruSample(n / _NS, (r[0], r[1], r[2]), (r[3], r[4], r[5]),
-                                  (r[6], r[7], r[8]) if gk else None,
-                                  (r[9], r[10], r[11]) if ak else None, None)
+    it = zip(idx.tolist(), ns[idx].tolist(), rows, g_known.tolist(), a_known.tolist(),
+             keep.tolist())
+    if FAST_EVENTS:
+        cls = IruSample
+        for i, n, r, gk, ak, k in it:
+            if k:
+                e = _new(cls)
+                _set(e, '__dict__', {'t': n / _NS, 'rate': (r[0], r[1], r[2]),
+                                     'accel': (r[3], r[4], r[5]),
+                                     'gyro_var': (r[6], r[7], r[8]) if gk else None,
+                                     'accel_var': (r[9], r[10], r[11]) if ak else None,
+                                     'receipt': None})
+                events[i] = e
+    else:
+        for i, n, r, gk, ak, k in it:
+            if k:
+                events[i] = IruSample(n / _NS, (r[0], r[1], r[2]), (r[3], r[4], r[5]),
+                                      (r[6], r[7], r[8]) if gk else None,
+                                      (r[9], r[10], r[11]) if ak else None, None)
     return events, ~ok
 
 
@@ -207,7 +261,21 @@ def joint_state_events(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
                 '<f8').tolist()
         else:
             pos = [[]] * len(idx)
-        for i, n, p in zip(idx.tolist(), ns[idx].tolist(), pos):
-            events[i] = ValveCommand(n / _NS, tuple(zip(names, p)))
+        _valve_commands(events, idx.tolist(), ns[idx].tolist(), names, pos)
         todo[idx] = False
     return events, todo | ~ok
+
+
+def _valve_commands(events: list, idx: list[int], ns: list[int], names: tuple[str, ...],
+                    pos: list[Any]) -> None:
+    """Set ``events[i] = ValveCommand(n / 1e9, tuple(zip(names, p)))``, element-wise."""
+    if FAST_EVENTS:
+        cls = ValveCommand
+        for i, n, p in zip(idx, ns, pos):
+            e = _new(cls)
+            _set(e, '__dict__', {'t': n / _NS, 'commands': tuple(zip(names, p)),
+                                 'receipt': None})
+            events[i] = e
+    else:
+        for i, n, p in zip(idx, ns, pos):
+            events[i] = ValveCommand(n / _NS, tuple(zip(names, p)))

@@ -312,6 +312,115 @@ class RecordFramer:
         return out, log_time
 
 
+class DiagnosticsSerialiser:
+    """
+    ``diagnostic_msgs/msg/DiagnosticArray`` of diagnostic statuses, as CDR bytes.
+
+    The array is a header and a list of statuses of strings; it is written straight
+    from the statuses with ``struct``, after checking, on a status with strings of
+    every length modulo 4 and a non-ASCII one, that this gives rosbags' bytes for the
+    message :func:`msg_adapters.diagnostics_to_msg` builds. If not, :meth:`serialise`
+    is that rosbags path.
+
+    Parameters
+    ----------
+    typestore : rosbags Typestore
+        Defines and serialises ``DiagnosticArray`` for the check and the generic path.
+    """
+
+    def __init__(self, typestore: Any) -> None:
+        from msg_adapters.outputs import T_DIAG_ARRAY
+
+        self.typestore = typestore
+        self._msgdef = typestore.get_msgdef(T_DIAG_ARRAY)
+        self.ok = False
+        sample = [SimpleNamespace(level=lvl, name='kew_estimator: filter' + 'x' * lvl,
+                                  message='m' * (3 * lvl), hardware_id='h' * lvl,
+                                  values=[('k' * j, 'v\u00e9' * (j % 3)) for j in range(6)])
+                  for lvl in range(4)]
+        try:
+            self.ok = all(self._direct(st, t) == self.reference(st, t)
+                          for st, t in ((sample, 1.7e9 + 0.25), (sample[:1], 0.0), ([], 3.5)))
+        except (ValueError, TypeError, struct.error, UnicodeError):
+            self.ok = False
+
+    def reference(self, statuses: Any, t: float) -> bytes:
+        """Return the message built by ``diagnostics_to_msg``, serialised by rosbags."""
+        from msg_adapters.outputs import diagnostics_to_msg
+
+        return cdr_bytes(self.typestore, self._msgdef,
+                         diagnostics_to_msg(statuses, t, self.typestore.types))
+
+    def serialise(self, statuses: Any, t: float) -> bytes:
+        """
+        Return the CDR bytes of the ``DiagnosticArray`` of ``statuses`` stamped ``t``.
+
+        Parameters
+        ----------
+        statuses : sequence
+            Objects with ``level`` (0..3), ``name``, ``message``, ``hardware_id`` and
+            ``values`` (``(key, value)`` pairs), as
+            :class:`kew_estimator.diagnostics.Status`.
+        t : float
+            Stamp, s.
+
+        Returns
+        -------
+        bytes
+            Equal to :meth:`reference` of the same arguments.
+        """
+        if self.ok:
+            try:
+                return self._direct(statuses, t)
+            except (ValueError, TypeError, struct.error, UnicodeError):
+                pass
+        return self.reference(statuses, t)
+
+    @staticmethod
+    def _direct(statuses: Any, t: float) -> bytes:
+        sec, nanosec = sec_to_sec_nanosec(t)
+        out = bytearray(b'\x00\x01\x00\x00')
+        out += _STAMP.pack(sec, nanosec)
+        _string(out, '')
+        statuses = list(statuses)
+        _align(out, 4)
+        out += _U32.pack(len(statuses))
+        for st in statuses:
+            level = int(st.level)
+            if not 0 <= level <= 3:
+                raise ValueError(f'diagnostic level {level} out of range')
+            out.append(level)
+            _string(out, str(st.name))
+            _string(out, str(st.message))
+            _string(out, str(st.hardware_id))
+            values = list(st.values)
+            _align(out, 4)
+            out += _U32.pack(len(values))
+            for k, v in values:
+                _string(out, str(k))
+                _string(out, str(v))
+        return bytes(out)
+
+
+_U32 = struct.Struct('<I')
+
+
+def _align(out: bytearray, n: int) -> None:
+    """Pad ``out`` to a multiple of ``n`` bytes of CDR payload (after the 4-byte header)."""
+    pad = -(len(out) - 4) % n
+    if pad:
+        out += bytes(pad)
+
+
+def _string(out: bytearray, text: str) -> None:
+    """Append a CDR string: aligned length with the terminating NUL, bytes, NUL."""
+    data = text.encode()
+    _align(out, 4)
+    out += _U32.pack(len(data) + 1)
+    out += data
+    out.append(0)
+
+
 def _runs(dst: np.ndarray, src: np.ndarray) -> list[tuple[int, int, int]]:
     """Group byte moves ``dst[i] <- src[i]`` into runs ``(dst start, src start, length)``."""
     if not len(dst):

@@ -23,14 +23,18 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Schema, \
-    Statistics, SummaryOffset
+from mcap.records import Channel, ChunkIndex, DataEnd, Footer, Header, Schema, Statistics, \
+    SummaryOffset
 
 MAGIC = b'\x89MCAP0\r\n'
 #: opcode, record length, channel id, sequence, log time, publish time
 MESSAGE_HEADER = struct.Struct('<BQHIQQ')
 _OP_MESSAGE = int(Opcode.MESSAGE)
 _OP_MESSAGE_INDEX = int(Opcode.MESSAGE_INDEX)
+#: opcode, record length, channel id, length of the entries
+_MESSAGE_INDEX_HEADER = struct.Struct('<BQHI')
+#: opcode, record length, start and end time, uncompressed size and CRC, compression length
+_CHUNK_HEAD = struct.Struct('<BQQQQII')
 
 
 def frame_message(channel_id: int, sequence: int, log_time: int, publish_time: int,
@@ -105,8 +109,9 @@ class McapWriter:
         self._chunk_messages = 0
         self._chunk_start = 0
         self._chunk_end = 0
-        # channel id -> flat [log_time, offset, log_time, offset, ...], first seen first
-        self._index: dict[int, list[int]] = {}
+        # channel id -> pieces of flat [log_time, offset, log_time, offset, ...] (lists
+        # from single messages, int64 arrays from batches), channels first seen first
+        self._index: dict[int, list[Any]] = {}
 
     def _append_record(self, data: bytes) -> None:
         self._parts.append(data)
@@ -120,14 +125,17 @@ class McapWriter:
         self._chunk_count += 1
         data = b''.join(self._parts)
         packed = data if self._compress is None else self._compress(data)
-        chunk = Chunk(compression=self._compression, data=packed,
-                      message_start_time=self._chunk_start, message_end_time=self._chunk_end,
-                      uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data))
-        rb = RecordBuilder()
+        # the Chunk record as mcap.records.Chunk.write lays it out, written without
+        # copying the (compressed) records into a record builder first
+        comp = self._compression.encode()
+        head = _CHUNK_HEAD.pack(int(Opcode.CHUNK), 32 + len(comp) + 8 + len(packed),
+                                self._chunk_start, self._chunk_end, len(data),
+                                zlib.crc32(data), len(comp))
+        head += comp + struct.pack('<Q', len(packed))
         start = self._stream.tell()
-        chunk.write(rb)
-        chunk_length = rb.count
-        self._stream.write(rb.end())
+        self._stream.write(head)
+        self._stream.write(packed)
+        chunk_length = len(head) + len(packed)
         index = ChunkIndex(message_start_time=self._chunk_start,
                            message_end_time=self._chunk_end, chunk_start_offset=start,
                            chunk_length=chunk_length, message_index_offsets={},
@@ -136,12 +144,13 @@ class McapWriter:
         index_start = self._stream.tell()
         records = []
         length = 0
-        for cid, entries in self._index.items():
+        for cid, pieces in self._index.items():
             index.message_index_offsets[cid] = index_start + length
-            rec = struct.pack(f'<BQHI{len(entries)}Q', _OP_MESSAGE_INDEX, 6 + 8 * len(entries),
-                              cid, 8 * len(entries), *entries)
-            records.append(rec)
-            length += len(rec)
+            entries = np.concatenate([np.asarray(p, np.int64) for p in pieces]).astype('<u8')
+            size = 8 * len(entries)
+            records.append(_MESSAGE_INDEX_HEADER.pack(_OP_MESSAGE_INDEX, 6 + size, cid, size))
+            records.append(entries.tobytes())
+            length += _MESSAGE_INDEX_HEADER.size + size
         index.message_index_length = length
         self._stream.write(b''.join(records))
         self._chunk_indexes.append(index)
@@ -190,9 +199,13 @@ class McapWriter:
         if log_time > self._chunk_end:
             self._chunk_end = log_time
         self._chunk_messages += 1
-        entries = self._index.get(channel_id)
-        if entries is None:
-            entries = self._index[channel_id] = []
+        pieces = self._index.get(channel_id)
+        if pieces is None:
+            pieces = self._index[channel_id] = [[]]
+        entries = pieces[-1]
+        if type(entries) is not list:
+            entries = []
+            pieces.append(entries)
         entries.append(log_time)
         entries.append(offset)
 
@@ -240,7 +253,8 @@ class McapWriter:
         Parameters
         ----------
         blocks : ndarray of uint8, shape (k, size)
-            One block per row (see :meth:`add_framed`).
+            One block per row (see :meth:`add_framed`); C-contiguous, and not changed
+            afterwards (it is kept until the chunk is written).
         layout : sequence of (channel id, start, end)
             Where each record lies in every block.
         log_times : ndarray of int, shape (k,)
@@ -255,7 +269,7 @@ class McapWriter:
             fit = min(k - done, max(room, -1) // size) if size else k - done
             if fit > 0:
                 self._note_many(layout, size, lt[done:done + fit])
-                self._parts.append(blocks[done:done + fit].tobytes())
+                self._parts.append(blocks[done:done + fit])     # joined with the chunk
                 self._size += fit * size
                 done += fit
             if done < k:        # the chunk closes inside this block: record by record
@@ -286,10 +300,10 @@ class McapWriter:
             pairs = np.empty((k, len(offs), 2), np.int64)
             pairs[:, :, 0] = log_times[:, None]
             pairs[:, :, 1] = base[:, None] + np.asarray(offs, np.int64)
-            entries = self._index.get(cid)
-            if entries is None:
-                entries = self._index[cid] = []
-            entries.extend(pairs.ravel().tolist())
+            pieces = self._index.get(cid)
+            if pieces is None:
+                pieces = self._index[cid] = []
+            pieces.append(pairs.ravel())
 
     def finish(self) -> None:
         """Close the last chunk, write the summary section and the footer."""

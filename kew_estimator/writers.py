@@ -42,10 +42,9 @@ from typing import Any, Iterable, Mapping, Optional, Sequence
 import numpy as np
 import orjson
 
-from msg_adapters.outputs import diagnostics_to_msg, EstimateMessages, T_DIAG_ARRAY, \
-    TOPIC_DIAGNOSTICS
+from msg_adapters.outputs import EstimateMessages, T_DIAG_ARRAY, TOPIC_DIAGNOSTICS
 
-from .cdrtemplate import cdr_bytes, record_arrays, RecordFramer
+from .cdrtemplate import cdr_bytes, DiagnosticsSerialiser, record_arrays, RecordFramer
 from .config import VALVE_NAMES
 from .mcapwriter import McapWriter
 from .rostypes import jazzy_typestore
@@ -425,6 +424,14 @@ class McapOutput:
         self._seq += 1
         self.counts[topic] += 1
 
+    def write_raw(self, topic: str, log_time_ns: int, data: bytes) -> None:
+        """Append a message serialised by the caller (CDR with its header) to ``topic``."""
+        cid = self._channels[topic][0]
+        self.writer.add_message(cid, log_time=log_time_ns, data=data,
+                                publish_time=log_time_ns, sequence=self._seq)
+        self._seq += 1
+        self.counts[topic] += 1
+
     def write_framed_many(self, blocks: np.ndarray, layout: Sequence[tuple[int, int, int]],
                           topics: Sequence[str], log_times: np.ndarray) -> None:
         """
@@ -531,6 +538,7 @@ class Outputs:
         self.rows = 0
         self.n = len(state_names)
         self._batch = RecordBatch(self.n)
+        self._diagnostics = DiagnosticsSerialiser(self.typestore)
 
     def _open(self, name: str, binary: bool) -> AtomicFile:
         f = AtomicFile(self.dir / name, binary=binary)
@@ -589,8 +597,8 @@ class Outputs:
     def write_diagnostics(self, statuses: Iterable[Any], t: float) -> None:
         """Append one ``/diagnostics`` message stamped (and logged at) ``t``."""
         self.flush()
-        self.mcap.write(TOPIC_DIAGNOSTICS, _ns(t),
-                        diagnostics_to_msg(statuses, t, self.typestore.types))
+        self.mcap.write_raw(TOPIC_DIAGNOSTICS, _ns(t),
+                            self._diagnostics.serialise(list(statuses), t))
 
     def commit(self, summary: Mapping[str, Any]) -> None:
         """

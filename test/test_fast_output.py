@@ -366,3 +366,35 @@ def test_frame_rows_equals_frame(tmp_path):
                                                    (n, n, n * n, 6, 6)), 0) is None
     assert framer.frame_rows(np.array([-1.0]), *(np.zeros((1, m)) for m in
                                                  (n, n, n * n, 6, 6)), 0) is None
+
+
+_text = st.text(max_size=12)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 3), _text, _text, _text,
+                          st.lists(st.tuples(_text, _text), max_size=5)), max_size=4),
+       st.floats(0.0, 2.0e9, allow_nan=False))
+def test_diagnostics_serialiser_equals_rosbags(statuses, t):
+    from kew_estimator.cdrtemplate import DiagnosticsSerialiser
+
+    d = DiagnosticsSerialiser(TS)
+    assert d.ok
+    sts = [SimpleNamespace(level=lvl, name=n, message=m, hardware_id=h, values=v)
+           for lvl, n, m, h, v in statuses]
+    assert d.serialise(sts, t) == d.reference(sts, t)
+    msg = TS.deserialize_cdr(d.serialise(sts, t), 'diagnostic_msgs/msg/DiagnosticArray')
+    assert [s.name for s in msg.status] == [s.name for s in sts]
+
+
+def test_diagnostics_serialiser_falls_back_to_rosbags():
+    from kew_estimator.cdrtemplate import DiagnosticsSerialiser
+
+    d = DiagnosticsSerialiser(TS)
+    bad = [SimpleNamespace(level=7, name='a', message='b', hardware_id='c', values=[])]
+    with pytest.raises(IndexError):        # what the generic builder does with it
+        d.serialise(bad, 1.0)
+    d.ok = False
+    good = [SimpleNamespace(level=1, name='a', message='b', hardware_id='c',
+                            values=[('k', 'v')])]
+    assert d.serialise(good, 2.0) == d.reference(good, 2.0)
