@@ -20,6 +20,7 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -29,7 +30,7 @@ from test_accuracy import sim_events  # noqa: E402
 
 from kew_estimator._jit import py  # noqa: E402
 from kew_estimator.config import load_params  # noqa: E402
-from kew_estimator.estimator import _known_noise, Estimator  # noqa: E402
+from kew_estimator.estimator import _interval_inputs, _known_noise, Estimator  # noqa: E402
 from kew_estimator.events import IruSample  # noqa: E402
 from kew_estimator.model import state_model  # noqa: E402
 from kew_estimator.sim.flight import SimOptions, simulate  # noqa: E402
@@ -56,6 +57,7 @@ class TextbookEkf:
         self.kf.P = self.plumbing.P.copy()
         self.model = py(state_model)
         self.noise = py(_known_noise)
+        self.inputs = py(_interval_inputs)
         self.lag_prev = np.zeros(6)
         self.records: list[tuple[np.ndarray, np.ndarray]] = []
 
@@ -65,16 +67,21 @@ class TextbookEkf:
         if not isinstance(ev, IruSample):
             est._valve_command(ev)
             return
-        t1 = ev.t - self.params.iru.delay
+        t1 = ev.t - est.time_offset
         if est.t is None:
             est._start(t1 - T)
-        inp, y0, y1, _ = est._inputs(t1)
+        dt = t1 - est.t
+        u, y0, y1, dm, m_mid, inertia = self.inputs(
+            est.valves.advance(t1), est.f_ss, est.tau_lag > 0.0, est.mass, est._mdot,
+            est.inertia0, est.k_inertia, self.params.vehicle.mass_initial)
+        est.mass += dm
+        inp = SimpleNamespace(u=u, dt=dt, mass=m_mid, inertia=inertia)
         est.t = t1
         x0 = self.kf.x.copy()
         n = x0.size
         steps = flt.jacobian_step * np.maximum(np.abs(x0), 0.01)
         args = (est._embed, est._embed0, inp.u, inp.dt, inp.mass, inp.inertia, est.r_iru,
-                est.tm.C0, est.tm.C1)
+                est.tm.C0, est.tm.C1, est.tau_lag)
         f0 = self.model(x0[None, :], *args)[0]
         J = np.empty((f0.size, n))
         for i in range(n):                      # one model call per column and sign

@@ -106,7 +106,86 @@ def difference_quotient(out: np.ndarray, steps: np.ndarray) -> tuple[np.ndarray,
 @jit
 def symmetrize(P: np.ndarray) -> np.ndarray:
     """Return ``(P + P^T) / 2``."""
-    return 0.5 * (P + P.T)
+    n = P.shape[0]
+    out = np.empty((n, n))
+    for i in range(n):
+        out[i, i] = P[i, i]
+        for j in range(i + 1, n):
+            v = 0.5 * (P[i, j] + P[j, i])
+            out[i, j] = v
+            out[j, i] = v
+    return out
+
+
+# Small dense products written as loops: for the filter's sizes (n ~ 7..15, m <= 6) a
+# compiled loop beats a BLAS call's set-up, and the results are the same to rounding.
+@jit
+def matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Return ``A @ B`` for small 2-D arrays."""
+    n, k = A.shape
+    m = B.shape[1]
+    C = np.zeros((n, m))
+    for i in range(n):
+        for p in range(k):
+            a = A[i, p]
+            if a != 0.0:
+                for j in range(m):
+                    C[i, j] += a * B[p, j]
+    return C
+
+
+@jit
+def sandwich(A: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Return the symmetric ``A @ P @ A.T`` for small 2-D arrays (P symmetric)."""
+    AP = matmul(A, P)
+    n, k = A.shape
+    out = np.empty((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            acc = 0.0
+            for p in range(k):
+                acc += AP[i, p] * A[j, p]
+            out[i, j] = acc
+            out[j, i] = acc
+    return out
+
+
+@jit
+def cholesky_solve(S: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """
+    Solve ``S X = B`` for a small symmetric positive definite ``S``.
+
+    Falls back to a general solve when the Cholesky factorisation meets a non-positive
+    pivot (``S`` not numerically positive definite).
+    """
+    m = S.shape[0]
+    L = np.zeros((m, m))
+    for j in range(m):
+        d = S[j, j]
+        for p in range(j):
+            d -= L[j, p] * L[j, p]
+        if not d > 0.0:
+            return np.linalg.solve(S, B)
+        L[j, j] = np.sqrt(d)
+        for i in range(j + 1, m):
+            acc = S[i, j]
+            for p in range(j):
+                acc -= L[i, p] * L[j, p]
+            L[i, j] = acc / L[j, j]
+    k = B.shape[1]
+    X = np.empty((m, k))
+    for c in range(k):
+        for i in range(m):
+            acc = B[i, c]
+            for p in range(i):
+                acc -= L[i, p] * X[p, c]
+            X[i, c] = acc / L[i, i]
+        for i in range(m - 1, -1, -1):
+            acc = X[i, c]
+            for p in range(i + 1, m):
+                acc -= L[p, i] * X[p, c]
+            X[i, c] = acc / L[i, i]
+    return X
 
 
 @jit
@@ -167,8 +246,11 @@ def innovation(z: np.ndarray, hx: np.ndarray, H: np.ndarray, P: np.ndarray,
         ``y^T S^-1 y``.
     """
     y = z - hx
-    S = symmetrize(H @ P @ H.T + R)
-    nis = np.dot(y, np.linalg.solve(S, y))
+    S = symmetrize(sandwich(H, P) + R)
+    w = cholesky_solve(S, y.reshape((y.size, 1)))
+    nis = 0.0
+    for i in range(y.size):
+        nis += y[i] * w[i, 0]
     return y, S, nis
 
 
@@ -202,16 +284,16 @@ def joseph_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R:
     K : ndarray, shape (n, m)
         The gain used.
     """
-    K = np.ascontiguousarray(np.linalg.solve(S, H @ P).T)
+    K = np.ascontiguousarray(cholesky_solve(S, matmul(H, P)).T)
     if frozen is not None:
         for i in range(x.size):
             if frozen[i]:
                 K[i, :] = 0.0
-    x_post = x + K @ y
+    x_post = x + matmul(K, y.reshape((y.size, 1)))[:, 0]
     # Joseph form: stays symmetric positive definite for any gain, including the
     # suboptimal one with zeroed rows, where the short form (I - K H) P would not.
-    IKH = np.eye(x.size) - K @ H
-    P_post = symmetrize(IKH @ P @ IKH.T + K @ R @ K.T)
+    IKH = np.eye(x.size) - matmul(K, H)
+    P_post = symmetrize(sandwich(IKH, P) + sandwich(K, R))
     return x_post, P_post, K
 
 
@@ -239,5 +321,5 @@ def predict(x1: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray,
     x, P : ndarray
         State and covariance at the end of the interval.
     """
-    x = x1 if dx0 is None else x1 + F @ dx0
-    return x, symmetrize(F @ P @ F.T + Q)
+    x = x1 if dx0 is None else x1 + matmul(F, dx0.reshape((dx0.size, 1)))[:, 0]
+    return x, symmetrize(sandwich(F, P) + Q)
