@@ -100,11 +100,25 @@ class McapWriter:
         self._start_time = 0
         self._end_time = 0
         self._chunk_count = 0
+        # the chunk in progress is assembled in one buffer that is kept from chunk to
+        # chunk (fresh megabyte buffers cost a page fault every 4 kB)
+        self._buf = bytearray(chunk_size + (1 << 16))
+        self._view = memoryview(self._buf)
         self._new_chunk()
 
     # --- chunk in progress ---------------------------------------------------------------
+    def _put(self, data: Any) -> None:
+        """Copy bytes (or a C-contiguous uint8 array) to the end of the chunk's records."""
+        n = data.nbytes if isinstance(data, np.ndarray) else len(data)
+        end = self._size + n
+        if end > len(self._buf):
+            self._view.release()
+            self._buf = self._buf + bytes(max(end, 2 * len(self._buf)) - len(self._buf))
+            self._view = memoryview(self._buf)
+        self._view[self._size:end] = data.reshape(-1) if isinstance(data, np.ndarray) else data
+        self._size = end
+
     def _new_chunk(self) -> None:
-        self._parts: list[bytes] = []
         self._size = 0
         self._chunk_messages = 0
         self._chunk_start = 0
@@ -114,8 +128,7 @@ class McapWriter:
         self._index: dict[int, list[Any]] = {}
 
     def _append_record(self, data: bytes) -> None:
-        self._parts.append(data)
-        self._size += len(data)
+        self._put(data)
         if self._size > self._chunk_size:
             self._finish_chunk()
 
@@ -123,7 +136,7 @@ class McapWriter:
         if not self._chunk_messages:
             return
         self._chunk_count += 1
-        data = b''.join(self._parts)
+        data = self._view[:self._size]
         packed = data if self._compress is None else self._compress(data)
         # the Chunk record as mcap.records.Chunk.write lays it out, written without
         # copying the (compressed) records into a record builder first
@@ -234,8 +247,7 @@ class McapWriter:
             # the chunk cannot fill up inside the block: one append, same bytes
             for cid, start, _ in layout:
                 self._note(cid, log_time, base + start)
-            self._parts.append(block)
-            self._size = base + len(block)
+            self._put(block)
             return
         view = memoryview(block)
         for cid, start, end in layout:     # the chunk closes somewhere in the block
@@ -253,8 +265,7 @@ class McapWriter:
         Parameters
         ----------
         blocks : ndarray of uint8, shape (k, size)
-            One block per row (see :meth:`add_framed`); C-contiguous, and not changed
-            afterwards (it is kept until the chunk is written).
+            One block per row (see :meth:`add_framed`), C-contiguous; copied here.
         layout : sequence of (channel id, start, end)
             Where each record lies in every block.
         log_times : ndarray of int, shape (k,)
@@ -269,8 +280,7 @@ class McapWriter:
             fit = min(k - done, max(room, -1) // size) if size else k - done
             if fit > 0:
                 self._note_many(layout, size, lt[done:done + fit])
-                self._parts.append(blocks[done:done + fit])     # joined with the chunk
-                self._size += fit * size
+                self._put(blocks[done:done + fit])
                 done += fit
             if done < k:        # the chunk closes inside this block: record by record
                 self.add_framed(blocks[done].tobytes(), layout, int(lt[done]))
