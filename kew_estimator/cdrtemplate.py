@@ -378,47 +378,63 @@ class DiagnosticsSerialiser:
 
     @staticmethod
     def _direct(statuses: Any, t: float) -> bytes:
+        # a string starts 4-aligned; its piece carries the padding that aligns a string
+        # or count after it, which a level byte (alignment 1) or the end do not want
         sec, nanosec = sec_to_sec_nanosec(t)
-        out = bytearray(b'\x00\x01\x00\x00')
-        out += _STAMP.pack(sec, nanosec)
-        _string(out, '')
         statuses = list(statuses)
-        _align(out, 4)
-        out += _U32.pack(len(statuses))
+        parts = [_ARRAY_HEAD.pack(0x100, sec, nanosec, 1, 0, len(statuses))]
+        pos = _ARRAY_HEAD.size - 4          # payload bytes so far
+        pad = 0                             # padding at the end of parts[-1]
         for st in statuses:
             level = int(st.level)
             if not 0 <= level <= 3:
                 raise ValueError(f'diagnostic level {level} out of range')
-            out.append(level)
-            _string(out, str(st.name))
-            _string(out, str(st.message))
-            _string(out, str(st.hardware_id))
+            if pad:
+                parts[-1] = parts[-1][:-pad]
+                pos -= pad
+            lead = -(pos + 1) & 3           # after the level byte, align the name
+            parts.append(_LEVEL[level][:1 + lead])
+            pos += 1 + lead
+            for text in (str(st.name), str(st.message), str(st.hardware_id)):
+                piece, pad = _piece(text)
+                parts.append(piece)
+                pos += len(piece)
             values = list(st.values)
-            _align(out, 4)
-            out += _U32.pack(len(values))
+            parts.append(_U32.pack(len(values)))
+            pos += 4
+            pad = 0
             for k, v in values:
-                _string(out, str(k))
-                _string(out, str(v))
-        return bytes(out)
+                piece, _ = _piece(str(k))
+                parts.append(piece)
+                piece, pad = _piece(str(v))
+                parts.append(piece)
+                pos += len(parts[-2]) + len(piece)
+        if pad:
+            parts[-1] = parts[-1][:-pad]
+        return b''.join(parts)
 
 
 _U32 = struct.Struct('<I')
+#: encapsulation, stamp, empty frame_id (length 1, NUL, padding), status count
+_ARRAY_HEAD = struct.Struct('<IiIIII')
+#: a level byte and up to three bytes of padding
+_LEVEL = [bytes((lvl, 0, 0, 0)) for lvl in range(4)]
+_PIECES: dict[str, tuple[bytes, int]] = {}
 
 
-def _align(out: bytearray, n: int) -> None:
-    """Pad ``out`` to a multiple of ``n`` bytes of CDR payload (after the 4-byte header)."""
-    pad = -(len(out) - 4) % n
-    if pad:
-        out += bytes(pad)
-
-
-def _string(out: bytearray, text: str) -> None:
-    """Append a CDR string: aligned length with the terminating NUL, bytes, NUL."""
-    data = text.encode()
-    _align(out, 4)
-    out += _U32.pack(len(data) + 1)
-    out += data
-    out.append(0)
+def _piece(text: str) -> tuple[bytes, int]:
+    """Return a CDR string with the padding that 4-aligns what follows, and its size."""
+    got = _PIECES.get(text)
+    if got is None:
+        data = text.encode()
+        n = len(data) + 1
+        pad = -n & 3
+        got = (_U32.pack(n) + data + bytes(1 + pad), pad)
+        if len(text) < 64:             # names and keys repeat: keep the short ones
+            if len(_PIECES) > 4096:
+                _PIECES.clear()
+            _PIECES[text] = got
+    return got
 
 
 def _runs(dst: np.ndarray, src: np.ndarray) -> list[tuple[int, int, int]]:

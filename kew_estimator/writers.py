@@ -172,17 +172,17 @@ def number_rows(values: np.ndarray) -> list[bytes]:
     # the non-finite ones: null is nan unless the value was infinite
     dumps = orjson.dumps
     rows = [dumps(r, option=_NUMPY)[1:-1] for r in M]
-    bad = ~np.isfinite(M)
-    if bad.any():
-        for i in np.flatnonzero(bad.any(axis=1)).tolist():
-            row = rows[i].replace(b'null', b'nan')
-            inf = np.isinf(M[i])
-            if inf.any():
-                toks = row.split(b',')
-                for j in np.flatnonzero(inf).tolist():
-                    toks[j] = b'inf' if M[i, j] > 0 else b'-inf'
-                row = b','.join(toks)
-            rows[i] = row
+    nan = np.isnan(M)
+    if nan.any():
+        for i in np.flatnonzero(nan.any(axis=1)).tolist():
+            rows[i] = rows[i].replace(b'null', b'nan')
+    inf = np.isinf(M)
+    if inf.any():
+        for i in np.flatnonzero(inf.any(axis=1)).tolist():
+            toks = rows[i].split(b',')
+            for j in np.flatnonzero(inf[i]).tolist():
+                toks[j] = b'inf' if M[i, j] > 0 else b'-inf'
+            rows[i] = b','.join(toks)
     return rows
 
 
@@ -255,8 +255,12 @@ class CsvWriter:
         """
         known = self._modes
         mb = [known.get(m) or known.setdefault(m, str(m).encode()) for m in modes]
-        self._write(b''.join([b'%r,%r,%s,%s,%d,%s\n' % row for row in
-                              zip(t, stamp, mb, number_rows(mid), nis_dof, number_rows(tail))]))
+        lines = [b'%r,%r,%s,%s,%d,%s\n' % row for row in
+                 zip(t, stamp, mb, number_rows(mid), nis_dof, number_rows(tail))]
+        if self._text:
+            self.fh.write(b''.join(lines).decode())
+        else:
+            self.fh.writelines(lines)
         self.rows += len(mb)
 
 
