@@ -739,6 +739,29 @@ class InputBag:
         BagError
             When a topic turns out to have the wrong type (unfinished mcap files).
         """
+        for batch in self.event_batches(topics):
+            yield from batch
+
+    def event_batches(self, topics: Iterable[str] = tuple(INPUT_TOPICS)
+                      ) -> Iterator[list[Event]]:
+        """
+        Yield the events of :meth:`events` a list at a time (the same events in order).
+
+        Parameters
+        ----------
+        topics : iterable of str
+            Input topics to read (both by default).
+
+        Yields
+        ------
+        list
+            Consecutive events (a few thousand at most).
+
+        Raises
+        ------
+        BagTruncated, BagError
+            As :meth:`events`.
+        """
         topics = frozenset(topics)
         iru, valve = self._decoders()
         buf = _BatchReorder(self.reorder_window, self.jump)
@@ -763,8 +786,11 @@ class InputBag:
             out, late = buf.push_many(evs)
             if late:
                 stats.late += late
-            yield from out
-        yield from buf.flush()
+            if out:
+                yield out
+        out = buf.flush()
+        if out:
+            yield out
         stats.iru_rejected['stamp_outlier'] += buf.outliers['iru']
         stats.valve_rejected['stamp_outlier'] += buf.outliers['valve']
         for c in (stats.iru_rejected, stats.valve_rejected):

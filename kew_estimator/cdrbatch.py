@@ -23,8 +23,9 @@ classes as they are) they are made by setting their ``__dict__``, which is what 
 from __future__ import annotations
 
 import dataclasses
+import struct
 from collections import Counter
-from typing import Any, Optional, Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
@@ -179,27 +180,26 @@ def imu_events(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
             notes['bad_gyro_covariance'] += nb_g
         if nb_a:
             notes['bad_accel_covariance'] += nb_a
-    rows = np.concatenate((rate, accel, gcov[:, _DIAG], acov[:, _DIAG]), axis=1).tolist()
+    # columns to lists, zipped back into the events' 3-tuples without per-row lists
+    c = np.concatenate((rate, accel, gcov[:, _DIAG], acov[:, _DIAG]), axis=1).T.tolist()
     events: list = [None] * m
-    it = zip(idx.tolist(), ns[idx].tolist(), rows, g_known.tolist(), a_known.tolist(),
-             keep.tolist())
+    it = zip(idx.tolist(), ns[idx].tolist(), zip(c[0], c[1], c[2]), zip(c[3], c[4], c[5]),
+             zip(c[6], c[7], c[8]), zip(c[9], c[10], c[11]), g_known.tolist(),
+             a_known.tolist(), keep.tolist())
     if FAST_EVENTS:
         cls = IruSample
-        for i, n, r, gk, ak, k in it:
+        for i, n, r, a, gv, av, gk, ak, k in it:
             if k:
                 e = _new(cls)
-                _set(e, '__dict__', {'t': n / _NS, 'rate': (r[0], r[1], r[2]),
-                                     'accel': (r[3], r[4], r[5]),
-                                     'gyro_var': (r[6], r[7], r[8]) if gk else None,
-                                     'accel_var': (r[9], r[10], r[11]) if ak else None,
-                                     'receipt': None})
+                _set(e, '__dict__', {'t': n / _NS, 'rate': r, 'accel': a,
+                                     'gyro_var': gv if gk else None,
+                                     'accel_var': av if ak else None, 'receipt': None})
                 events[i] = e
     else:
-        for i, n, r, gk, ak, k in it:
+        for i, n, r, a, gv, av, gk, ak, k in it:
             if k:
-                events[i] = IruSample(n / _NS, (r[0], r[1], r[2]), (r[3], r[4], r[5]),
-                                      (r[6], r[7], r[8]) if gk else None,
-                                      (r[9], r[10], r[11]) if ak else None, None)
+                events[i] = IruSample(n / _NS, r, a, gv if gk else None,
+                                      av if ak else None, None)
     return events, ~ok
 
 
@@ -257,25 +257,41 @@ def joint_state_events(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
         if not len(idx):
             continue
         if count:
-            pos = np.ascontiguousarray(_gather(buf, start[idx] + 4 + at8, 8 * count)).view(
-                '<f8').tolist()
+            # each message's positions as bytes: valve commands repeat, and equal bytes
+            # are equal commands (NaN and -0.0 included)
+            raw_pos = np.ascontiguousarray(_gather(buf, start[idx] + 4 + at8, 8 * count)
+                                           ).view(f'V{8 * count}')[:, 0].tolist()
         else:
-            pos = [[]] * len(idx)
-        _valve_commands(events, idx.tolist(), ns[idx].tolist(), names, pos)
+            raw_pos = [b''] * len(idx)
+        _valve_commands(events, idx.tolist(), ns[idx].tolist(), names, raw_pos)
         todo[idx] = False
     return events, todo | ~ok
 
 
+#: (names, position bytes) -> the commands tuple (shared: tuples are immutable)
+_COMMANDS: dict[tuple[tuple[str, ...], bytes], tuple] = {}
+
+
+def _commands(names: tuple[str, ...], raw: bytes) -> tuple:
+    """Return ``tuple(zip(names, positions))`` of little-endian float64 ``raw``."""
+    if len(_COMMANDS) > 65536:
+        _COMMANDS.clear()
+    got = _COMMANDS[names, raw] = tuple(zip(names, struct.unpack(f'<{len(names)}d', raw)))
+    return got
+
+
 def _valve_commands(events: list, idx: list[int], ns: list[int], names: tuple[str, ...],
-                    pos: list[Any]) -> None:
-    """Set ``events[i] = ValveCommand(n / 1e9, tuple(zip(names, p)))``, element-wise."""
+                    raw_pos: list[bytes]) -> None:
+    """Set ``events[i] = ValveCommand(n / 1e9, tuple(zip(names, positions)))``."""
+    get = _COMMANDS.get
     if FAST_EVENTS:
         cls = ValveCommand
-        for i, n, p in zip(idx, ns, pos):
+        for i, n, p in zip(idx, ns, raw_pos):
             e = _new(cls)
-            _set(e, '__dict__', {'t': n / _NS, 'commands': tuple(zip(names, p)),
+            _set(e, '__dict__', {'t': n / _NS,
+                                 'commands': get((names, p)) or _commands(names, p),
                                  'receipt': None})
             events[i] = e
     else:
-        for i, n, p in zip(idx, ns, pos):
-            events[i] = ValveCommand(n / _NS, tuple(zip(names, p)))
+        for i, n, p in zip(idx, ns, raw_pos):
+            events[i] = ValveCommand(n / _NS, get((names, p)) or _commands(names, p))

@@ -353,27 +353,27 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         smoother = RtsSmoother(est.state_names, out_dir, resets=est.stats.resets)
         est.history = smoother.append
         write_record = smoother.recording(write_record)
-    n = 0
+    nis_update = nis.update
     try:
         try:
-            for ev in bag.events():
-                rec = process(ev)
-                n += 1
-                if rec is None:
-                    continue
-                record = rec
-                write_record(rec)
-                nis.update(rec)
-                if t_start is None:
-                    t_start = rec.t
-                if rec.t >= next_diag:
-                    status = filter_status(guard.estimator, rec,
-                                           extra=_input_values(bag, guard),
-                                           nis_monitor=nis,
-                                           valve_seen=bag.stats.valve_messages > 0)
-                    outputs.write_diagnostics([status], rec.t)
-                    next_diag = rec.t + DIAGNOSTICS_PERIOD
-                if not n & 0xFF and progress.enabled:
+            for batch in bag.event_batches():
+                for ev in batch:
+                    rec = process(ev)
+                    if rec is None:
+                        continue
+                    record = rec
+                    write_record(rec)
+                    nis_update(rec)
+                    if t_start is None:
+                        t_start = rec.t
+                    if rec.t >= next_diag:
+                        status = filter_status(guard.estimator, rec,
+                                               extra=_input_values(bag, guard),
+                                               nis_monitor=nis,
+                                               valve_seen=bag.stats.valve_messages > 0)
+                        outputs.write_diagnostics([status], rec.t)
+                        next_diag = rec.t + DIAGNOSTICS_PERIOD
+                if progress.enabled:
                     progress.update(bag, est.stats.processed)
         except BagTruncated as exc:
             complete, failure = False, str(exc)
