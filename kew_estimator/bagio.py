@@ -41,6 +41,7 @@ import numpy as np
 from msg_adapters.inputs import AdapterError, imu_to_event, iru_event, joint_state_to_event, \
     valve_event
 
+from ._jit import ENABLED as JIT_ENABLED, jit
 from .cdrbatch import imu_events, joint_state_events
 from .events import Event, ValveCommand
 from .ordering import ReorderBuffer
@@ -509,8 +510,42 @@ def _decompress(chunk: Any) -> bytes:
 _RECORD = struct.Struct('<BQ')
 
 
+@jit
+def _walk_records(buf: np.ndarray) -> tuple[np.ndarray, int]:    # pragma: no cover - compiled
+    """
+    Return the offsets of the Message records (opcode 5) in ``buf``, and where the walk ended.
+
+    The end is ``len(buf)`` for well-formed records, -1 when a record runs past it.
+    """
+    n = buf.shape[0]
+    out = np.empty(n // 9 + 1, np.int64)
+    k = 0
+    pos = 0
+    while pos + 9 <= n:
+        size = np.int64(0)
+        for j in range(8):
+            size |= np.int64(buf[pos + 1 + j]) << np.int64(8 * j)
+        if size < 0 or size > n - pos - 9:
+            return out[:k], -1
+        if buf[pos] == 5:
+            out[k] = pos
+            k += 1
+        pos += 9 + size
+    return out[:k], pos
+
+
 def _message_records(data: bytes) -> np.ndarray:
     """Return the offsets of the Message records among a chunk's records."""
+    if JIT_ENABLED:
+        offsets, end = _walk_records(np.frombuffer(data, np.uint8))
+        if end != len(data):
+            raise ValueError('chunk records run past the chunk')
+        return offsets
+    return _message_records_py(data)
+
+
+def _message_records_py(data: bytes) -> np.ndarray:
+    """:func:`_message_records` without numba: one ``struct`` unpack per record."""
     unpack = _RECORD.unpack_from
     end = len(data)
     pos = 0

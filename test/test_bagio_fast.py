@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 import sys
 from collections import Counter
 from pathlib import Path
@@ -467,3 +468,35 @@ def test_events_made_without_init_only_for_plain_frozen_dataclasses():
     assert not cdrbatch._plain_frozen(Plain, ('t', 'y'), sample)
     for cls in (Checked, Slotted, Mutable, tuple):
         assert not cdrbatch._plain_frozen(cls, names, sample), cls
+
+
+def test_record_walk_compiled_equals_python():
+    rng = np.random.default_rng(6)
+
+    def walk_py(data):
+        try:
+            return bagio._message_records_py(data).tolist()
+        except (ValueError, struct.error):
+            return 'error'
+
+    def walk_jit(data):
+        try:
+            return bagio._message_records(data).tolist()
+        except ValueError:
+            return 'error'
+
+    for k in range(300):
+        parts = []
+        for _ in range(int(rng.integers(0, 40))):
+            op = int(rng.choice([5, 5, 5, 6, 7, 3]))
+            body = bytes(int(rng.integers(0, 60)))
+            parts.append(bytes([op]) + struct.pack('<Q', len(body)) + body)
+        data = b''.join(parts)
+        if k % 3 == 1 and data:
+            data = data[:int(rng.integers(0, len(data)))]          # cut anywhere
+        if k % 3 == 2 and len(data) > 9:
+            at = int(rng.integers(0, len(data) - 9))
+            data = data[:at] + bytes([5]) + struct.pack("<Q", int(rng.integers(0, 2**63)) * int(rng.integers(1, 3))) \
+                + data[at + 9:]
+        assert walk_jit(data) == walk_py(data), k
+    assert bagio.JIT_ENABLED
