@@ -3,7 +3,8 @@
 # and by `kew-estimator reduce BAG --params config/reference.yaml --out DIR`.
 # The vehicle, thrusters, iru, initial and estimate.divert_thrusters keys are the ICD's
 # and MUST keep their names. The filter section is tuning: every key is optional and
-# defaults to the value shown, which works for the reference vehicle without editing.
+# defaults to the value shown here, which is not edited per flight or vehicle (the
+# README's "Parameter file" section says what each one does).
 kew_estimator:
   ros__parameters:
     vehicle:
@@ -42,3 +43,41 @@ kew_estimator:
     estimate:
       divert_thrusters: [1]               # thrusters whose misalignments are estimated
       z_cg: false                         # estimate z_cg too (second-order observable)
+    filter:
+      # IRU model
+      iru_lag: first_order                # first_order (tau = iru.delay) or delay (pure delay)
+      lag_model_error: 1.0                # scale of the allowance for a lag of the other form
+      use_message_covariance: true        # plausible diagonal Imu variances replace iru.*_noise
+      gyro_noise_default: 0.0005          # rad/s, when iru.gyro_noise is 0 and messages give none
+      accel_noise_default: 0.005          # m/s^2, likewise for the accelerometers
+      gyro_model_error: 0.002             # rad/s, 1-sigma per sample for vibration etc.
+      accel_model_error: 0.01             # m/s^2, likewise
+      noise_adaptation_time: 0.0          # s, covariance matching of the above; 0 = off
+      timing_uncertainty: 0.002           # s, 1-sigma valve timing against the delays
+      # process noise and prior
+      rate_process_noise: 0.01            # rad/s^2/sqrt(Hz), unmodelled angular acceleration
+      cg_process_noise: 1.0e-4            # m/sqrt(s), while a divert thruster fires
+      cg_process_noise_off: 1.0e-6        # m/sqrt(s), while none fires
+      misalignment_process_noise: 2.0e-4  # rad/sqrt(s)
+      initial_rate_sigma: 0.01            # rad/s, prior 1-sigma
+      initial_cg_sigma: 0.02              # m, prior 1-sigma of x_cg, y_cg
+      initial_misalignment_sigma: 0.03    # rad, prior 1-sigma
+      initial_cg: [0.0, 0.0]              # m, prior x_cg, y_cg
+      # thrust-level factors (true / nominal thrust)
+      consider_thrust_factors: true       # carry them as considered (never updated) states
+      thrust_factor_sigma: 0.03           # prior 1-sigma
+      thrust_factor_process_noise: 1.0e-3  # 1/sqrt(s), random walk when estimated
+      # the seed's modifications
+      freeze_misalignment: true           # misalignments updated only while their thruster fires
+      freeze_cg: true                     # c.g. updated only while a divert thruster fires
+      adaptive_switching: true            # freeze on a divert timing mismatch
+      switch_threshold: 0.1               # mismatch bound, fraction of the largest divert thrust
+      switch_threshold_min: 20.0          # N, lower limit of that bound
+      thrust_on_fraction: 0.02            # mean thrust / F_ss above which a thruster "fires"
+      # robustness
+      gate_threshold: 1000.0              # NIS gate per sample; 0 = off
+      gate_reset_count: 20                # consecutive gated samples before the rates restart
+      jacobian_step: 1.0e-4               # relative central-difference step
+      max_gap: 0.5                        # s, longer IRU gaps reset the rates
+      reorder_window: 0.05                # s, live stamp-ordering window
+      calibrate_isp: false                # offline: scale both Isp so the mass ends at mass_final

@@ -1,11 +1,11 @@
 # Thrust-level factors estimated: the ACS thrusters' and divert 1's thrust / nominal
 # thrust become states (k_acs1..k_acs4, k_dvt1), updated only while each fires.
 # Otherwise identical to reference.yaml (ICD section 6).
-# Used by `ros2 run kew_estimator node --ros-args --params-file config/reference.yaml`
-# and by `kew-estimator reduce BAG --params config/reference.yaml --out DIR`.
+# Used by `ros2 run kew_estimator node --ros-args --params-file config/thrust_factors.yaml`
+# and by `kew-estimator reduce BAG --params config/thrust_factors.yaml --out DIR`.
 # The vehicle, thrusters, iru, initial and estimate.divert_thrusters keys are the ICD's
-# and MUST keep their names. The filter section is tuning: every key is optional and
-# defaults to the value shown, which works for the reference vehicle without editing.
+# and MUST keep their names. The filter section is tuning: every key is optional; what
+# is not set here has the default shown in reference.yaml.
 kew_estimator:
   ros__parameters:
     vehicle:

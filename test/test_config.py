@@ -38,3 +38,15 @@ def test_bad_filter_keys_are_refused_by_name(tmp_path, line, named):
         load_params(_with_filter(tmp_path, line))
     assert str(exc.value).startswith(named + ':')
     assert '\n' not in str(exc.value)
+
+
+def test_reference_file_states_every_filter_default():
+    """config/reference.yaml shows the whole filter section, at the code's defaults."""
+    from dataclasses import fields
+
+    from kew_estimator.config import FilterParams
+
+    doc = yaml_load((ROOT / 'config' / 'reference.yaml').read_bytes())
+    shown = doc['kew_estimator']['ros__parameters']['filter']
+    assert set(shown) == {f.name for f in fields(FilterParams)}
+    assert load_params(ROOT / 'config' / 'reference.yaml').filter == FilterParams()
