@@ -4,23 +4,31 @@ Read the input topics of a recorded bag as stamp-ordered core events (ICD sectio
 
 Accepted: a rosbag2 directory (mcap or sqlite3 storage), a bare ``.mcap`` file, a
 rosbag2 mcap directory whose recorder was killed (no ``metadata.yaml``, or an mcap
-without its summary), and a ROS 1 ``.bag``. Complete bags are read with
-``rosbags.highlevel.AnyReader`` (default type store ROS 2 Jazzy; bags that embed their
-definitions, ROS 1 ones included, use those). Bare or unfinished mcap files are read
-record by record with the ``mcap`` library's stream reader, which yields everything up
-to the first damaged record.
+without its summary), and a ROS 1 ``.bag``.
 
-Only ``/kew/iru`` and ``/kew/valve_cmd`` are read, one message at a time: memory does
-not grow with the length of the flight. Bags log in arrival order, which is not stamp
-order, so events go through a :class:`~kew_estimator.ordering.ReorderBuffer` with an
-offline window of :data:`OFFLINE_REORDER_WINDOW` (1 s: far beyond any transport jitter,
-and holding only about 220 events). Events that arrive later still are yielded as they
-come, and the estimator counts them (``out_of_order`` / ``late``).
+- Indexed single-file mcap bags whose ``Imu`` and ``JointState`` schemas are ROS 2
+  Jazzy's (what ``ros2 bag record`` writes) are read a chunk at a time
+  (:class:`_McapIndexedSource`): the ``mcap`` library gives the summary and the chunk
+  records, and each chunk's messages are decoded together (:mod:`kew_estimator.cdrbatch`),
+  in the order ``AnyReader`` would yield them.
+- Other complete bags are read with ``rosbags.highlevel.AnyReader`` (default type
+  store ROS 2 Jazzy; bags that embed their definitions, ROS 1 ones included, use those).
+- Bare or unfinished mcap files without a readable summary are read record by record
+  with the ``mcap`` library's stream reader, which yields everything up to the first
+  damaged record.
+
+Only ``/kew/iru`` and ``/kew/valve_cmd`` are read, a chunk or a few thousand messages
+at a time: memory does not grow with the length of the flight. Bags log in arrival
+order, which is not stamp order, so events go through a
+:class:`~kew_estimator.ordering.ReorderBuffer` with an offline window of
+:data:`OFFLINE_REORDER_WINDOW` (5 s of stamps), fed in runs (:class:`_BatchReorder`,
+the same result as one event at a time). Events that arrive later still are yielded as
+they come, and the estimator counts them (``out_of_order`` / ``late``).
 
 Decoding: little-endian CDR ``Imu`` and ``JointState`` messages, which is what every
-ROS 2 recorder writes, are unpacked with precompiled ``struct`` layouts (about ten
-times faster than the generic deserialiser, checked against it in the tests); anything
-else goes through the bag's type store.
+ROS 2 recorder writes, are unpacked straight from their bytes (numpy for a chunk's
+worth, precompiled ``struct`` layouts one message at a time; both checked against the
+generic deserialiser in the tests); anything else goes through the bag's type store.
 
 Errors are :class:`BagError` with one line naming the bag: unreadable or corrupt, a
 missing input topic, a wrong message type. A bag that breaks off part-way yields all it
