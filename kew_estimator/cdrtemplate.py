@@ -30,8 +30,10 @@ from msg_adapters.stamps import sec_to_sec_nanosec
 from .mcapwriter import frame_message
 
 _STAMP = struct.Struct('<iI')
-#: byte offsets of sequence, log time and publish time in an MCAP Message record
-_SEQ_AT, _LOG_AT, _PUB_AT = 11, 15, 23
+#: byte offset of the sequence in an MCAP Message record (log and publish time follow)
+_SEQ_AT = 11
+#: the sequence, log time and publish time of a Message record, packed as in the record
+_MSG_FIELDS = np.dtype([('seq', '<u4'), ('log', '<u8'), ('pub', '<u8')])
 
 
 def cdr_bytes(typestore: Any, msgdef: Any, msg: Any) -> bytes:
@@ -98,11 +100,15 @@ class RecordFramer:
         n = self.n
         # float sources, in this order: x, sigma, P (row-major), innovation, sigma of S
         self._nf = 2 * n + n * n + 12
-        # then integers (uint64): the stamp (sec, nanosec), the log time, the sequences
-        self._src = np.zeros(8 * (self._nf + 2 + self.count), np.uint8)
+        # then the stamp (int32 sec, uint32 nanosec) and, per message, the three fields of
+        # its Message record that follow one another: sequence (uint32), log and publish
+        # time (uint64), so that each message's 20 bytes are copied in one run
+        self._hdr = 8 * self._nf + 8
+        self._width = self._hdr + 20 * self.count
+        self._width += -self._width % 8
+        self._src = np.zeros(self._width, np.uint8)
         self._f = self._src[:8 * self._nf].view('<f8')
-        self._seq_base = 8 * (self._nf + 2)
-        self._ints = struct.Struct(f'<iIQ{self.count}Q')
+        self._ints = struct.Struct('<iI' + 'IQQ' * self.count)
         try:
             self._build()
             self.ok = self._verify()
@@ -141,8 +147,10 @@ class RecordFramer:
               sequence: int) -> None:
         np.concatenate((x, sigma, P.reshape(-1), innovation, s_sigma), out=self._f)
         sec, nanosec = sec_to_sec_nanosec(t)
-        self._ints.pack_into(self._src, 8 * self._nf, sec, nanosec, log_time,
-                             *range(sequence, sequence + self.count))
+        fields = []
+        for i in range(self.count):
+            fields += ((sequence + i) & 0xFFFFFFFF, log_time, log_time)
+        self._ints.pack_into(self._src, 8 * self._nf, sec, nanosec, *fields)
 
     def _build(self) -> None:
         n = self.n
@@ -184,9 +192,7 @@ class RecordFramer:
             (length,) = struct.unpack_from('<Q', block, pos + 1)
             end = pos + 9 + length
             self.layout.append((self.channel_ids[i], pos, end))
-            place(pos + _SEQ_AT, self._seq_base + 8 * i, 4)
-            place(pos + _LOG_AT, 8 * self._nf + 8, 8)
-            place(pos + _PUB_AT, 8 * self._nf + 8, 8)
+            place(pos + _SEQ_AT, self._hdr + 20 * i, 20)      # sequence, log, publish
             at = block.find(stamp, pos, end)      # none in Float64MultiArray
             if at >= 0:
                 if block.find(stamp, at + 1, end) >= 0:
@@ -290,21 +296,22 @@ class RecordFramer:
         sec, nanosec, log_time = stamp_fields(t)
         if sec is None:
             return None
-        nf, count = self._nf, self.count
-        src = np.empty((k, nf + 2 + count), '<u8')
-        f = src.view('<f8')
-        n = self.n
+        nf, count, n = self._nf, self.count, self.n
+        sb = np.empty((k, self._width), np.uint8)
+        f = sb[:, :8 * nf].view('<f8')
         f[:, :n] = x
         f[:, n:2 * n] = sigma
         f[:, 2 * n:2 * n + n * n] = P
         f[:, nf - 12:nf - 6] = innovation
         f[:, nf - 6:nf] = s_sigma
-        src[:, nf] = (sec & 0xFFFFFFFF).astype(np.uint64) | \
-            (nanosec.astype(np.uint64) << np.uint64(32))
-        src[:, nf + 1] = log_time
-        src[:, nf + 2:] = (sequence + count * np.arange(k, dtype=np.int64)[:, None]
-                           + np.arange(count, dtype=np.int64)) & 0xFFFFFFFF
-        sb = src.view(np.uint8)
+        sb[:, 8 * nf:8 * nf + 8].view('<u8')[:, 0] = \
+            (sec & 0xFFFFFFFF).astype(np.uint64) | (nanosec.astype(np.uint64) << np.uint64(32))
+        hdr = np.empty((k, count), _MSG_FIELDS)
+        hdr['seq'] = (sequence + count * np.arange(k, dtype=np.int64)[:, None]
+                      + np.arange(count, dtype=np.int64)) & 0xFFFFFFFF
+        hdr['log'] = log_time[:, None]
+        hdr['pub'] = log_time[:, None]
+        sb[:, self._hdr:self._hdr + 20 * count] = hdr.view(np.uint8).reshape(k, 20 * count)
         out = np.empty((k, self.size), np.uint8)
         out[:] = self._template
         for dst, at, size in self._runs:
