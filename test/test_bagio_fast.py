@@ -496,7 +496,7 @@ def test_record_walk_compiled_equals_python():
             data = data[:int(rng.integers(0, len(data)))]          # cut anywhere
         if k % 3 == 2 and len(data) > 9:
             at = int(rng.integers(0, len(data) - 9))
-            data = data[:at] + bytes([5]) + struct.pack("<Q", int(rng.integers(0, 2**63)) * int(rng.integers(1, 3))) \
-                + data[at + 9:]
+            size = int(rng.integers(0, 2**63)) * int(rng.integers(1, 3))    # up to 2**64
+            data = data[:at] + bytes([5]) + struct.pack('<Q', size) + data[at + 9:]
         assert walk_jit(data) == walk_py(data), k
     assert bagio.JIT_ENABLED
