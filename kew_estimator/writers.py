@@ -317,8 +317,9 @@ class RecordBatch:
             arrays = (x, P, innov, S, record.inertia, record.attitude, record.velocity,
                       record.position, record.divert_predicted, record.divert_implied,
                       record.thrust)
-            # float64 only: any other type is left out, and the length tells
-            blob = b''.join([a.tobytes() for a in arrays if a.dtype is _F8])
+            # float64 only: any other type is left out, and the length tells (compared by
+            # value: arrays made by compiled code carry an equal, not the same, dtype)
+            blob = b''.join([a.tobytes() for a in arrays if a.dtype == _F8])
             scalars = (float(record.t), float(record.stamp), float(record.nis),
                        float(record.mass), float(record.mismatch), float(record.switch_bound))
             dof = int(record.nis_dof)

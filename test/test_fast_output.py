@@ -398,3 +398,22 @@ def test_diagnostics_serialiser_falls_back_to_rosbags():
     good = [SimpleNamespace(level=1, name='a', message='b', hardware_id='c',
                             values=[('k', 'v')])]
     assert d.serialise(good, 2.0) == d.reference(good, 2.0)
+
+
+def test_the_estimators_own_records_take_the_batch_path():
+    """Records of the real (compiled) core fit the batch: nothing falls to the slow path."""
+    from kew_estimator.estimator import Estimator
+    from kew_estimator.sim.flight import SimOptions, simulate
+    from kew_estimator.writers import RecordBatch
+    from test_accuracy import sim_events
+
+    params = params_from_mapping(REFERENCE)
+    est = Estimator(params)
+    batch = RecordBatch(len(params.state_names))
+    added = 0
+    for ev in sim_events(simulate(params, SimOptions.for_case('1', duration=0.3, seed=1))):
+        rec = est.process(ev)
+        if rec is not None:
+            assert batch.add(rec)
+            added += 1
+    assert added > 20 and batch.size == added
