@@ -454,7 +454,7 @@ class Estimator:
         (x, P, hx, S_full, nis, dof, frozen, active, inactive, x0p, P0p, F, mismatch,
          residual, div_pred, self._lag_prev, gated, self.attitude, self.velocity,
          self.position, self.mass, inertia, thrust) = _sample_step(
-            bank.kernel_arrays(), bank.t, t1, t1 - t0, self.tau_lag, self.mass, self._mdot,
+            *bank.kernel_arrays(), bank.t, t1, t1 - t0, self.tau_lag, self.mass, self._mdot,
             self.inertia0, self.k_inertia, self.params.vehicle.mass_initial,
             self.x, self.P, z, self.r_iru, self.tm.C0, self.tm.C1, self._embed, self._embed0,
             self._scale, base, self._lag_prev, self.extra_var, self._kind, self._sdiv,
@@ -488,18 +488,18 @@ class Estimator:
 
 
 @jit
-def _sample_step(bank, t0, t1, dt, tau_lag, mass, mdot, inertia0, k_inertia, mass_initial, x0,
-                 P, z, r_iru, C0, C1, embed, embed0, scale, base, lag_prev, extra, kind, sdiv,
-                 svalve, f_ss, cfg, att, vel, pos):
+def _sample_step(y, v, starts, ends, count, wn, l1, l2, out, ell, t0, t1, dt, tau_lag, mass,
+                 mdot, inertia0, k_inertia, mass_initial, x0, P, z, r_iru, C0, C1, embed, embed0,
+                 scale, base, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg, att, vel, pos):
     """
     One IRU interval of length ``dt`` in one compiled call: valves, mass, filter step.
 
-    ``bank`` is :meth:`ValveBank.kernel_arrays`, integrated in place from the bank's
-    time ``t0`` to ``t1`` (the filter's interval end).
+    ``y .. ell`` are :meth:`ValveBank.kernel_arrays`, integrated in place from the
+    bank's time ``t0`` to ``t1`` (the filter's interval end); passed one by one, since
+    a tuple argument costs the dispatcher far more than its arrays do.
     Returns :func:`_filter_step`'s results, then the mass (kg) and inertia (kg m^2) at
     ``t1`` and the mean thrust of each valve over the interval (N).
     """
-    y, v, starts, ends, count, wn, l1, l2, out, ell = bank
     if t1 > t0:
         _advance_bank(y, v, t0, t1, starts, ends, count, wn, l1, l2, out, ell, tau_lag)
     else:
