@@ -190,8 +190,6 @@ class Estimator:
         for vi, si in self.i_k.items():
             self._kind[si] = KIND_FACTOR if vi in self._k_estimated else KIND_CONSIDERED
             self._svalve[si] = vi
-        self._param_slice = slice(3, 5 if self.rate_only
-                                  else 3 + len(self.i_cg) + len(self._mis_state))
         flt = params.filter
         cfg = np.zeros(18)
         cfg[_C_RATE_Q] = flt.rate_process_noise
@@ -258,6 +256,8 @@ class Estimator:
             sig[si] = flt.thrust_factor_sigma
         self.x = x
         self.P = np.diag(sig ** 2)
+        #: whether x and P are finite (the compiled step says so after each interval)
+        self.state_finite = True
         self.t: Optional[float] = None        # filter time (estimate clock), s
         self.last_stamp: Optional[float] = None
         self.mass = p.vehicle.mass_initial
@@ -408,7 +408,7 @@ class Estimator:
             base = self._message_variances(ev)
         cfg = self._fcfg if not self._gate_pause else self._fcfg_nogate
         x, P, hx, S_full, nis, dof, frozen, active, residual, div_pred, gated, thrust, \
-            inertia = self._kernel(t0, t1, z, base, cfg)
+            inertia, innovation, div_implied, param_on = self._kernel(t0, t1, z, base, cfg)
         if frozen != self._frozen:
             self.stats.switches.append((t1, 'freeze' if frozen else 'resume'))
             self._frozen = frozen
@@ -428,15 +428,15 @@ class Estimator:
         self._gated_run = 0
         if self._gate_pause:
             self._gate_pause -= 1
-        mode = 'frozen' if frozen else ('active' if active[self._param_slice].any() else 'off')
+        mode = 'frozen' if frozen else ('active' if param_on else 'off')
         self._mode = mode
         stats = self.stats
         stats.processed += 1
         stats.mode_time[mode] += t1 - t0
         rec = Record(
             t=t1, stamp=ev.t, x=x, P=P, mode=mode, active=active,
-            innovation=z - hx, S=S_full, nis=nis, nis_dof=dof,
-            divert_predicted=div_pred, divert_implied=div_pred + residual,
+            innovation=innovation, S=S_full, nis=nis, nis_dof=dof,
+            divert_predicted=div_pred, divert_implied=div_implied,
             mismatch=self._mismatch, switch_bound=self._fcfg[_C_BOUND],
             mass=self.mass, inertia=inertia,
             attitude=self.attitude, velocity=self.velocity, position=self.position,
@@ -453,7 +453,8 @@ class Estimator:
             bank.t = t0
         (x, P, hx, S_full, nis, dof, frozen, active, inactive, x0p, P0p, F, mismatch,
          residual, div_pred, self._lag_prev, gated, self.attitude, self.velocity,
-         self.position, self.mass, inertia, thrust) = _sample_step(
+         self.position, self.mass, inertia, thrust, innovation, div_implied, param_on,
+         self.state_finite) = _sample_step(
             *bank.kernel_arrays(), bank.t, t1, t1 - t0, self.tau_lag, self.mass, self._mdot,
             self.inertia0, self.k_inertia, self.params.vehicle.mass_initial,
             self.x, self.P, z, self.r_iru, self.tm.C0, self.tm.C1, self._embed, self._embed0,
@@ -466,7 +467,7 @@ class Estimator:
             self.history(t0, t1, x0p, P0p, F, x, P, inactive)
         self._mismatch = mismatch
         return x, P, hx, S_full, nis, dof, frozen, active, residual, div_pred, gated, thrust, \
-            inertia
+            inertia, innovation, div_implied, param_on
 
     def _message_variances(self, ev: IruSample) -> np.ndarray:
         """Sensor variances of a sample: the message's when plausible, else configured."""
@@ -498,7 +499,9 @@ def _sample_step(y, v, starts, ends, count, wn, l1, l2, out, ell, t0, t1, dt, ta
     bank's time ``t0`` to ``t1`` (the filter's interval end); passed one by one, since
     a tuple argument costs the dispatcher far more than its arrays do.
     Returns :func:`_filter_step`'s results, then the mass (kg) and inertia (kg m^2) at
-    ``t1`` and the mean thrust of each valve over the interval (N).
+    ``t1``, the mean thrust of each valve over the interval (N), the innovation
+    ``z - h(x)``, the accelerometer-implied divert force (N), whether any c.g. or
+    misalignment state was active, and whether the new state and covariance are finite.
     """
     if t1 > t0:
         _advance_bank(y, v, t0, t1, starts, ends, count, wn, l1, l2, out, ell, tau_lag)
@@ -512,7 +515,14 @@ def _sample_step(y, v, starts, ends, count, wn, l1, l2, out, ell, t0, t1, dt, ta
                        scale, base, y0, y1, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg,
                        att, vel, pos)
     mass1 = mass + dm
-    return res + (mass1, inertia0 + k_inertia * (mass1 - mass_initial), u[0] / dt)
+    hx, active, residual, div_pred = res[2], res[7], res[13], res[14]
+    param_on = False
+    for i in range(kind.size):
+        if active[i] and (kind[i] == KIND_CG or kind[i] == KIND_MIS):
+            param_on = True
+    finite = np.isfinite(np.sum(res[0]) + np.sum(res[1]))
+    return res + (mass1, inertia0 + k_inertia * (mass1 - mass_initial), u[0] / dt, z - hx,
+                  div_pred + residual, param_on, finite)
 
 
 @jit

@@ -228,6 +228,9 @@ class ReorderBuffer:
 
 
 def _finite_state(est: Any) -> bool:
+    flag = getattr(est, 'state_finite', None)
+    if flag is not None:
+        return bool(flag)        # the core's own check of its last step
     x = getattr(est, 'x', None)
     P = getattr(est, 'P', None)
     if x is None or P is None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import random
 
+import numpy as np
 import pytest
 
 from kew_estimator.events import IruSample, ValveCommand
@@ -84,3 +85,34 @@ def test_buffer_size_bounded_by_window():
     for k in range(10000):
         buf.push(iru(0.001 * k))
     assert buf.max_size <= 52
+
+
+def test_guard_restarts_a_core_whose_state_went_non_finite():
+    """CoreGuard trusts the core's own finiteness flag, else checks x and P itself."""
+    from types import SimpleNamespace
+
+    from kew_estimator.events import IruSample
+    from kew_estimator.ordering import CoreGuard
+
+    class Core:
+        def __init__(self, flag):
+            self.stats = SimpleNamespace(resets=[], rejected={}, valve_rejected={})
+            self.last_stamp = None
+            self.x = np.zeros(3)
+            self.P = np.eye(3)
+            self.state_finite = flag
+
+        def process(self, ev):
+            self.last_stamp = ev.t
+            if self.state_finite is None:
+                self.P[0, 0] = np.nan
+            else:
+                self.state_finite = False
+            return None
+
+    for flag in (True, None):
+        made = []
+        guard = CoreGuard(lambda: made.append(Core(flag)) or made[-1])
+        guard.process(IruSample(1.0, (0.0,) * 3, (0.0,) * 3))
+        assert guard.restarts == 1 and len(made) == 2
+        assert guard.estimator.stats.resets == [(1.0, 'non_finite_state')]
