@@ -303,6 +303,15 @@ class Params:
     source_path: str = ''
 
     @property
+    def estimate_time_offset(self) -> float:
+        """
+        Header stamp minus estimate time, s (the end of the modelled IRU interval).
+
+        0 with the first-order lag model, ``iru.delay`` with the pure delay.
+        """
+        return 0.0 if self.filter.iru_lag == 'first_order' else float(self.iru.delay)
+
+    @property
     def state_names(self) -> tuple[str, ...]:
         """Names of the filter states in order (ICD section 1)."""
         if self.estimate.mode == 'rate_only':

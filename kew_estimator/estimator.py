@@ -109,9 +109,8 @@ class Estimator:
         self.r_iru = np.array(iru.position)
         #: IRU lag: a modelled first-order lag of time constant tau_lag (s), or (0) a
         #: pure delay that shifts the interval by the estimate-time offset (s)
-        first_order = params.filter.iru_lag == 'first_order'
-        self.tau_lag = float(iru.delay) if first_order else 0.0
-        self.time_offset = 0.0 if first_order else float(iru.delay)
+        self.time_offset = params.estimate_time_offset
+        self.tau_lag = float(iru.delay) if params.filter.iru_lag == 'first_order' else 0.0
         acs = ValveDynamics(thr.acs_on_delay, thr.acs_off_delay, thr.acs_natural_frequency,
                             thr.acs_damping)
         div = ValveDynamics(thr.divert_on_delay, thr.divert_off_delay,

@@ -159,8 +159,8 @@ def _isp_scale(core: Any, params: Any, bag_path: Path) -> float:
                 last = ev.t if last is None else max(last, ev.t)
     if first is None:
         return 1.0
-    T, delay = params.iru.sample_period, params.iru.delay
-    t_start, t_end = first - T - delay, last - delay
+    T, offset = params.iru.sample_period, params.estimate_time_offset
+    t_start, t_end = first - T - offset, last - offset
     with InputBag(bag_path) as bag:
         commands = (ev for ev in bag.events(topics=(TOPIC_VALVE,))
                     if isinstance(ev, ValveCommand))

@@ -272,3 +272,33 @@ def test_gate_rejects_a_spike_and_recovers_from_a_lost_filter(params):
     est2, recs2 = _run(params, shifted)
     assert any(reason == 'gated_run' for _, reason in est2.stats.resets)
     assert recs2[-1].x[0] == pytest.approx(5.0 + clean[-1].x[0], abs=0.05)
+
+
+def test_isp_calibration_brings_the_mass_to_mass_final():
+    """Offline Isp calibration: both Isp scaled so the integrated mass ends at mass_final."""
+    from kew_estimator.estimator import isp_scale_from_commands
+    from kew_estimator.events import IruSample, ValveCommand
+    from kew_estimator.sim.flight import SimOptions, simulate
+    from test_accuracy import sim_events
+
+    nominal = load_params(CONFIG)
+    veh = nominal.vehicle
+    flown = replace(nominal, vehicle=replace(veh, isp_divert=0.9 * veh.isp_divert,
+                                             isp_acs=0.9 * veh.isp_acs))
+    res = simulate(flown, SimOptions.for_case('1', duration=3.0, seed=2))
+    events = sim_events(res)
+    params = replace(nominal, vehicle=replace(nominal.vehicle, mass_final=res.final_mass))
+    stamps = [e.t for e in events if isinstance(e, IruSample)]
+    off, T = params.estimate_time_offset, params.iru.sample_period
+    scale = isp_scale_from_commands(params, [e for e in events if isinstance(e, ValveCommand)],
+                                    stamps[0] - T - off, stamps[-1] - off)
+    assert scale == pytest.approx(0.9, rel=2e-3)
+    masses = []
+    for s in (1.0, scale):
+        est = Estimator(params, isp_scale=s)
+        for e in events:
+            est.process(e)
+        masses.append(est.mass)
+    used = params.vehicle.mass_initial - res.final_mass
+    assert abs(masses[0] - res.final_mass) > 0.08 * used        # nominal Isp: 10 % off
+    assert masses[1] == pytest.approx(res.final_mass, abs=2e-3 * used)
