@@ -31,7 +31,7 @@ def _usage() -> str:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """
-    Dispatch to a sub-command's ``main(argv)``.
+    Dispatch to the sub-command's own entry point.
 
     Parameters
     ----------

@@ -676,8 +676,7 @@ def _known_noise(base: np.ndarray, rate_var: float, y0: np.ndarray, y1: np.ndarr
                  r_iru: np.ndarray, tau: float, c: float, sigma_t: float,
                  lag_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
-    Known measurement noise: sensor variances, rate noise inside the interval, IRU lag
-    and valve timing.
+    Known measurement noise: sensors, in-interval rate noise, IRU lag, valve timing.
 
     The IRU lag is modelled as a pure delay; a real (e.g. first-order) lag of the same
     delay ``tau`` gives interval means off by ~(tau/T) of any step of the specific force
@@ -782,7 +781,7 @@ def warm_up(params: Params) -> float:
 def isp_scale_from_commands(params: Params, commands: Iterable[ValveCommand], t_start: float,
                             t_end: float) -> float:
     """
-    Common Isp factor that makes the integrated mass at ``t_end`` equal ``mass_final``.
+    Return the Isp factor that makes the integrated mass at ``t_end`` ``mass_final``.
 
     Parameters
     ----------

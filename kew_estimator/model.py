@@ -416,7 +416,7 @@ def state_model(X: np.ndarray, embed: np.ndarray, embed0: np.ndarray, u: np.ndar
                 dt: float, mass: float, inertia: np.ndarray, r_iru: np.ndarray,
                 C0: np.ndarray, C1: np.ndarray, tau: float = 0.0) -> np.ndarray:
     """
-    The filter's process and measurement model over one interval, for a batch of states.
+    Evaluate the filter's process and measurement model over one interval, batched.
 
     Parameters
     ----------

@@ -575,7 +575,7 @@ def _make_node_class() -> type:
 
         @property
         def estimator(self) -> Any:
-            """The current estimator (a fresh one after a restart by the guard)."""
+            """Return the current core (a fresh one after a restart by the guard)."""
             return self.core.estimator
 
         def flush(self, final: bool = True) -> None:

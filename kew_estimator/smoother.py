@@ -153,7 +153,7 @@ class RtsSmoother:
 
     # ------------------------------------------------------------------ forward pass
     def __len__(self) -> int:
-        """Number of transitions stored."""
+        """Return the number of transitions stored."""
         return self._written + self._nbuf
 
     def append(self, t0: float, t1: float, xs: np.ndarray, Ps: np.ndarray, F: np.ndarray,

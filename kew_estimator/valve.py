@@ -69,7 +69,7 @@ def _roots(wn: float, z: float) -> tuple[complex, complex]:
 
 @jit
 def _floats() -> list:
-    """An empty list of floats (typed, for the compiled kernels)."""
+    """Return an empty list of floats (typed, for the compiled kernels)."""
     out = [0.0]
     out.pop()
     return out
@@ -192,7 +192,7 @@ def _zero_crossings(tau_s: float, u: float, c1: complex, c2: complex, l1: comple
 @jit
 def _extrema(tau_s: float, c1: complex, c2: complex, l1: complex, l2: complex,
              underdamped: bool) -> list[float]:
-    """Times in ``(0, tau_s)`` where ``e'(tau) = 0``, sorted."""
+    """Return the times in ``(0, tau_s)`` where ``e'(tau) = 0``, sorted."""
     if underdamped:
         # e' = 2|c1 l1| exp(Re(l1) tau) cos(Im(l1) tau + arg(c1 l1))
         g = c1 * l1
@@ -451,7 +451,7 @@ class ValveBank:
 
     def kernel_arrays(self) -> tuple:
         """
-        The bank's arrays in :func:`_advance_bank`'s order, for compiled callers.
+        Return the bank's arrays in :func:`_advance_bank`'s order, for compiled callers.
 
         Returns
         -------

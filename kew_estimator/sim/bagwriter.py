@@ -120,7 +120,7 @@ def write_bag(result: SimResult, path: Union[str, Path], overwrite: bool = True)
 
 def truth_dict(result: SimResult) -> dict:
     """
-    The truth file's content.
+    Return the truth file's content.
 
     Returns
     -------
@@ -208,7 +208,7 @@ def write_truth(result: SimResult, bag_path: Union[str, Path], history: bool = T
 def to_events(result: SimResult, relative: bool = False, order: str = 'arrival'
               ) -> list[Union[IruSample, ValveCommand]]:
     """
-    The flight's messages as the core's event types, without a bag.
+    Return the flight's messages as the core's event types, without a bag.
 
     Parameters
     ----------

@@ -1,5 +1,5 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
-"""
+r"""
 ``kew-estimator simulate``: fly a simulated hover and write an ICD bag plus truth.
 
 Example::

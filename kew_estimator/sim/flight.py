@@ -324,7 +324,7 @@ class SimResult:
 
     @property
     def final_mass(self) -> float:
-        """kg at the end of the simulation."""
+        """Mass at the end of the simulation, kg."""
         return float(self.mass[-1])
 
     def divert_duty(self, thruster: int = 1) -> float:
