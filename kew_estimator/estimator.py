@@ -406,8 +406,8 @@ class Estimator:
                                                           or ev.accel_var is not None):
             base = self._message_variances(ev)
         cfg = self._fcfg if not self._gate_pause else self._fcfg_nogate
-        x, P, hx, S_full, nis, dof, frozen, active, residual, div_pred, gated, thrust, \
-            inertia, innovation, div_implied, param_on = self._kernel(t0, t1, z, base, cfg)
+        x, P, S_full, nis, dof, frozen, active, div_pred, div_implied, mismatch, gated, \
+            thrust, inertia, innovation, param_on = self._kernel(t0, t1, z, base, cfg)
         if frozen != self._frozen:
             self.stats.switches.append((t1, 'freeze' if frozen else 'resume'))
             self._frozen = frozen
@@ -436,7 +436,7 @@ class Estimator:
             t=t1, stamp=ev.t, x=x, P=P, mode=mode, active=active,
             innovation=innovation, S=S_full, nis=nis, nis_dof=dof,
             divert_predicted=div_pred, divert_implied=div_implied,
-            mismatch=self._mismatch, switch_bound=self._fcfg[_C_BOUND],
+            mismatch=mismatch, switch_bound=self._fcfg[_C_BOUND],
             mass=self.mass, inertia=inertia,
             attitude=self.attitude, velocity=self.velocity, position=self.position,
             thrust=thrust,
@@ -446,27 +446,23 @@ class Estimator:
 
     def _kernel(self, t0: float, t1: float, z: np.ndarray, base: np.ndarray,
                 cfg: np.ndarray) -> tuple:
-        """Advance the valves and mass to ``t1`` and run one compiled filter step."""
-        bank = self.valves
-        if bank.t is None:
-            bank.t = t0
+        """Advance the valves and mass from ``t0`` to ``t1 > t0`` and run one filter step."""
+        bank = self.valves             # integrated to the filter's time t0
         (x, P, hx, S_full, nis, dof, frozen, active, inactive, x0p, P0p, F, mismatch,
          residual, div_pred, self._lag_prev, gated, self.attitude, self.velocity,
          self.position, self.mass, inertia, thrust, innovation, div_implied, param_on,
          self.state_finite) = _sample_step(
-            *bank.kernel_arrays(), bank.t, t1, t1 - t0, self.tau_lag, self.mass, self._mdot,
+            *bank.kernel_arrays(), t0, t1, self.tau_lag, self.mass, self._mdot,
             self.inertia0, self.k_inertia, self.params.vehicle.mass_initial,
             self.x, self.P, z, self.r_iru, self.tm.C0, self.tm.C1, self._embed, self._embed0,
             self._scale, base, self._lag_prev, self.extra_var, self._kind, self._sdiv,
             self._svalve, self.f_ss, cfg, self.attitude, self.velocity, self.position)
-        if t1 > bank.t:
-            bank.t = t1
+        bank.t = t1
         self.x, self.P = x, P
         if self.history is not None:
             self.history(t0, t1, x0p, P0p, F, x, P, inactive)
-        self._mismatch = mismatch
-        return x, P, hx, S_full, nis, dof, frozen, active, residual, div_pred, gated, thrust, \
-            inertia, innovation, div_implied, param_on
+        return x, P, S_full, nis, dof, frozen, active, div_pred, div_implied, mismatch, gated, \
+            thrust, inertia, innovation, param_on
 
     def _message_variances(self, ev: IruSample) -> np.ndarray:
         """Sensor variances of a sample: the message's when plausible, else configured."""
@@ -488,26 +484,22 @@ class Estimator:
 
 
 @jit
-def _sample_step(y, v, starts, ends, count, wn, l1, l2, out, ell, t0, t1, dt, tau_lag, mass,
+def _sample_step(y, v, starts, ends, count, wn, l1, l2, out, ell, t0, t1, tau_lag, mass,
                  mdot, inertia0, k_inertia, mass_initial, x0, P, z, r_iru, C0, C1, embed, embed0,
                  scale, base, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg, att, vel, pos):
     """
-    One IRU interval of length ``dt`` in one compiled call: valves, mass, filter step.
+    Run one IRU interval ``[t0, t1]``, ``t1 > t0``: valves, mass, filter step.
 
-    ``y .. ell`` are :meth:`ValveBank.kernel_arrays`, integrated in place from the
-    bank's time ``t0`` to ``t1`` (the filter's interval end); passed one by one, since
-    a tuple argument costs the dispatcher far more than its arrays do.
+    ``y .. ell`` are :meth:`ValveBank.kernel_arrays`, integrated in place from ``t0``
+    (the bank's time, which is the filter's) to ``t1``; passed one by one, since a tuple
+    argument costs the dispatcher far more than its arrays do.
     Returns :func:`_filter_step`'s results, then the mass (kg) and inertia (kg m^2) at
     ``t1``, the mean thrust of each valve over the interval (N), the innovation
     ``z - h(x)``, the accelerometer-implied divert force (N), whether any c.g. or
     misalignment state was active, and whether the new state and covariance are finite.
     """
-    if t1 > t0:
-        _advance_bank(y, v, t0, t1, starts, ends, count, wn, l1, l2, out, ell, tau_lag)
-    else:
-        for i in range(y.size):
-            out[0, i], out[1, i], out[4, i] = 0.0, 0.0, 0.0
-            out[2, i] = out[3, i] = max(y[i], 0.0)
+    _advance_bank(y, v, t0, t1, starts, ends, count, wn, l1, l2, out, ell, tau_lag)
+    dt = t1 - t0
     u, y0, y1, dm, m_mid, inertia = _interval_inputs(out, f_ss, tau_lag > 0.0, mass, mdot,
                                                      inertia0, k_inertia, mass_initial)
     res = _filter_step(x0, P, z, u, dt, m_mid, inertia, r_iru, C0, C1, tau_lag, embed, embed0,

@@ -253,9 +253,8 @@ class IntervalInputs(NamedTuple):
     ----------
     dt : float
         Interval length, s.
-    u : ndarray, shape (2, 8)
-        Row 0: thrust impulses over the interval of acs1..4, dvt1..4 (N s);
-        row 1: ``integral (t1 - s) thrust(s) ds`` over the interval (N s^2).
+    u : ndarray, shape (2, 8) or (3, 8)
+        As :func:`interval_model`'s ``u``.
     mass : float
         Mass at the middle of the interval, kg.
     inertia : ndarray, shape (3,)
