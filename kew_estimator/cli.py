@@ -22,6 +22,28 @@ COMMANDS = {
 }
 
 
+def split_ros_args(argv: Optional[Sequence[str]]) -> tuple[list[str], list[str]]:
+    """
+    Split a sub-command's arguments at ``--ros-args``.
+
+    Parameters
+    ----------
+    argv : sequence of str or None
+        The sub-command's arguments; ``sys.argv[1:]`` when None.
+
+    Returns
+    -------
+    own, ros : list of str
+        The arguments before ``--ros-args`` (for the sub-command's parser), and
+        ``--ros-args`` with everything after it (for ``rclpy.init``; empty if absent).
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    if '--ros-args' not in args:
+        return args, []
+    i = args.index('--ros-args')
+    return args[:i], args[i:]
+
+
 def _usage() -> str:
     lines = ['usage: kew-estimator COMMAND [ARGS...]', '', 'commands:']
     lines += [f'  {name:<10}{text}' for name, (_, text) in COMMANDS.items()]

@@ -59,6 +59,8 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any, Callable, Mapping, Optional, Sequence
 from urllib.parse import parse_qs, urlsplit
 
+from kew_estimator.cli import split_ros_args
+
 NODE_NAME = 'kew_estimator'
 MONITOR_NODE_NAME = 'kew_estimator_monitor'
 TOPIC_STATE = '/kew/estimate/state'
@@ -1012,11 +1014,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         0 after a clean shutdown, 2 for bad usage or a refused parameter file,
         1 when the server or ROS cannot start (one line on stderr).
     """
-    args_in = list(sys.argv[1:] if argv is None else argv)
-    ros_args: list[str] = []
-    if '--ros-args' in args_in:
-        i = args_in.index('--ros-args')
-        args_in, ros_args = args_in[:i], args_in[i:]
+    args_in, ros_args = split_ros_args(argv)
     args = _parser().parse_args(args_in)
     if not (0 <= args.port <= 65535):
         print('kew-estimator monitor: --port must be 0..65535', file=sys.stderr)

@@ -18,6 +18,8 @@ import time
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
+from kew_estimator.cli import split_ros_args
+
 #: Topics played by default and their ROS 2 message types (ICD section 5).
 INPUT_TOPICS = {
     '/kew/iru': 'sensor_msgs/msg/Imu',
@@ -176,11 +178,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     int
         0 when the bag was played, 1 on an error (one line on stderr), 130 on SIGINT.
     """
-    args_in = list(sys.argv[1:] if argv is None else argv)
-    ros_args: list[str] = []
-    if '--ros-args' in args_in:
-        i = args_in.index('--ros-args')
-        args_in, ros_args = args_in[:i], args_in[i:]
+    args_in, ros_args = split_ros_args(argv)
     args = _parser().parse_args(args_in)
     if not args.rate > 0.0:
         print('kew-estimator play: --rate must be > 0', file=sys.stderr)

@@ -46,7 +46,7 @@ def stamp_to_sec(stamp: Any) -> float:
     float
         Seconds on the stamp's clock.
     """
-    return (stamp.sec * NS_PER_S + stamp.nanosec) / NS_PER_S
+    return stamp_to_ns(stamp) / NS_PER_S
 
 
 def sec_to_sec_nanosec(t: float) -> tuple[int, int]:
