@@ -8,12 +8,15 @@ and another truth (x_cg = -4 mm, y_cg = 6 mm, dtheta1 = -8 mrad, dphi1 = 12 mrad
 simulated in the exact case and the seed's cases 1-3 and filtered with the filter
 section left at its defaults. Printed: each parameter's relative error and |error| / sigma.
 
-Usage: python benchmarks/other_vehicle.py [--seed 5] [--duration 10]
+Usage: python benchmarks/other_vehicle.py [--seed 5] [--duration 10] [--estimate JSON]
+
+``--estimate`` adds keys to the estimate section, e.g. ``'{"iru_flex": ["dvt1"]}'``.
 Exit status 1 when a case-1 or case-2 estimate is off by more than 5 % or 3 sigma.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -49,14 +52,17 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument('--seed', type=int, default=5)
     ap.add_argument('--duration', type=float, default=10.0)
+    ap.add_argument('--estimate', default='{}', help='JSON keys added to the estimate section')
     a = ap.parse_args()
+    estimate = dict(VEHICLE['estimate'], **json.loads(a.estimate))
     ok = True
     for case, iru_lag in (('exact', 'delay'), ('1', 'first_order'), ('2', 'first_order'),
                           ('3', 'first_order')):
         flown = params_from_mapping(VEHICLE)
         # the exact case is exact for the filter's pure-delay model; cases 1-3 have the
         # simulator's first-order lag, the default model
-        params = params_from_mapping(dict(VEHICLE, filter={'iru_lag': iru_lag}))
+        params = params_from_mapping(dict(VEHICLE, filter={'iru_lag': iru_lag},
+                                          estimate=estimate))
         res = simulate(flown, SimOptions.for_case(case, duration=a.duration, seed=a.seed),
                        truth=TRUTH)
         truth = res.truth.states()

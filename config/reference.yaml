@@ -43,6 +43,10 @@ kew_estimator:
     estimate:
       divert_thrusters: [1]               # thrusters whose misalignments are estimated
       z_cg: false                         # estimate z_cg too (second-order observable)
+      # optional, lists of valve names (acs1..acs4, dvt1..dvt4), none by default:
+      # thrust_factors: [...]             # valves whose thrust-level factor is estimated
+      # iru_flex: [...]                   # valves whose structural deflection at the IRU
+      #                                   # is estimated (flex_<valve>_x/y/z)
     filter:
       # IRU model
       iru_lag: first_order                # first_order (tau = iru.delay) or delay (pure delay)
@@ -67,6 +71,9 @@ kew_estimator:
       consider_thrust_factors: true       # carry them as considered (never updated) states
       thrust_factor_sigma: 0.03           # prior 1-sigma
       thrust_factor_process_noise: 1.0e-3  # 1/sqrt(s), random walk when estimated
+      # structural deflection at the IRU (estimate.iru_flex)
+      iru_flex_sigma: 1.0e-4              # rad at steady thrust, prior 1-sigma
+      iru_flex_process_noise: 1.0e-6      # rad/sqrt(s), random walk
       # the seed's modifications
       freeze_misalignment: true           # misalignments updated only while their thruster fires
       freeze_cg: true                     # c.g. updated only while a divert thruster fires

@@ -155,6 +155,11 @@ class EstimateParams:
     thrust_factors : tuple of str
         Valves (``acs1..acs4``, ``dvt1..dvt4``) whose thrust-level factor (true / nominal
         thrust, state ``k_<valve>``) is estimated. Empty in the seed-faithful set-up.
+    iru_flex : tuple of str
+        Valves whose structural deflection at the IRU is estimated: three states
+        ``flex_<valve>_<x|y|z>`` per valve, the IRU's attitude offset (rad, body axes)
+        while that thruster produces its steady thrust, proportional to its thrust.
+        Empty in the seed-faithful set-up.
     mode : str
         ``full`` (rates, c.g. offsets, misalignments from gyros and accelerometers) or
         ``rate_only`` (the seed's alternative for untrusted accelerometers: rates and
@@ -165,6 +170,7 @@ class EstimateParams:
     divert_thrusters: tuple[int, ...] = (1,)
     z_cg: bool = False
     thrust_factors: tuple[str, ...] = ()
+    iru_flex: tuple[str, ...] = ()
     mode: str = 'full'
 
 
@@ -252,6 +258,10 @@ class FilterParams:
     consider_thrust_factors : bool
         Carry the thrust-level uncertainty of the ACS and the estimated divert thrusters
         as considered states (never updated), so that the reported sigma covers it.
+    iru_flex_sigma : float
+        rad, prior 1-sigma of the structural-deflection states (``estimate.iru_flex``).
+    iru_flex_process_noise : float
+        rad/sqrt(s): slow random walk of the structural-deflection states.
     """
 
     rate_process_noise: float = 0.01
@@ -286,6 +296,8 @@ class FilterParams:
     thrust_factor_sigma: float = 0.03
     thrust_factor_process_noise: float = 1.0e-3
     consider_thrust_factors: bool = True
+    iru_flex_sigma: float = 1.0e-4
+    iru_flex_process_noise: float = 1.0e-6
 
 
 @dataclass(frozen=True)
@@ -324,6 +336,7 @@ class Params:
         for n in self.estimate.divert_thrusters:
             names += [IN_PLANE[n], ROLL_PLANE[n]]
         names += [f'k_{v}' for v in self.factor_valves]
+        names += [f'flex_{v}_{a}' for v in self.estimate.iru_flex for a in 'xyz']
         return tuple(names)
 
     @property
@@ -347,12 +360,17 @@ class Params:
     @property
     def parameter_names(self) -> tuple[str, ...]:
         """The c.g. offsets and misalignments (rate-only: the torques) among the states."""
-        return tuple(s for s in self.state_names[3:] if not s.startswith('k_'))
+        return tuple(s for s in self.state_names[3:] if not s.startswith(('k_', 'flex_')))
 
     @property
     def factor_names(self) -> tuple[str, ...]:
         """The thrust-level factor states (``k_<valve>``)."""
         return tuple(s for s in self.state_names if s.startswith('k_'))
+
+    @property
+    def flex_names(self) -> tuple[str, ...]:
+        """The structural-deflection states (``flex_<valve>_<axis>``)."""
+        return tuple(s for s in self.state_names if s.startswith('flex_'))
 
     def to_dict(self) -> dict[str, Any]:
         """Return the nested mapping (as in the file) of all values, defaults included."""
@@ -440,7 +458,33 @@ _FILTER_KINDS: dict[str, tuple[str, int | None]] = {
     'thrust_factor_sigma': ('pos', None),
     'thrust_factor_process_noise': ('nonneg', None),
     'consider_thrust_factors': ('bool', None),
+    'iru_flex_sigma': ('pos', None),
+    'iru_flex_process_noise': ('nonneg', None),
 }
+
+
+def _valve_list(section: Mapping[str, Any], key: str, thr: Mapping[str, Any]) -> list[str]:
+    """
+    ``estimate.<key>``: distinct valve names with non-zero thrust, in the given order.
+
+    An unset value (what a ROS 2 parameter override makes of ``[]``) is no valves.
+    """
+    names = section.get(key)
+    if names is None:
+        return []
+    if isinstance(names, (str, bytes)) or not hasattr(names, '__iter__'):
+        raise ParamError(f'estimate.{key}: expected a list of valve names, got {names!r}')
+    out = []
+    for i, name in enumerate(names):
+        if name not in VALVE_NAMES:
+            raise ParamError(f'estimate.{key}[{i}]: expected one of '
+                             f'{", ".join(VALVE_NAMES)}, got {name!r}')
+        f_ss = (thr['acs_thrust'] + thr['divert_thrust'])[VALVE_NAMES.index(name)]
+        if f_ss <= 0.0:
+            raise ParamError(f'estimate.{key}[{i}]: {name} has zero thrust')
+        if name not in out:
+            out.append(name)
+    return out
 
 
 def _number(key: str, v: Any) -> float:
@@ -576,7 +620,7 @@ def params_from_mapping(root: Mapping[str, Any], *, source_sha256: str = '',
 
     est_sec = _section(root, 'estimate')
     for key in est_sec:
-        if key not in ('divert_thrusters', 'z_cg', 'thrust_factors', 'mode'):
+        if key not in ('divert_thrusters', 'z_cg', 'thrust_factors', 'iru_flex', 'mode'):
             raise ParamError(f'estimate.{key}: unknown key')
     dts = est_sec.get('divert_thrusters', [1])
     if isinstance(dts, (str, bytes)) or not hasattr(dts, '__iter__'):
@@ -596,19 +640,8 @@ def params_from_mapping(root: Mapping[str, Any], *, source_sha256: str = '',
     z_cg = est_sec.get('z_cg', False)
     if not isinstance(z_cg, bool):
         raise ParamError(f'estimate.z_cg: expected true or false, got {z_cg!r}')
-    tfs = est_sec.get('thrust_factors', [])
-    if isinstance(tfs, (str, bytes)) or not hasattr(tfs, '__iter__'):
-        raise ParamError(f'estimate.thrust_factors: expected a list of valve names, got {tfs!r}')
-    tf_list = []
-    for i, name in enumerate(tfs):
-        if name not in VALVE_NAMES:
-            raise ParamError(f'estimate.thrust_factors[{i}]: expected one of '
-                             f'{", ".join(VALVE_NAMES)}, got {name!r}')
-        f_ss = (thr['acs_thrust'] + thr['divert_thrust'])[VALVE_NAMES.index(name)]
-        if f_ss <= 0.0:
-            raise ParamError(f'estimate.thrust_factors[{i}]: {name} has zero thrust')
-        if name not in tf_list:
-            tf_list.append(name)
+    tf_list = _valve_list(est_sec, 'thrust_factors', thr)
+    flex_list = _valve_list(est_sec, 'iru_flex', thr)
     mode = est_sec.get('mode', 'full')
     if mode not in ('full', 'rate_only'):
         raise ParamError(f"estimate.mode: expected 'full' or 'rate_only', got {mode!r}")
@@ -616,11 +649,12 @@ def params_from_mapping(root: Mapping[str, Any], *, source_sha256: str = '',
         if len(dt_list) != 1:
             raise ParamError('estimate.divert_thrusters: rate_only mode takes exactly one '
                              f'divert thruster, got {dt_list!r}')
-        if z_cg or tf_list:
-            raise ParamError('estimate.mode: rate_only cannot estimate z_cg or thrust '
-                             'factors (rates cannot separate them)')
+        if z_cg or tf_list or flex_list:
+            raise ParamError('estimate.mode: rate_only cannot estimate z_cg, thrust '
+                             'factors or IRU flex (rates cannot separate them)')
     estimate = EstimateParams(divert_thrusters=tuple(sorted(dt_list)), z_cg=z_cg,
                               thrust_factors=tuple(v for v in VALVE_NAMES if v in tf_list),
+                              iru_flex=tuple(v for v in VALVE_NAMES if v in flex_list),
                               mode=mode)
 
     filt_sec = _section(root, 'filter')

@@ -7,9 +7,11 @@ call, once per event, in header-stamp order. An IRU sample yields one
 :class:`~kew_estimator.events.Record`; a valve command updates the valve model.
 
 State: ``[p, q, r, x_cg, y_cg, (z_cg), misalignments of the configured divert
-thrusters]``. Process model: rigid-body rate dynamics driven by the valve-model
-thrusts, random walks for the parameters. Measurement: the IRU's interval means of
-rate and specific force over ``[t_k - T - delay, t_k - delay]`` (ICD section 4).
+thrusters, (thrust-level factors), (structural deflections at the IRU)]``. Process
+model: rigid-body rate dynamics driven by the valve-model thrusts, random walks for the
+parameters. Measurement: the IRU's interval means of rate and specific force (ICD
+section 4) over ``[t_k - T, t_k]`` with the first-order IRU lag modelled, or over
+``[t_k - T - delay, t_k - delay]`` with the pure delay.
 
 The seed's three modifications, each switchable in the ``filter`` parameters, all live
 in the compiled step :func:`_filter_step`:
@@ -189,13 +191,21 @@ class Estimator:
         for vi, si in self.i_k.items():
             self._kind[si] = KIND_FACTOR if vi in self._k_estimated else KIND_CONSIDERED
             self._svalve[si] = vi
+        #: state indices of the structural-deflection states, by (valve index, axis)
+        self.i_flex = {(VALVE_NAMES.index(v), a): names.index(f'flex_{v}_{"xyz"[a]}')
+                       for v in params.estimate.iru_flex for a in range(3)}
+        for (vi, a), si in self.i_flex.items():
+            self._kind[si] = KIND_FLEX
+            self._sdiv[si] = a
+            self._svalve[si] = vi
         flt = params.filter
-        cfg = np.zeros(18)
+        cfg = np.zeros(19)
         cfg[_C_RATE_Q] = flt.rate_process_noise
         cfg[_C_CG_Q] = flt.cg_process_noise
         cfg[_C_CG_Q_OFF] = flt.cg_process_noise_off
         cfg[_C_MIS_Q] = flt.misalignment_process_noise
         cfg[_C_K_Q] = flt.thrust_factor_process_noise
+        cfg[_C_FLEX_Q] = flt.iru_flex_process_noise
         cfg[_C_TAU] = iru.delay
         cfg[_C_LAG] = 0.5 * flt.lag_model_error
         cfg[_C_SIGMA_T] = flt.timing_uncertainty
@@ -253,6 +263,8 @@ class Estimator:
         for si in self.i_k.values():
             x[si] = 1.0
             sig[si] = flt.thrust_factor_sigma
+        for si in self.i_flex.values():
+            sig[si] = flt.iru_flex_sigma
         self.x = x
         self.P = np.diag(sig ** 2)
         #: whether x and P are finite (the compiled step says so after each interval)
@@ -498,13 +510,17 @@ def _sample_step(y, v, starts, ends, count, wn, l1, l2, out, ell, t0, t1, tau_la
     ``z - h(x)``, the accelerometer-implied divert force (N), whether any c.g. or
     misalignment state was active, and whether the new state and covariance are finite.
     """
+    ell0 = ell.copy()
     _advance_bank(y, v, t0, t1, starts, ends, count, wn, l1, l2, out, ell, tau_lag)
     dt = t1 - t0
     u, y0, y1, dm, m_mid, inertia = _interval_inputs(out, f_ss, tau_lag > 0.0, mass, mdot,
                                                      inertia0, k_inertia, mass_initial)
+    # change of each valve's thrust fraction across the interval as the IRU sees it
+    # (lagged with the first-order lag), per second: the structural-deflection regressor
+    dflex = (ell - ell0 if tau_lag > 0.0 else out[3] - out[2]) / dt
     res = _filter_step(x0, P, z, u, dt, m_mid, inertia, r_iru, C0, C1, tau_lag, embed, embed0,
                        scale, base, y0, y1, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg,
-                       att, vel, pos)
+                       att, vel, pos, dflex)
     mass1 = mass + dm
     hx, active, residual, div_pred = res[2], res[7], res[13], res[14]
     param_on = False
@@ -548,14 +564,15 @@ def _interval_inputs(out: np.ndarray, f_ss: np.ndarray, lagged: bool, mass: floa
 # indices into the filter configuration vector handed to _filter_step
 (_C_RATE_Q, _C_CG_Q, _C_CG_Q_OFF, _C_MIS_Q, _C_K_Q, _C_TAU, _C_LAG, _C_SIGMA_T, _C_FRAC,
  _C_BOUND, _C_GATE, _C_ADAPTIVE, _C_FREEZE_CG, _C_FREEZE_MIS, _C_ADAPT_ALPHA,
- _C_GRAVITY, _C_RATE_ONLY, _C_JSTEP) = range(18)
+ _C_GRAVITY, _C_RATE_ONLY, _C_JSTEP, _C_FLEX_Q) = range(19)
 #: state kinds handed to _filter_step
-KIND_RATE, KIND_CG, KIND_MIS, KIND_FACTOR, KIND_CONSIDERED = range(5)
+KIND_RATE, KIND_CG, KIND_MIS, KIND_FACTOR, KIND_CONSIDERED, KIND_FLEX = range(6)
 
 
 @jit
 def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, embed0, scale,
-                 base, y0, y1, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg, att, vel, pos):
+                 base, y0, y1, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg, att, vel, pos,
+                 dflex):
     """
     One filter step over an IRU interval: the seed's modifications, update, predict.
 
@@ -570,6 +587,13 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
     state (kind, divert number of a misalignment, valve index of a factor); ``cfg``
     holds the tuning (``_C_*`` indices); the central-difference half-steps are
     ``jacobian_step * max(|x0|, scale)``.
+
+    A structural-deflection state ``s`` of valve ``j`` about axis ``a`` (rad at steady
+    thrust; ``sdiv`` holds the axis, ``svalve`` the valve) adds ``s * dflex[j]`` to the
+    gyro mean of axis ``a``: the IRU's attitude offset follows the thrust fraction, so
+    the mean rate over the interval sees its change across the interval over ``dt``
+    (``dflex``, 1/s). It is linear and outside the rigid-body model, so it enters the
+    prediction and ``H`` directly; it is held (not decoupled) on a timing mismatch.
     """
     n = x0.size
     steps = np.empty(n)
@@ -579,6 +603,11 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
                               tau_lag)
     x1, F = f0[:n], np.ascontiguousarray(J[:n])
     hx, H = f0[n:], np.ascontiguousarray(J[n:])
+    for i in range(n):
+        if kind[i] == KIND_FLEX:
+            g = dflex[svalve[i]]
+            H[sdiv[i], i] = g
+            hx[sdiv[i]] += x0[i] * g
     R_known, lag = _known_noise(base, cfg[_C_RATE_Q] ** 2 * dt / 3.0, y0, y1, C0, inertia,
                                 mass, dt, r_iru, cfg[_C_TAU], cfg[_C_LAG], cfg[_C_SIGMA_T],
                                 lag_prev)
@@ -614,10 +643,13 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
             v = svalve[i]
             active[i] = thrusting[v] and not (frozen and v >= 4)
             q[i] = cfg[_C_K_Q] ** 2
+        elif k == KIND_FLEX:
+            active[i] = not frozen
+            q[i] = cfg[_C_FLEX_Q] ** 2
         else:
             active[i] = False
             q[i] = cfg[_C_K_Q] ** 2
-        inactive[i] = not active[i] and k != KIND_CONSIDERED
+        inactive[i] = not active[i] and k != KIND_CONSIDERED and k != KIND_FLEX
     Q = np.zeros((n, n))
     for i in range(n):
         Q[i, i] = q[i] * dt

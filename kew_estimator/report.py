@@ -112,12 +112,16 @@ def _unit(name: str) -> tuple[float, str]:
     """Return the display scale and unit of a state (misalignments in mrad)."""
     if name in MISALIGNMENT_NAMES:
         return 1e3, 'mrad'
-    return UNITS.get(name, (1.0, '-'))
+    if name.startswith('flex_'):
+        return 1e6, 'µrad'
+    return UNITS.get(name, (1.0, _si_unit(name)))
 
 
 def _si_unit(name: str) -> str:
-    if name in MISALIGNMENT_NAMES:
+    if name in MISALIGNMENT_NAMES or name.startswith('flex_'):
         return 'rad'
+    if name.startswith('torque_'):
+        return 'N m'
     return SI_UNITS.get(name, '-')
 
 

@@ -50,3 +50,35 @@ def test_reference_file_states_every_filter_default():
     shown = doc['kew_estimator']['ros__parameters']['filter']
     assert set(shown) == {f.name for f in fields(FilterParams)}
     assert load_params(ROOT / 'config' / 'reference.yaml').filter == FilterParams()
+
+
+def _with_estimate(tmp_path: Path, line: str) -> Path:
+    text = (ROOT / 'config' / 'reference.yaml').read_text()
+    old = '    estimate:\n'
+    assert old in text
+    path = tmp_path / 'p.yaml'
+    path.write_text(text.replace(old, old + '      ' + line + '\n'))
+    return path
+
+
+def test_valve_lists_of_the_estimate_section(tmp_path):
+    params = load_params(_with_estimate(tmp_path, 'iru_flex: [dvt1, dvt1]'))
+    assert params.estimate.iru_flex == ('dvt1',)
+    assert params.flex_names == ('flex_dvt1_x', 'flex_dvt1_y', 'flex_dvt1_z')
+    assert params.state_names[-3:] == params.flex_names
+    assert 'flex_dvt1_y' not in params.parameter_names
+    # what a ROS 2 parameter override makes of an empty list
+    assert load_params(_with_estimate(tmp_path, 'iru_flex:')).estimate.iru_flex == ()
+
+
+@pytest.mark.parametrize('line, named', [
+    ('iru_flex: [dvt5]', 'estimate.iru_flex[0]'),
+    ('iru_flex: dvt1', 'estimate.iru_flex'),
+    ('thrust_factors: [acs1, nozzle]', 'estimate.thrust_factors[1]'),
+    ('iru_flex: [dvt1]\n      mode: rate_only', 'estimate.mode'),
+])
+def test_bad_estimate_keys_are_refused_by_name(tmp_path, line, named):
+    with pytest.raises(ParamError) as exc:
+        load_params(_with_estimate(tmp_path, line))
+    assert str(exc.value).startswith(named + ':')
+    assert '\n' not in str(exc.value)
