@@ -119,7 +119,7 @@ def main() -> int:
     params = load_params(ROOT / 'config' / 'reference.yaml')
     params = replace(params, filter=replace(
         params.filter, freeze_cg=False, freeze_misalignment=False, adaptive_switching=False,
-        gate_threshold=0.0, consider_thrust_factors=False))
+        gate_threshold=0.0, consider_thrust_factors=False, consider_iru_flex=False))
     options = SimOptions.for_case('2', duration=a.duration, seed=1)
     events = sim_events(simulate(params, options))
     Estimator(params).process(events[0])       # load the compiled kernels first

@@ -50,6 +50,7 @@ kew_estimator:
       lag_model_error: 0.0                # the IRU lag is the filter's first-order model
       timing_uncertainty: 0.0             # s, valve timing exactly as configured
       consider_thrust_factors: false      # thrust exactly nominal
+      consider_iru_flex: false            # rigid vehicle
       cg_process_noise: 5.0e-6            # m/sqrt(s), truth constant
       cg_process_noise_off: 1.0e-7        # m/sqrt(s)
       misalignment_process_noise: 5.0e-6  # rad/sqrt(s)

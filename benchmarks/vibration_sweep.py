@@ -18,7 +18,8 @@ Usage: python benchmarks/vibration_sweep.py [--seeds 3] [--modes 30:0.015,43:0.0
        [--configs reference.yaml,iru_flex.yaml,...]
 
 A configuration name ending in ``+flex`` is that file with ``estimate.iru_flex: [dvt1]``
-added.
+added (the tilt estimated); one ending in ``-rigid`` has ``filter.consider_iru_flex``
+off (no tilt states at all).
 """
 from __future__ import annotations
 
@@ -40,8 +41,8 @@ from kew_estimator.sim.iru import default_vibration  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = ('x_cg', 'y_cg', 'dtheta1', 'dphi1')
 MODES = '30:0.015,43:0.015,55:0.015,65:0.015,80:0.015,43:0.7'
-CONFIGS = ('seed_faithful.yaml,reference.yaml,iru_flex.yaml,thrust_factors.yaml,'
-           'thrust_factors.yaml+flex')
+CONFIGS = ('seed_faithful.yaml,reference.yaml-rigid,reference.yaml,iru_flex.yaml,'
+           'thrust_factors.yaml,thrust_factors.yaml+flex')
 
 
 def errors(params, res) -> tuple[float, float]:
@@ -70,10 +71,13 @@ def main() -> int:
     nominal = load_params(ROOT / 'config' / 'reference.yaml')
     configs = []
     for c in a.configs.split(','):
-        params = load_params(ROOT / 'config' / c.removesuffix('+flex'))
+        params = load_params(ROOT / 'config' / c.removesuffix('+flex').removesuffix('-rigid'))
         if c.endswith('+flex'):
             params = dataclasses.replace(params, estimate=dataclasses.replace(
                 params.estimate, iru_flex=('dvt1',)))
+        if c.endswith('-rigid'):
+            params = dataclasses.replace(params, filter=dataclasses.replace(
+                params.filter, consider_iru_flex=False))
         configs.append((c.replace('.yaml', ''), params))
     default = default_vibration(nominal)
     print('first mode         thrust  ' + '  '.join(f'{c:>20s}' for c, _ in configs))

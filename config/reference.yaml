@@ -71,8 +71,9 @@ kew_estimator:
       consider_thrust_factors: true       # carry them as considered (never updated) states
       thrust_factor_sigma: 0.03           # prior 1-sigma
       thrust_factor_process_noise: 1.0e-3  # 1/sqrt(s), random walk when estimated
-      # structural deflection at the IRU (estimate.iru_flex)
-      iru_flex_sigma: 1.0e-4              # rad at steady thrust, prior 1-sigma
+      # structural deflection at the IRU (tilt at steady thrust, flex_<valve>_x/y/z)
+      consider_iru_flex: true             # carry it as considered states for estimated diverts
+      iru_flex_sigma: 2.0e-5              # rad, prior 1-sigma
       iru_flex_process_noise: 1.0e-6      # rad/sqrt(s), random walk
       # the seed's modifications
       freeze_misalignment: true           # misalignments updated only while their thruster fires

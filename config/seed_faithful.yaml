@@ -48,4 +48,5 @@ kew_estimator:
       z_cg: false                         # estimate z_cg too (second-order observable)
     filter:
       consider_thrust_factors: false      # sigma then ignores thrust-level uncertainty
+      consider_iru_flex: false            # nor structural deflection at the IRU
       iru_lag: delay                      # the IRU lag as the seed and ICD model it

@@ -259,9 +259,13 @@ class FilterParams:
         Carry the thrust-level uncertainty of the ACS and the estimated divert thrusters
         as considered states (never updated), so that the reported sigma covers it.
     iru_flex_sigma : float
-        rad, prior 1-sigma of the structural-deflection states (``estimate.iru_flex``).
+        rad, prior 1-sigma of the structural-deflection states (estimated or considered).
     iru_flex_process_noise : float
         rad/sqrt(s): slow random walk of the structural-deflection states.
+    consider_iru_flex : bool
+        Carry the structural deflection at the IRU under each estimated divert thruster
+        as considered states (never updated), so that the gain discounts it and sigma
+        covers it.
     """
 
     rate_process_noise: float = 0.01
@@ -296,8 +300,9 @@ class FilterParams:
     thrust_factor_sigma: float = 0.03
     thrust_factor_process_noise: float = 1.0e-3
     consider_thrust_factors: bool = True
-    iru_flex_sigma: float = 1.0e-4
+    iru_flex_sigma: float = 2.0e-5
     iru_flex_process_noise: float = 1.0e-6
+    consider_iru_flex: bool = True
 
 
 @dataclass(frozen=True)
@@ -336,7 +341,7 @@ class Params:
         for n in self.estimate.divert_thrusters:
             names += [IN_PLANE[n], ROLL_PLANE[n]]
         names += [f'k_{v}' for v in self.factor_valves]
-        names += [f'flex_{v}_{a}' for v in self.estimate.iru_flex for a in 'xyz']
+        names += [f'flex_{v}_{a}' for v in self.flex_valves for a in 'xyz']
         return tuple(names)
 
     @property
@@ -354,6 +359,22 @@ class Params:
         valves = set(self.estimate.thrust_factors)
         if self.filter.consider_thrust_factors:
             valves |= {v for v, f in zip(ACS_NAMES, self.thrusters.acs_thrust) if f > 0}
+            valves |= {DIVERT_NAMES[n - 1] for n in self.estimate.divert_thrusters}
+        return tuple(v for v in VALVE_NAMES if v in valves)
+
+    @property
+    def flex_valves(self) -> tuple[str, ...]:
+        """
+        Valves with structural-deflection states, estimated or considered.
+
+        Estimated: ``estimate.iru_flex``. Considered (never updated): with
+        ``filter.consider_iru_flex``, every divert thruster whose misalignments are
+        estimated.
+        """
+        if self.estimate.mode == 'rate_only':
+            return ()
+        valves = set(self.estimate.iru_flex)
+        if self.filter.consider_iru_flex:
             valves |= {DIVERT_NAMES[n - 1] for n in self.estimate.divert_thrusters}
         return tuple(v for v in VALVE_NAMES if v in valves)
 
@@ -460,6 +481,7 @@ _FILTER_KINDS: dict[str, tuple[str, int | None]] = {
     'consider_thrust_factors': ('bool', None),
     'iru_flex_sigma': ('pos', None),
     'iru_flex_process_noise': ('nonneg', None),
+    'consider_iru_flex': ('bool', None),
 }
 
 

@@ -193,9 +193,10 @@ class Estimator:
             self._svalve[si] = vi
         #: state indices of the structural-deflection states, by (valve index, axis)
         self.i_flex = {(VALVE_NAMES.index(v), a): names.index(f'flex_{v}_{"xyz"[a]}')
-                       for v in params.estimate.iru_flex for a in range(3)}
+                       for v in params.flex_valves for a in range(3)}
         for (vi, a), si in self.i_flex.items():
-            self._kind[si] = KIND_FLEX
+            self._kind[si] = (KIND_FLEX if VALVE_NAMES[vi] in params.estimate.iru_flex
+                              else KIND_FLEX_CONSIDERED)
             self._sdiv[si] = a
             self._svalve[si] = vi
         flt = params.filter
@@ -566,7 +567,8 @@ def _interval_inputs(out: np.ndarray, f_ss: np.ndarray, lagged: bool, mass: floa
  _C_BOUND, _C_GATE, _C_ADAPTIVE, _C_FREEZE_CG, _C_FREEZE_MIS, _C_ADAPT_ALPHA,
  _C_GRAVITY, _C_RATE_ONLY, _C_JSTEP, _C_FLEX_Q) = range(19)
 #: state kinds handed to _filter_step
-KIND_RATE, KIND_CG, KIND_MIS, KIND_FACTOR, KIND_CONSIDERED, KIND_FLEX = range(6)
+KIND_RATE, KIND_CG, KIND_MIS, KIND_FACTOR, KIND_CONSIDERED, KIND_FLEX, \
+    KIND_FLEX_CONSIDERED = range(7)
 
 
 @jit
@@ -594,17 +596,34 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
     the mean rate over the interval sees its change across the interval over ``dt``
     (``dflex``, 1/s). It is linear and outside the rigid-body model, so it enters the
     prediction and ``H`` directly; it is held (not decoupled) on a timing mismatch.
+    Considered ones (``KIND_FLEX_CONSIDERED``) are never updated, only carried with their
+    correlations (a Schmidt consider filter), so that the gain discounts what a tilt of
+    their size would do to the gyros at the valve's edges.
     """
     n = x0.size
-    steps = np.empty(n)
-    for i in range(n):
+    # the structural-deflection states come last and are linear: central differences
+    # over the others only
+    nl = n
+    while nl > 0 and (kind[nl - 1] == KIND_FLEX or kind[nl - 1] == KIND_FLEX_CONSIDERED):
+        nl -= 1
+    steps = np.empty(nl)
+    for i in range(nl):
         steps[i] = cfg[_C_JSTEP] * max(abs(x0[i]), scale[i])
-    f0, J = _linearize_kernel(x0, steps, embed, embed0, u, dt, mass, inertia, r_iru, C0, C1,
-                              tau_lag)
-    x1, F = f0[:n], np.ascontiguousarray(J[:n])
-    hx, H = f0[n:], np.ascontiguousarray(J[n:])
-    for i in range(n):
-        if kind[i] == KIND_FLEX:
+    f0, J = _linearize_kernel(np.ascontiguousarray(x0[:nl]), steps,
+                              np.ascontiguousarray(embed[:nl]), embed0, u, dt, mass, inertia,
+                              r_iru, C0, C1, tau_lag)
+    if nl == n:
+        x1, F = f0[:n], np.ascontiguousarray(J[:n])
+        hx, H = f0[n:], np.ascontiguousarray(J[n:])
+    else:
+        x1 = x0.copy()
+        x1[:nl] = f0[:nl]
+        F = np.eye(n)
+        F[:nl, :nl] = J[:nl]
+        hx = f0[nl:].copy()
+        H = np.zeros((6, n))
+        H[:, :nl] = J[nl:]
+        for i in range(nl, n):
             g = dflex[svalve[i]]
             H[sdiv[i], i] = g
             hx[sdiv[i]] += x0[i] * g
@@ -646,10 +665,13 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
         elif k == KIND_FLEX:
             active[i] = not frozen
             q[i] = cfg[_C_FLEX_Q] ** 2
+        elif k == KIND_FLEX_CONSIDERED:
+            active[i] = False
+            q[i] = cfg[_C_FLEX_Q] ** 2
         else:
             active[i] = False
             q[i] = cfg[_C_K_Q] ** 2
-        inactive[i] = not active[i] and k != KIND_CONSIDERED and k != KIND_FLEX
+        inactive[i] = not active[i] and (k == KIND_CG or k == KIND_MIS or k == KIND_FACTOR)
     Q = np.zeros((n, n))
     for i in range(n):
         Q[i, i] = q[i] * dt

@@ -73,7 +73,8 @@ def test_cg_held_while_no_divert_fires(params):
 
 def test_freezing_off_updates_everything(params):
     p = _with_filter(params, freeze_cg=False, freeze_misalignment=False,
-                     adaptive_switching=False, consider_thrust_factors=False)
+                     adaptive_switching=False, consider_thrust_factors=False,
+                     consider_iru_flex=False)
     ev = self_flight(params, duration=1.0, seed=2)
     _, recs = _run(p, ev)
     assert all(r.active.all() for r in recs)
@@ -133,7 +134,8 @@ def fp_predict(x1, F, P, Q, dx0=None):
 
 p = load_params({config!r})
 p = replace(p, filter=replace(p.filter, freeze_cg=False, freeze_misalignment=False,
-                                  adaptive_switching=False, consider_thrust_factors=False))
+                                  adaptive_switching=False, consider_thrust_factors=False,
+                                  consider_iru_flex=False))
 ev = self_flight(p, duration=1.0, seed=3, noise=True)
 
 

@@ -2,12 +2,14 @@
 """Optional states beyond the seed: thrust-level factors and structural deflection."""
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from kew_estimator.config import load_params, VALVE_NAMES
+from kew_estimator.estimator import Estimator
 from kew_estimator.sim.flight import SimOptions, simulate
 from kew_estimator.sim.iru import VibrationMode
 
@@ -61,14 +63,22 @@ def _quasi_static_mode(params, theta: float) -> VibrationMode:
                          accel_dir=(0.0, 0.0, 0.0), rate_gain=(0.0, theta * w * w, 0.0))
 
 
-def test_iru_flex_states_absorb_a_quasi_static_deflection():
+@pytest.fixture(scope='module')
+def tilt_flight():
+    """Case 1 with a stiff, well-damped 2e-5 rad tilt of the IRU under divert 1."""
     nominal = _config('reference.yaml')
     theta = 2.0e-5
     res = simulate(nominal, SimOptions.for_case(
         '1', duration=10.0, seed=1, vibration=True,
         vibration_modes=(_quasi_static_mode(nominal, theta),)))
-    truth = res.truth.states()
     events = sim_events(res)
+    rigid = replace(nominal, filter=replace(nominal.filter, consider_iru_flex=False))
+    rec, _ = final(rigid, events)
+    return theta, res.truth.states(), events, _errors(rigid, rec, res.truth.states())
+
+
+def test_iru_flex_states_absorb_a_quasi_static_deflection(tilt_flight):
+    theta, truth, events, rigid_errors = tilt_flight
     params = _config('iru_flex.yaml')
     rec, _ = final(params, events)
     i = params.state_names.index('flex_dvt1_y')
@@ -76,9 +86,31 @@ def test_iru_flex_states_absorb_a_quasi_static_deflection():
     assert abs(rec.x[i] - theta) < 3.0 * np.sqrt(rec.P[i, i])
     errs = _errors(params, rec, truth)
     assert max(abs(e) for e in errs.values()) < 0.02
-    # without the states the deflection's rate blips at every divert edge bias x_cg
-    rec0, _ = final(nominal, events)
-    assert abs(_errors(nominal, rec0, truth)['x_cg']) > 2.5 * abs(errs['x_cg'])
+    # without any deflection states the rate blips at every divert edge bias x_cg
+    assert abs(rigid_errors['x_cg']) > 0.04
+    assert abs(rigid_errors['x_cg']) > 2.5 * abs(errs['x_cg'])
+
+
+def test_considered_iru_flex_is_never_updated_but_discounts_the_tilt(tilt_flight):
+    theta, truth, events, rigid_errors = tilt_flight
+    params = _config('reference.yaml')
+    assert params.filter.consider_iru_flex and not params.estimate.iru_flex
+    i = params.state_names.index('flex_dvt1_y')
+    j = params.state_names.index('x_cg')
+    est = Estimator(params)
+    rec, coupled = None, 0.0
+    for ev in events:
+        rec = est.process(ev) or rec
+        if rec is not None:
+            for name in params.flex_names:
+                assert rec.x[params.state_names.index(name)] == 0.0
+            # correlated with the c.g. while it is estimated (decoupled when it is held)
+            coupled = max(coupled, abs(rec.P[i, j]) / np.sqrt(rec.P[i, i] * rec.P[j, j]))
+    assert np.sqrt(rec.P[i, i]) >= params.filter.iru_flex_sigma
+    assert coupled > 0.1
+    errs = _errors(params, rec, truth)
+    assert abs(errs['x_cg']) < 0.7 * abs(rigid_errors['x_cg'])
+    assert abs(rec.x[j] - truth['x_cg']) < 3.0 * np.sqrt(rec.P[j, j])
 
 
 def test_iru_flex_states_are_harmless_without_deflection():

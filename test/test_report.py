@@ -133,7 +133,10 @@ def test_summary_table_matches_summary_json(reduced):
         assert value(page, f'sigma-{name}') == s
         assert shown(page, f'final-{name}') == pytest.approx(x, rel=1e-5)
         assert shown(page, f'sigma-{name}') == pytest.approx(s, rel=1e-5)
-        assert value(page, f'relsigma-{name}') == pytest.approx(100 * s / abs(x), rel=1e-12)
+        if x != 0.0:
+            assert value(page, f'relsigma-{name}') == pytest.approx(100 * s / abs(x), rel=1e-12)
+        else:   # a considered state that stays at zero has no relative sigma
+            assert page.by_id[f'relsigma-{name}']['attrs']['data-value'] == ''
         if name in summ['truth']:
             assert value(page, f'truth-{name}') == summ['truth'][name]
             assert value(page, f'error-{name}') == summ['errors'][name]
