@@ -28,18 +28,6 @@ def test_filter_keys_in_exponent_form_are_accepted(tmp_path):
     assert params.filter.iru_lag == 'delay'
 
 
-@pytest.mark.parametrize('line, named', [
-    ('      iru_lag: second_order\n', 'filter.iru_lag'),
-    ('      cg_process_noise: "1e-5"\n', 'filter.cg_process_noise'),
-    ('      cg_proces_noise: 1.0e-5\n', 'filter.cg_proces_noise'),
-])
-def test_bad_filter_keys_are_refused_by_name(tmp_path, line, named):
-    with pytest.raises(ParamError) as exc:
-        load_params(_with_filter(tmp_path, line))
-    assert str(exc.value).startswith(named + ':')
-    assert '\n' not in str(exc.value)
-
-
 def test_reference_file_states_every_filter_default():
     """config/reference.yaml shows the whole filter section, at the code's defaults."""
     from dataclasses import fields
@@ -71,14 +59,19 @@ def test_valve_lists_of_the_estimate_section(tmp_path):
     assert load_params(_with_estimate(tmp_path, 'iru_flex:')).estimate.iru_flex == ()
 
 
-@pytest.mark.parametrize('line, named', [
-    ('iru_flex: [dvt5]', 'estimate.iru_flex[0]'),
-    ('iru_flex: dvt1', 'estimate.iru_flex'),
-    ('thrust_factors: [acs1, nozzle]', 'estimate.thrust_factors[1]'),
-    ('iru_flex: [dvt1]\n      mode: rate_only', 'estimate.mode'),
+@pytest.mark.parametrize('section, line, named', [
+    ('filter', 'iru_lag: second_order', 'filter.iru_lag'),
+    ('filter', 'cg_process_noise: "1e-5"', 'filter.cg_process_noise'),
+    ('filter', 'cg_proces_noise: 1.0e-5', 'filter.cg_proces_noise'),
+    ('estimate', 'iru_flex: [dvt5]', 'estimate.iru_flex[0]'),
+    ('estimate', 'iru_flex: dvt1', 'estimate.iru_flex'),
+    ('estimate', 'thrust_factors: [acs1, nozzle]', 'estimate.thrust_factors[1]'),
+    ('estimate', 'iru_flex: [dvt1]\n      mode: rate_only', 'estimate.mode'),
 ])
-def test_bad_estimate_keys_are_refused_by_name(tmp_path, line, named):
+def test_bad_keys_are_refused_by_name(tmp_path, section, line, named):
+    path = (_with_filter(tmp_path, f'      {line}\n') if section == 'filter'
+            else _with_estimate(tmp_path, line))
     with pytest.raises(ParamError) as exc:
-        load_params(_with_estimate(tmp_path, line))
+        load_params(path)
     assert str(exc.value).startswith(named + ':')
     assert '\n' not in str(exc.value)
