@@ -333,7 +333,7 @@ class RtsSmoother:
             ``forward_sigma_time_average``, and with ``truth`` the time-averaged absolute
             errors ``errors_time_average`` and ``forward_errors_time_average``.
         """
-        from .writers import AtomicFile, OutputError
+        from .writers import AtomicFile, number_rows, OutputError
 
         n, names = self.n, self.state_names
         rows = self.records or len(self)
@@ -373,10 +373,13 @@ class RtsSmoother:
         try:
             fh = out.fh
             fh.write(','.join(['t', *names, *(f'sigma_{s}' for s in names)]) + '\n')
-            fmt = '%r,' + ','.join(['%.12g'] * (2 * n)) + '\n'
-            for r in range(rows):
-                vals = table[r].tolist()
-                fh.write(fmt % tuple(vals))
+            # numbers as in estimates.csv: t as repr, the rest as the shortest text that
+            # reads back as the same double
+            for r0 in range(0, rows, 1000):
+                block = np.asarray(table[r0:min(rows, r0 + 1000)])
+                lines = number_rows(block[:, 1:])
+                fh.write(''.join(f'{t!r},{line.decode()}\n'
+                                 for t, line in zip(block[:, 0].tolist(), lines)))
             if outputs is None:
                 out.commit()
         except OSError as exc:

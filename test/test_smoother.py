@@ -281,8 +281,11 @@ def test_reduce_smooth_outputs(tmp_path):
         sig_s = np.array([float(r[f'sigma_{s}']) for r in sm_rows])
         sig_f = np.array([float(r[f'sigma_{s}']) for r in est_rows])
         assert np.all(sig_s <= sig_f * (1 + 1e-9) + 1e-15), s
-    assert float(sm_rows[-1]['x_cg']) == pytest.approx(float(est_rows[-1]['x_cg']),
-                                                       rel=1e-11)
+    # at the last record the smoothed estimate is the forward one, and both files
+    # carry every double exactly
+    for s in names:
+        assert sm_rows[-1][s] == est_rows[-1][s], s
+        assert sm_rows[-1][f'sigma_{s}'] == est_rows[-1][f'sigma_{s}'], s
     if CHECKER.is_file():
         done = subprocess.run([sys.executable, str(CHECKER), str(smooth)],
                               capture_output=True, text=True)
