@@ -73,7 +73,8 @@ kew_estimator:
       thrust_factor_process_noise: 1.0e-3  # 1/sqrt(s), random walk when estimated
       # structural deflection at the IRU (tilt at steady thrust, flex_<valve>_x/y/z)
       consider_iru_flex: true             # carry it as considered states for estimated diverts
-      iru_flex_sigma: 2.0e-5              # rad, prior 1-sigma
+      iru_flex_sigma: 2.0e-5              # rad, prior 1-sigma of the tilt
+      iru_flex_velocity_sigma: 2.0e-4     # m/s, prior 1-sigma of the elastic velocity
       iru_flex_process_noise: 1.0e-6      # rad/sqrt(s), random walk
       # the seed's modifications
       freeze_misalignment: true           # misalignments updated only while their thruster fires

@@ -265,7 +265,12 @@ class FilterParams:
     consider_iru_flex : bool
         Carry the structural deflection at the IRU under each estimated divert thruster
         as considered states (never updated), so that the gain discounts it and sigma
-        covers it.
+        covers it: the tilt (``flex_<valve>_<axis>``, unless estimated) and the elastic
+        velocity (``flexv_<valve>_<axis>``).
+    iru_flex_velocity_sigma : float
+        m/s, prior 1-sigma of the considered elastic-velocity states: the IRU's velocity
+        relative to the rigid body, per steady thrust, whose jump at each valve edge the
+        accelerometers see over the interval that contains it.
     """
 
     rate_process_noise: float = 0.01
@@ -303,6 +308,7 @@ class FilterParams:
     iru_flex_sigma: float = 2.0e-5
     iru_flex_process_noise: float = 1.0e-6
     consider_iru_flex: bool = True
+    iru_flex_velocity_sigma: float = 2.0e-4
 
 
 @dataclass(frozen=True)
@@ -342,6 +348,7 @@ class Params:
             names += [IN_PLANE[n], ROLL_PLANE[n]]
         names += [f'k_{v}' for v in self.factor_valves]
         names += [f'flex_{v}_{a}' for v in self.flex_valves for a in 'xyz']
+        names += [f'flexv_{v}_{a}' for v in self.flex_velocity_valves for a in 'xyz']
         return tuple(names)
 
     @property
@@ -379,9 +386,17 @@ class Params:
         return tuple(v for v in VALVE_NAMES if v in valves)
 
     @property
+    def flex_velocity_valves(self) -> tuple[str, ...]:
+        """Valves with considered elastic-velocity states (``filter.consider_iru_flex``)."""
+        if self.estimate.mode == 'rate_only' or not self.filter.consider_iru_flex:
+            return ()
+        return tuple(DIVERT_NAMES[n - 1] for n in self.estimate.divert_thrusters)
+
+    @property
     def parameter_names(self) -> tuple[str, ...]:
         """The c.g. offsets and misalignments (rate-only: the torques) among the states."""
-        return tuple(s for s in self.state_names[3:] if not s.startswith(('k_', 'flex_')))
+        return tuple(s for s in self.state_names[3:]
+                     if not s.startswith(('k_', 'flex_', 'flexv_')))
 
     @property
     def factor_names(self) -> tuple[str, ...]:
@@ -390,8 +405,8 @@ class Params:
 
     @property
     def flex_names(self) -> tuple[str, ...]:
-        """The structural-deflection states (``flex_<valve>_<axis>``)."""
-        return tuple(s for s in self.state_names if s.startswith('flex_'))
+        """The structural-deflection states (``flex_`` tilts, ``flexv_`` velocities)."""
+        return tuple(s for s in self.state_names if s.startswith(('flex_', 'flexv_')))
 
     def to_dict(self) -> dict[str, Any]:
         """Return the nested mapping (as in the file) of all values, defaults included."""
@@ -482,6 +497,7 @@ _FILTER_KINDS: dict[str, tuple[str, int | None]] = {
     'iru_flex_sigma': ('pos', None),
     'iru_flex_process_noise': ('nonneg', None),
     'consider_iru_flex': ('bool', None),
+    'iru_flex_velocity_sigma': ('pos', None),
 }
 
 

@@ -194,6 +194,13 @@ class Estimator:
         #: state indices of the structural-deflection states, by (valve index, axis)
         self.i_flex = {(VALVE_NAMES.index(v), a): names.index(f'flex_{v}_{"xyz"[a]}')
                        for v in params.flex_valves for a in range(3)}
+        #: and of the considered elastic velocities at the IRU (accelerometer rows)
+        self.i_flexv = {(VALVE_NAMES.index(v), a): names.index(f'flexv_{v}_{"xyz"[a]}')
+                        for v in params.flex_velocity_valves for a in range(3)}
+        for (vi, a), si in self.i_flexv.items():
+            self._kind[si] = KIND_FLEX_CONSIDERED
+            self._sdiv[si] = 3 + a
+            self._svalve[si] = vi
         for (vi, a), si in self.i_flex.items():
             self._kind[si] = (KIND_FLEX if VALVE_NAMES[vi] in params.estimate.iru_flex
                               else KIND_FLEX_CONSIDERED)
@@ -266,6 +273,8 @@ class Estimator:
             sig[si] = flt.thrust_factor_sigma
         for si in self.i_flex.values():
             sig[si] = flt.iru_flex_sigma
+        for si in self.i_flexv.values():
+            sig[si] = flt.iru_flex_velocity_sigma
         self.x = x
         self.P = np.diag(sig ** 2)
         #: whether x and P are finite (the compiled step says so after each interval)
@@ -590,15 +599,16 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
     holds the tuning (``_C_*`` indices); the central-difference half-steps are
     ``jacobian_step * max(|x0|, scale)``.
 
-    A structural-deflection state ``s`` of valve ``j`` about axis ``a`` (rad at steady
-    thrust; ``sdiv`` holds the axis, ``svalve`` the valve) adds ``s * dflex[j]`` to the
-    gyro mean of axis ``a``: the IRU's attitude offset follows the thrust fraction, so
-    the mean rate over the interval sees its change across the interval over ``dt``
-    (``dflex``, 1/s). It is linear and outside the rigid-body model, so it enters the
-    prediction and ``H`` directly; it is held (not decoupled) on a timing mismatch.
-    Considered ones (``KIND_FLEX_CONSIDERED``) are never updated, only carried with their
-    correlations (a Schmidt consider filter), so that the gain discounts what a tilt of
-    their size would do to the gyros at the valve's edges.
+    A structural-deflection state ``s`` of valve ``j`` (per steady thrust; ``svalve``
+    holds the valve, ``sdiv`` the measurement row) adds ``s * dflex[j]`` to that row: a
+    tilt (rad, rows 0-2) follows the thrust fraction, so the mean rate over the interval
+    sees its change across the interval over ``dt`` (``dflex``, 1/s); an elastic
+    velocity (m/s, rows 3-5) likewise shows in the mean specific force. Both are linear
+    and outside the rigid-body model, so they enter the prediction and ``H`` directly;
+    an estimated tilt is held (not decoupled) on a timing mismatch. Considered ones
+    (``KIND_FLEX_CONSIDERED``) are never updated, only carried with their correlations
+    (a Schmidt consider filter), so that the gain discounts what a deflection of their
+    size would do to the measurements at the valve's edges.
     """
     n = x0.size
     # the structural-deflection states come last and are linear: central differences
@@ -667,7 +677,7 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
             q[i] = cfg[_C_FLEX_Q] ** 2
         elif k == KIND_FLEX_CONSIDERED:
             active[i] = False
-            q[i] = cfg[_C_FLEX_Q] ** 2
+            q[i] = 0.0
         else:
             active[i] = False
             q[i] = cfg[_C_K_Q] ** 2

@@ -114,6 +114,8 @@ def _unit(name: str) -> tuple[float, str]:
         return 1e3, 'mrad'
     if name.startswith('flex_'):
         return 1e6, 'µrad'
+    if name.startswith('flexv_'):
+        return 1e3, 'mm/s'
     return UNITS.get(name, (1.0, _si_unit(name)))
 
 
@@ -122,6 +124,8 @@ def _si_unit(name: str) -> str:
         return 'rad'
     if name.startswith('torque_'):
         return 'N m'
+    if name.startswith('flexv_'):
+        return 'm/s'
     return SI_UNITS.get(name, '-')
 
 

@@ -52,8 +52,9 @@ def _with_estimate(tmp_path: Path, line: str) -> Path:
 def test_valve_lists_of_the_estimate_section(tmp_path):
     params = load_params(_with_estimate(tmp_path, 'iru_flex: [dvt1, dvt1]'))
     assert params.estimate.iru_flex == ('dvt1',)
-    assert params.flex_names == ('flex_dvt1_x', 'flex_dvt1_y', 'flex_dvt1_z')
-    assert params.state_names[-3:] == params.flex_names
+    assert params.flex_names == ('flex_dvt1_x', 'flex_dvt1_y', 'flex_dvt1_z',
+                                 'flexv_dvt1_x', 'flexv_dvt1_y', 'flexv_dvt1_z')
+    assert params.state_names[-6:] == params.flex_names
     assert 'flex_dvt1_y' not in params.parameter_names
     # what a ROS 2 parameter override makes of an empty list
     assert load_params(_with_estimate(tmp_path, 'iru_flex:')).estimate.iru_flex == ()
