@@ -287,9 +287,10 @@ def _print_summary(summary: dict[str, Any], out_dir: Path) -> None:
     print(f'{summary["bag"]} -> {out_dir}: {s["processed"]} samples processed, '
           f'{s["rejected"]} rejected, {summary["switches"]["count"]} switches, {state}')
     truth = summary.get('truth', {})
+    width = max((len(n) for n in summary['final']), default=8)
     for name, value in summary['final'].items():
         sig = summary['sigma'][name]
-        line = f'  {name:<8} {value: .6e} +/- {sig:.2e}'
+        line = f'  {name:<{width}} {value: .6e} +/- {sig:.2e}'
         if name in truth:
             line += f'   truth {truth[name]: .6e} ({summary["errors_sigma"][name]:+.1f} sigma)' \
                 if summary['errors_sigma'].get(name) is not None else ''
