@@ -793,7 +793,7 @@ class InputBag:
         Parameters
         ----------
         topics : iterable of str
-            Input topics to read (both by default).
+            As :meth:`events`.
 
         Yields
         ------

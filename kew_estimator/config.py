@@ -366,8 +366,13 @@ class Params:
         valves = set(self.estimate.thrust_factors)
         if self.filter.consider_thrust_factors:
             valves |= {v for v, f in zip(ACS_NAMES, self.thrusters.acs_thrust) if f > 0}
-            valves |= {DIVERT_NAMES[n - 1] for n in self.estimate.divert_thrusters}
+            valves |= set(self._estimated_diverts)
         return tuple(v for v in VALVE_NAMES if v in valves)
+
+    @property
+    def _estimated_diverts(self) -> tuple[str, ...]:
+        """Valve names of the divert thrusters whose misalignments are estimated."""
+        return tuple(DIVERT_NAMES[n - 1] for n in self.estimate.divert_thrusters)
 
     @property
     def flex_valves(self) -> tuple[str, ...]:
@@ -382,7 +387,7 @@ class Params:
             return ()
         valves = set(self.estimate.iru_flex)
         if self.filter.consider_iru_flex:
-            valves |= {DIVERT_NAMES[n - 1] for n in self.estimate.divert_thrusters}
+            valves |= set(self._estimated_diverts)
         return tuple(v for v in VALVE_NAMES if v in valves)
 
     @property
@@ -390,7 +395,7 @@ class Params:
         """Valves with considered elastic-velocity states (``filter.consider_iru_flex``)."""
         if self.estimate.mode == 'rate_only' or not self.filter.consider_iru_flex:
             return ()
-        return tuple(DIVERT_NAMES[n - 1] for n in self.estimate.divert_thrusters)
+        return self._estimated_diverts
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
