@@ -98,6 +98,17 @@ class NisMonitor:
         self.mean = v if self.count == 0 else self.mean + self.alpha * (v - self.mean)
         self.count += 1
 
+    def update_many(self, nis: Sequence[float], dof: Sequence[float]) -> None:
+        """Fold in records' ``nis`` and ``nis_dof`` in order (as :meth:`update` each)."""
+        alpha, mean, count = self.alpha, self.mean, self.count
+        for v, d in zip(nis, dof):
+            if not d or not math.isfinite(v):
+                continue
+            v = v / int(d)
+            mean = v if count == 0 else mean + alpha * (v - mean)
+            count += 1
+        self.mean, self.count = mean, count
+
     @property
     def out_of_band(self) -> bool:
         """True when warmed up and the mean lies outside the band."""

@@ -37,11 +37,13 @@ import numpy as np
 
 from . import ekf
 from .config import DIVERT_NAMES, G0, IN_PLANE, Params, ROLL_PLANE, VALVE_NAMES
-from .events import Event, IruSample, Record, ValveCommand
+from .events import Event, EV_IRU, EV_OTHER, EV_VALVE, IruSample, Record, RecordLayout
+from .events import ValveCommand, WHY_DONE, WHY_ERROR, WHY_EVENT, WHY_FULL, WHY_LOG
+from .events import WHY_NON_FINITE, WHY_STOP
 from ._jit import jit
 from .model import euler_321_rates, Geometry, inertial_to_body, interval_model
 from .model import MISALIGNMENT_NAMES, state_model, thrust_matrices
-from .valve import _advance_bank, ValveBank, ValveDynamics
+from .valve import _advance_bank, _set_command, ValveBank, ValveDynamics
 
 #: Nominal body-axis direction of each divert thruster's force (ICD section 1).
 DIVERT_AXES = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0],
@@ -49,7 +51,34 @@ DIVERT_AXES = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0],
 #: Plausible bounds of message variances; outside them the configured noise is used.
 _VAR_BOUNDS = (1e-16, 1e4)
 MODES = ('active', 'off', 'frozen')
+_MODE_ACTIVE, _MODE_OFF, _MODE_FROZEN = 0.0, 1.0, 2.0
 _VALVE_INDEX = {name: i for i, name in enumerate(VALVE_NAMES)}
+
+
+#: the estimator's scalar state, as the compiled steps keep it (``Estimator._st``): filter
+#: time, last stamp used (NaN: none yet), mass, finite flag, mismatch declared, gated run,
+#: gate pause, log entries pending
+(_ST_T, _ST_LAST, _ST_MASS, _ST_FINITE, _ST_FROZEN, _ST_GATED_RUN, _ST_PAUSE,
+ _ST_NLOG) = range(8)
+_ST_SIZE = 8
+#: counters the compiled steps increment (``Estimator._counts``), and their names in
+#: ``EstimatorStats`` (rejected IRU samples, then dropped valve entries)
+(_N_NON_FINITE, _N_DUPLICATE, _N_OUT_OF_ORDER, _N_GATED, _N_V_UNKNOWN, _N_V_NON_FINITE,
+ _N_V_RANGE, _N_V_LATE, _N_COV_IGNORED, _N_VALVE_MESSAGES) = range(10)
+_N_SIZE = 10
+_COUNT_NAMES = ((_N_NON_FINITE, 'rejected', 'non_finite'),
+                (_N_DUPLICATE, 'rejected', 'duplicate'),
+                (_N_OUT_OF_ORDER, 'rejected', 'out_of_order'),
+                (_N_GATED, 'rejected', 'gated'),
+                (_N_V_UNKNOWN, 'valve_rejected', 'unknown_name'),
+                (_N_V_NON_FINITE, 'valve_rejected', 'non_finite'),
+                (_N_V_RANGE, 'valve_rejected', 'out_of_range'),
+                (_N_V_LATE, 'valve_rejected', 'late'))
+#: log entries of the compiled steps: (estimate time, code)
+_LOG_FREEZE, _LOG_RESUME, _LOG_GATED_RUN = 1.0, 2.0, 3.0
+_LOG_SIZE = 64
+#: records one call of the compiled loop writes at most
+_ROWS = 512
 
 
 @dataclass
@@ -85,6 +114,159 @@ class EstimatorStats:
     mode_time: dict = field(default_factory=lambda: {m: 0.0 for m in MODES})
     resets: list = field(default_factory=list)
     message_covariance_ignored: int = 0
+
+
+class EventArrays:
+    """
+    A list of events as the arrays :func:`_run_events` reads, made once per list.
+
+    Valve command entries are kept per distinct ``commands`` tuple (valve commands
+    repeat, and the bag reader hands the same tuple for the same bytes); the table of
+    these is shared by all lists an instance of :class:`EventEncoder` encodes.
+
+    Attributes
+    ----------
+    events : list
+        The events.
+    kind, t, z, base, ignored, pattern : ndarray
+        Per event: ``EV_*``, stamp (s), IRU measurement [p, q, r, fx, fy, fz], sensor
+        variances to use and whether the message's own were implausible (IRU), entry
+        pattern (valve commands).
+    pidx, pval, pcnt : ndarray
+        The entry patterns: valve indices, values and number of entries.
+    """
+
+    def __init__(self, events: list, kind: np.ndarray, t: np.ndarray, z: np.ndarray,
+                 base: np.ndarray, ignored: np.ndarray, pattern: np.ndarray,
+                 tables: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        self.events = events
+        self.kind, self.t, self.z, self.base, self.ignored = kind, t, z, base, ignored
+        self.pattern = pattern
+        self.pidx, self.pval, self.pcnt = tables
+
+    def __len__(self) -> int:
+        return len(self.events)
+
+
+class EventEncoder:
+    """
+    Encode event lists as :class:`EventArrays` for one estimator configuration.
+
+    Parameters
+    ----------
+    estimator : Estimator
+        Gives the sensor variances of each sample (its configuration only is used).
+    """
+
+    #: valve command entries per message the compiled loop takes (more: per event)
+    MAX_ENTRIES = 16
+    #: distinct commands tuples remembered
+    MAX_PATTERNS = 4096
+
+    def __init__(self, estimator: 'Estimator') -> None:
+        self.variances = estimator._variances
+        self._patterns: dict[int, tuple[tuple, int]] = {}
+        self._rows: list[tuple[np.ndarray, np.ndarray]] = []
+        self._tables: Optional[tuple[np.ndarray, np.ndarray, np.ndarray]] = None
+
+    def _pattern(self, commands: tuple) -> int:
+        """Index of a commands tuple's entries in the table; -1 when not encodable."""
+        got = self._patterns.get(id(commands))
+        if got is not None and got[0] is commands:
+            return got[1]
+        try:
+            idx, val = valve_entries(commands)
+        except Exception:  # noqa: BLE001 - the per-event path meets the same and counts it
+            return -1
+        if len(idx) > self.MAX_ENTRIES:
+            return -1
+        if len(self._rows) >= self.MAX_PATTERNS:
+            self._patterns.clear()
+            self._rows.clear()
+        p = len(self._rows)
+        self._rows.append((idx, val))
+        # the tuple is held here, so that its id cannot be reused while it is a key
+        self._patterns[id(commands)] = (commands, p)
+        self._tables = None
+        return p
+
+    def _table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._tables is None:
+            m = max(1, len(self._rows))
+            pidx = np.full((m, self.MAX_ENTRIES), -1, dtype=np.int64)
+            pval = np.zeros((m, self.MAX_ENTRIES))
+            pcnt = np.zeros(m, dtype=np.int64)
+            for p, (idx, val) in enumerate(self._rows):
+                pidx[p, :len(idx)] = idx
+                pval[p, :len(val)] = val
+                pcnt[p] = len(idx)
+            self._tables = (pidx, pval, pcnt)
+        return self._tables
+
+    def encode(self, events: list) -> EventArrays:
+        """
+        Return the arrays of ``events``.
+
+        Parameters
+        ----------
+        events : list of IruSample or ValveCommand
+            In the order they are to be fed.
+
+        Returns
+        -------
+        EventArrays
+        """
+        m = len(events)
+        kind = np.full(m, EV_OTHER, dtype=np.int64)
+        t = np.zeros(m)
+        z = np.zeros((m, 6))
+        base = np.zeros((m, 6))
+        ignored = np.zeros(m, dtype=np.bool_)
+        pattern = np.zeros(m, dtype=np.int64)
+        iru_i, iru_z, iru_b, iru_ign = [], [], [], []
+        valve_i, valve_t, valve_p = [], [], []
+        variances, pat = self.variances, self._pattern
+        for i, ev in enumerate(events):
+            typ = type(ev)
+            if typ is IruSample:
+                zi = ev.rate + ev.accel
+                if type(zi) is not tuple or len(zi) != 6:
+                    continue
+                b, ign = variances(ev)
+                iru_i.append(i)
+                iru_z.append(zi)
+                iru_b.append(b)
+                iru_ign.append(ign)
+            elif typ is ValveCommand:
+                p = pat(ev.commands)
+                if p >= 0:
+                    valve_i.append(i)
+                    valve_t.append(ev.t)
+                    valve_p.append(p)
+        if iru_i:
+            try:
+                zs = np.array(iru_z, dtype=np.float64)
+                ts = np.array([events[i].t for i in iru_i], dtype=np.float64)
+            except (TypeError, ValueError):
+                zs = None            # something not a number: per event, as it would be
+            if zs is not None and zs.shape == (len(iru_i), 6):
+                ii = np.array(iru_i, dtype=np.int64)
+                kind[ii] = EV_IRU
+                t[ii] = ts
+                z[ii] = zs
+                base[ii] = np.array(iru_b)
+                ignored[ii] = iru_ign
+        if valve_i:
+            try:
+                vt = np.array(valve_t, dtype=np.float64)
+            except (TypeError, ValueError):
+                vt = None
+            if vt is not None:
+                vi = np.array(valve_i, dtype=np.int64)
+                kind[vi] = EV_VALVE
+                t[vi] = vt
+                pattern[vi] = valve_p
+        return EventArrays(events, kind, t, z, base, ignored, pattern, self._table())
 
 
 class Estimator:
@@ -239,6 +421,15 @@ class Estimator:
         self._fcfg_predict = cfg.copy()
         self._fcfg_predict[_C_GATE] = -1.0
         self._gate_reset = max(1, int(flt.gate_reset_count))
+        self._vmin = np.array(self._valve_min_delay, dtype=float)
+        self._counts = np.zeros(_N_SIZE, dtype=np.int64)
+        self._log = np.zeros((_LOG_SIZE, 2))
+        #: where the compiled steps put each number of a record in its row
+        self.layout = RecordLayout(self.n)
+        self.row_width = self.layout.width
+        self._rows: Optional[np.ndarray] = None
+        self._progress = np.zeros(2, dtype=np.int64)
+        self.last_exception: Optional[BaseException] = None
         self.stats = EstimatorStats()
         self.last_record: Optional[Record] = None
         #: Optional callable receiving every transition of the filter, for a fixed-
@@ -275,20 +466,19 @@ class Estimator:
             sig[si] = flt.iru_flex_sigma
         for si in self.i_flexv.values():
             sig[si] = flt.iru_flex_velocity_sigma
+        # the scalar state the compiled steps carry from one interval to the next (see
+        # the properties below); x, P and the record's kinematics change in place
+        self._st = np.zeros(_ST_SIZE)
+        self._st[_ST_T] = self._st[_ST_LAST] = np.nan
         self.x = x
         self.P = np.diag(sig ** 2)
-        #: whether x and P are finite (the compiled step says so after each interval)
         self.state_finite = True
-        self.t: Optional[float] = None        # filter time (estimate clock), s
-        self.last_stamp: Optional[float] = None
         self.mass = p.vehicle.mass_initial
         self.attitude = np.array(p.initial.attitude, dtype=float)
         self.velocity = np.zeros(3)
         self.position = np.zeros(3)
-        self._frozen = False
         self._mode = 'off'
         self._lag_prev = np.zeros(6)
-        self._gated_run = 0
         # no gating until the filter has seen some samples: the prior is arbitrary
         self._gate_pause = max(1, int(self.params.filter.gate_reset_count))
         self._var_key: tuple = (None, None)
@@ -301,6 +491,36 @@ class Estimator:
         #: matching), starting from the configured model-error floors
         self.extra_var = np.array([flt.gyro_model_error ** 2] * 3
                                   + [flt.accel_model_error ** 2] * 3)
+
+    # ------------------------------------------------------------------ state
+    def _st_time(index: int, doc: str) -> property:        # type: ignore[misc]
+        def get(self: 'Estimator') -> Optional[float]:
+            v = float(self._st[index])
+            return None if v != v else v
+
+        def put(self: 'Estimator', value: Optional[float]) -> None:
+            self._st[index] = np.nan if value is None else value
+
+        return property(get, put, doc=doc)
+
+    def _st_number(index: int, kind: type, doc: str) -> property:  # type: ignore[misc]
+        def get(self: 'Estimator') -> object:
+            return kind(self._st[index])
+
+        def put(self: 'Estimator', value: object) -> None:
+            self._st[index] = value
+
+        return property(get, put, doc=doc)
+
+    t = _st_time(_ST_T, 'Filter time (estimate clock), s; None before the first sample.')
+    last_stamp = _st_time(_ST_LAST, 'Stamp of the last IRU sample used, s, or None.')
+    mass = _st_number(_ST_MASS, float, 'Vehicle mass at the filter time, kg.')
+    state_finite = _st_number(_ST_FINITE, bool,
+                              'Whether x and P are finite (checked after each interval).')
+    _frozen = _st_number(_ST_FROZEN, bool, 'Timing mismatch declared.')
+    _gated_run = _st_number(_ST_GATED_RUN, int, 'Consecutive gated samples.')
+    _gate_pause = _st_number(_ST_PAUSE, int, 'Samples left with the gate open.')
+    del _st_time, _st_number
 
     # ------------------------------------------------------------------ events
     def process(self, event: Event) -> Optional[Record]:
@@ -327,33 +547,17 @@ class Estimator:
         if not math.isfinite(ev.t):
             self.stats.valve_rejected['non_finite'] += 1
             return
+        idx, val = valve_entries(ev.commands)
         bank = self.valves
-        rejected = self.stats.valve_rejected
-        command = bank.command
-        # the earliest time this message's commands take effect; before it: late
-        late = bank.t is not None and ev.t + self._min_delay < bank.t
-        for name, value in ev.commands:
-            i = _VALVE_INDEX.get(name)
-            if i is None:
-                rejected['unknown_name'] += 1
-                continue
-            if type(value) is not float:
-                try:
-                    value = float(value)
-                except (TypeError, ValueError):
-                    rejected['non_finite'] += 1
-                    continue
-            if not 0.0 <= value <= 1.0:
-                # NaN fails the comparison too
-                rejected['non_finite' if value != value or math.isinf(value)
-                         else 'out_of_range'] += 1
-                continue
-            if late and ev.t + self._valve_min_delay[i] < bank.t:
-                # its effect would start in the already integrated past
-                rejected['late'] += 1
-            is_open = value >= 0.5
-            if is_open != command[i]:
-                bank.set_command(i, ev.t, is_open)
+        j = 0
+        while True:
+            j = _valve_entries(idx, val, j, ev.t, bank._starts, bank._ends, bank._count,
+                               *bank.command_arrays(), self._vmin, self._min_delay,
+                               self._counts)
+            if j < 0:
+                break
+            bank.grow()            # entry j opens a valve with no room left for a pulse
+        self._drain()
 
     def _iru(self, ev: IruSample) -> Optional[Record]:
         stats, flt, T = self.stats, self.params.filter, self.params.iru.sample_period
@@ -406,11 +610,8 @@ class Estimator:
         self.t = t0
 
     def _reset_rates(self, rates: np.ndarray) -> None:
-        self.x[:3] = rates
-        inactive = np.zeros(self.n, dtype=bool)
-        inactive[:3] = True
-        self.P = ekf.decouple(self.P, inactive)
-        self.P[0:3, 0:3] = np.eye(3) * self.params.filter.initial_rate_sigma ** 2
+        _reset_rates(self.x, self.P, np.asarray(rates, dtype=float),
+                     self.params.filter.initial_rate_sigma)
 
     def _coast(self, t1: float) -> None:
         """Propagate without measurements to ``t1`` (gaps), in steps of at most T."""
@@ -423,74 +624,55 @@ class Estimator:
 
     def _step(self, t0: float, t1: float, z: np.ndarray, ev: IruSample) -> Optional[Record]:
         """Update with the interval measurement ``z`` and propagate to ``t1``."""
-        base = self._base_var
-        if self.params.filter.use_message_covariance and (ev.gyro_var is not None
-                                                          or ev.accel_var is not None):
-            base = self._message_variances(ev)
-        cfg = self._fcfg if not self._gate_pause else self._fcfg_nogate
-        x, P, S_full, nis, dof, frozen, active, div_pred, div_implied, mismatch, gated, \
-            thrust, inertia, innovation, param_on = self._kernel(t0, t1, z, base, cfg)
-        if frozen != self._frozen:
-            self.stats.switches.append((t1, 'freeze' if frozen else 'resume'))
-            self._frozen = frozen
-        self.t = t1
-        if gated:
-            self.stats.rejected['gated'] += 1
-            self._gated_run += 1
-            if self._gated_run >= self._gate_reset:
-                # a gate that rejects everything for this long is not seeing outliers but
-                # a filter that lost the vehicle: restart the rates from the measurement
-                # and let the next samples through ungated to re-acquire
-                self.stats.resets.append((t1, 'gated_run'))
-                self._reset_rates(z[:3])
-                self._gated_run = 0
-                self._gate_pause = self._gate_reset
+        base, ignored = self._variances(ev)
+        if ignored:
+            self.stats.message_covariance_ignored += 1
+        row = np.empty(self.row_width)
+        bank = self.valves
+        used, res = _iru_step(t0, t1, ev.t, z, base, *bank.kernel_arrays(), bank.time,
+                              *self._step_args(), row, self._log)
+        if self.history is not None:
+            self.history(t0, t1, res[9], res[10], res[11], res[0], res[1], res[8])
+        self._drain()
+        if not used:
             return None
-        self._gated_run = 0
-        if self._gate_pause:
-            self._gate_pause -= 1
-        mode = 'frozen' if frozen else ('active' if param_on else 'off')
-        self._mode = mode
-        stats = self.stats
-        stats.processed += 1
-        stats.mode_time[mode] += t1 - t0
-        rec = Record(
-            t=t1, stamp=ev.t, x=x, P=P, mode=mode, active=active,
-            innovation=innovation, S=S_full, nis=nis, nis_dof=dof,
-            divert_predicted=div_pred, divert_implied=div_implied,
-            mismatch=mismatch, switch_bound=self._fcfg[_C_BOUND],
-            mass=self.mass, inertia=inertia,
-            attitude=self.attitude, velocity=self.velocity, position=self.position,
-            thrust=thrust,
-        )
-        self.last_record = rec
-        return rec
+        self._book(row[None])
+        return self.last_record
+
+    def _step_args(self) -> tuple:
+        """Arguments of :func:`_iru_step` after the bank's, up to the record row."""
+        return (self._st, self.x, self.P, self.tau_lag, self._mdot, self.inertia0,
+                self.k_inertia, self.params.vehicle.mass_initial, self.r_iru, self.tm.C0,
+                self.tm.C1, self._embed, self._embed0, self._scale, self._lag_prev,
+                self.extra_var, self._kind, self._sdiv, self._svalve, self.f_ss, self._fcfg,
+                self._fcfg_nogate, self.attitude, self.velocity, self.position,
+                self._gate_reset, self.params.filter.initial_rate_sigma, self._counts)
 
     def _kernel(self, t0: float, t1: float, z: np.ndarray, base: np.ndarray,
                 cfg: np.ndarray) -> tuple:
-        """Advance the valves and mass from ``t0`` to ``t1 > t0`` and run one filter step."""
+        """Advance the valves and mass from ``t0`` to ``t1 > t0``; one filter step, no record."""
         bank = self.valves             # integrated to the filter's time t0
-        (x, P, hx, S_full, nis, dof, frozen, active, inactive, x0p, P0p, F, mismatch,
-         residual, div_pred, self._lag_prev, gated, self.attitude, self.velocity,
-         self.position, self.mass, inertia, thrust, innovation, div_implied, param_on,
-         self.state_finite) = _sample_step(
+        res = _sample_step(
             *bank.kernel_arrays(), t0, t1, self.tau_lag, self.mass, self._mdot,
             self.inertia0, self.k_inertia, self.params.vehicle.mass_initial,
             self.x, self.P, z, self.r_iru, self.tm.C0, self.tm.C1, self._embed, self._embed0,
             self._scale, base, self._lag_prev, self.extra_var, self._kind, self._sdiv,
             self._svalve, self.f_ss, cfg, self.attitude, self.velocity, self.position)
         bank.t = t1
-        self.x, self.P = x, P
+        _carry(res, self._st, self.x, self.P, self._lag_prev, self.attitude, self.velocity,
+               self.position)
         if self.history is not None:
-            self.history(t0, t1, x0p, P0p, F, x, P, inactive)
-        return x, P, S_full, nis, dof, frozen, active, div_pred, div_implied, mismatch, gated, \
-            thrust, inertia, innovation, param_on
+            self.history(t0, t1, res[9], res[10], res[11], res[0], res[1], res[8])
+        return res
 
-    def _message_variances(self, ev: IruSample) -> np.ndarray:
-        """Sensor variances of a sample: the message's when plausible, else configured."""
+    def _variances(self, ev: IruSample) -> tuple[np.ndarray, bool]:
+        """Sensor variances of a sample and whether its own were implausible (ignored)."""
+        if not self.params.filter.use_message_covariance or (ev.gyro_var is None
+                                                             and ev.accel_var is None):
+            return self._base_var, False
         key = (ev.gyro_var, ev.accel_var)
         if key == self._var_key:
-            return self._var_value
+            return self._var_value, False
         base = self._base_var.copy()
         for var, sl in ((ev.gyro_var, slice(0, 3)), (ev.accel_var, slice(3, 6))):
             if var is None:
@@ -499,10 +681,412 @@ class Estimator:
             if v.shape == (3,) and np.all((v >= _VAR_BOUNDS[0]) & (v <= _VAR_BOUNDS[1])):
                 base[sl] = v
             else:
-                self.stats.message_covariance_ignored += 1
-                return base
+                return self._base_var, True
         self._var_key, self._var_value = key, base
-        return base
+        return base, False
+
+    # ----------------------------------------------------------------- batches
+    def run_events(self, arrays: EventArrays, k: int, stop_t: float = math.inf,
+                   max_coast: float = math.inf) -> tuple[int, np.ndarray, int]:
+        """
+        Feed ``arrays.events[k:]`` through the compiled loop as far as it goes.
+
+        The same as feeding them one at a time to :meth:`process` (same records, same
+        statistics), for the events it takes; it stops before one it leaves to
+        :meth:`process` (see :func:`_run_events`). Not with a :attr:`history` hook.
+
+        Parameters
+        ----------
+        arrays : EventArrays
+            The events, encoded by an :class:`EventEncoder` of this configuration.
+        k : int
+            First event to feed.
+        stop_t : float
+            Return after the first record whose estimate time is at or past this (s).
+        max_coast : float
+            An IRU stamp more than this after the last one is left to the caller (the
+            guard's forward clock jump), s.
+
+        Returns
+        -------
+        k : int
+            The next event to feed.
+        rows : ndarray, shape (k_rows, width)
+            The records, as :class:`~kew_estimator.events.RecordLayout` rows (valid
+            until the next call).
+        why : int
+            ``WHY_*`` of :func:`_run_events`; ``WHY_ERROR`` when event ``k`` raised
+            (the exception is :attr:`last_exception`; what came before it stands).
+        """
+        if self._rows is None:
+            self._rows = np.empty((_ROWS, self.row_width))
+        bank = self.valves
+        progress = self._progress
+        T = self.params.iru.sample_period
+        try:
+            k, nrows, why = _run_events(
+                arrays.kind, arrays.t, arrays.z, arrays.base, arrays.ignored, arrays.pattern,
+                arrays.pidx, arrays.pval, arrays.pcnt, k, len(arrays), stop_t, max_coast, T,
+                self.time_offset, self._vmin, self._min_delay, *bank.command_arrays()[:3],
+                *bank.kernel_arrays(), bank.time, *self._step_args(), self._rows, self._log,
+                progress)
+        except Exception as exc:  # noqa: BLE001 - handed to the caller with the event
+            # what was done before the failing event stands
+            k, nrows, why = int(progress[0]), int(progress[1]), WHY_ERROR
+            self.last_exception = exc
+        rows = self._rows[:nrows]
+        self._drain()
+        if nrows:
+            self._book(rows)
+        return k, rows, why
+
+    # ------------------------------------------------------------- bookkeeping
+    def _drain(self) -> None:
+        """Move the compiled steps' counters and log into :attr:`stats`."""
+        counts, stats = self._counts, self.stats
+        if counts.any():
+            for i, group, reason in _COUNT_NAMES:
+                if counts[i]:
+                    getattr(stats, group)[reason] += int(counts[i])
+            stats.valve_messages += int(counts[_N_VALVE_MESSAGES])
+            stats.message_covariance_ignored += int(counts[_N_COV_IGNORED])
+            counts[:] = 0
+        nlog = int(self._st[_ST_NLOG])
+        if nlog:
+            for t, code in self._log[:nlog].tolist():
+                if code == _LOG_GATED_RUN:
+                    stats.resets.append((t, 'gated_run'))
+                else:
+                    stats.switches.append((t, 'freeze' if code == _LOG_FREEZE else 'resume'))
+            self._st[_ST_NLOG] = 0
+
+    def _book(self, rows: np.ndarray) -> None:
+        """Count the records ``rows`` (processed, time per mode) and keep the last."""
+        stats, lay = self.stats, self.layout
+        k = len(rows)
+        stats.processed += k
+        codes = rows[:, lay.mode].astype(np.int64)
+        dt = rows[:, lay.dt]
+        if k == 1:
+            stats.mode_time[MODES[codes[0]]] += float(dt[0])
+        else:
+            per = np.bincount(codes, weights=dt, minlength=len(MODES))
+            for c in np.flatnonzero(np.bincount(codes, minlength=len(MODES))).tolist():
+                stats.mode_time[MODES[c]] += float(per[c])
+        rec = lay.record(rows[-1])
+        self._mode = rec.mode
+        self.last_record = rec
+
+
+def valve_entries(commands: Iterable[tuple[str, float]]) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Valve indices and command values of a message's entries, for :func:`_valve_entries`.
+
+    Parameters
+    ----------
+    commands : iterable of (str, float)
+        ``ValveCommand.commands``.
+
+    Returns
+    -------
+    idx : ndarray of int64
+        Index of each entry's valve in ``VALVE_NAMES``, -1 for an unknown name.
+    val : ndarray of float64
+        Each entry's value as a float, NaN where it is not a number.
+    """
+    names, values = [], []
+    for name, value in commands:
+        names.append(_VALVE_INDEX.get(name, -1))
+        if type(value) is not float:
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                value = math.nan
+        values.append(value)
+    return np.array(names, dtype=np.int64), np.array(values, dtype=np.float64)
+
+
+@jit
+def _valve_entries(idx, val, j0, t, starts, ends, count, command, on, off, btime, vmin,
+                   min_delay, counts):
+    """
+    Apply the entries ``j0..`` of one valve command message stamped ``t`` (s).
+
+    Each entry: an unknown valve (``idx`` -1), a value that is not finite or outside
+    [0, 1] is counted and dropped; one whose effect would begin before the bank's time
+    is counted ``late`` (and applied from then on); ``>= 0.5`` opens the valve.
+
+    Returns
+    -------
+    int
+        -1 when all are applied; else the entry that found no room for another pulse
+        (nothing of it counted or applied: grow the bank and call again from there).
+    """
+    bt = btime[0]
+    late = bt == bt and t + min_delay < bt
+    for j in range(j0, idx.size):
+        i = idx[j]
+        if i < 0:
+            counts[_N_V_UNKNOWN] += 1
+            continue
+        value = val[j]
+        if not (0.0 <= value <= 1.0):
+            if value != value or np.isinf(value):
+                counts[_N_V_NON_FINITE] += 1
+            else:
+                counts[_N_V_RANGE] += 1
+            continue
+        is_open = value >= 0.5
+        if is_open and not command[i] and count[i] == starts.shape[1]:
+            return j
+        if late and t + vmin[i] < bt:
+            counts[_N_V_LATE] += 1
+        _set_command(starts, ends, count, command, on, off, i, t, is_open)
+    return -1
+
+
+@jit
+def _reset_rates(x, P, rates, sigma):
+    """Restart the rates from ``rates`` (rad/s), prior sigma ``sigma``; x, P in place."""
+    n = x.size
+    for i in range(3):
+        x[i] = rates[i]
+        for j in range(n):
+            if j != i:
+                P[i, j] = 0.0
+                P[j, i] = 0.0
+    for i in range(3):
+        for j in range(3):
+            P[i, j] = sigma * sigma if i == j else 0.0
+
+
+@jit
+def _carry(res, st, x, P, lag_prev, att, vel, pos):
+    """Keep what :func:`_sample_step` returned as the filter's state (arrays in place)."""
+    x[:] = res[0]
+    P[:, :] = res[1]
+    lag_prev[:] = res[15]
+    att[:] = res[17]
+    vel[:] = res[18]
+    pos[:] = res[19]
+    st[_ST_MASS] = res[20]
+    st[_ST_FINITE] = 1.0 if res[26] else 0.0
+
+
+@jit
+def _log_entry(st, log, t, code):
+    """Append ``(t, code)`` to the log (the callers leave room)."""
+    k = int(st[_ST_NLOG])
+    if k < log.shape[0]:
+        log[k, 0] = t
+        log[k, 1] = code
+        st[_ST_NLOG] = k + 1
+
+
+@jit
+def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out, ell, btime,
+              st, x, P, tau_lag, mdot, inertia0, k_inertia, mass_initial, r_iru, C0, C1, embed,
+              embed0, scale, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg, cfg_nogate, att,
+              vel, pos, gate_reset, rate_sigma, counts, row, log):
+    """
+    One IRU interval ``[t0, t1]`` that the filter uses: the step and its bookkeeping.
+
+    Runs :func:`_sample_step` with the gate open while the start-up or post-reset pause
+    lasts, keeps its result as the filter's state (``st``, ``x``, ``P`` and the record's
+    kinematics change in place), logs a change of the timing-mismatch declaration, and
+    either counts the sample ``gated`` (after ``gate_reset`` in a row: the rates restart
+    from the measurement, logged, and the gate stays open as long again) or writes the
+    record into ``row`` (:class:`~kew_estimator.events.RecordLayout`).
+
+    Returns
+    -------
+    used : bool
+        Whether a record was written.
+    res : tuple
+        :func:`_sample_step`'s results.
+    """
+    pause = st[_ST_PAUSE]
+    use = cfg_nogate if pause > 0.0 else cfg
+    res = _sample_step(y, v, starts, ends, count, wn, l1, l2, out, ell, t0, t1, tau_lag,
+                       st[_ST_MASS], mdot, inertia0, k_inertia, mass_initial, x, P, z, r_iru,
+                       C0, C1, embed, embed0, scale, base, lag_prev, extra, kind, sdiv, svalve,
+                       f_ss, use, att, vel, pos)
+    btime[0] = t1
+    _carry(res, st, x, P, lag_prev, att, vel, pos)
+    st[_ST_T] = t1
+    frozen = res[6]
+    if frozen != (st[_ST_FROZEN] != 0.0):
+        _log_entry(st, log, t1, _LOG_FREEZE if frozen else _LOG_RESUME)
+        st[_ST_FROZEN] = 1.0 if frozen else 0.0
+    if res[16]:
+        # a gate that rejects everything for this long is not seeing outliers but a
+        # filter that lost the vehicle: restart the rates from the measurement and let
+        # the next samples through ungated to re-acquire
+        counts[_N_GATED] += 1
+        st[_ST_GATED_RUN] += 1.0
+        if st[_ST_GATED_RUN] >= gate_reset:
+            _log_entry(st, log, t1, _LOG_GATED_RUN)
+            _reset_rates(x, P, z, rate_sigma)
+            st[_ST_GATED_RUN] = 0.0
+            st[_ST_PAUSE] = gate_reset
+        return False, res
+    st[_ST_GATED_RUN] = 0.0
+    if pause > 0.0:
+        st[_ST_PAUSE] = pause - 1.0
+    n = x.size
+    x1 = res[0]
+    P1 = res[1]
+    for i in range(n):
+        row[i] = x1[i]
+    o = n
+    for i in range(n):
+        for j in range(n):
+            row[o + i * n + j] = P1[i, j]
+    o += n * n
+    row[o:o + 6] = res[23]
+    o += 6
+    S = res[3]
+    for i in range(6):
+        for j in range(6):
+            row[o + 6 * i + j] = S[i, j]
+    o += 36
+    row[o:o + 3] = res[21]
+    row[o + 3:o + 6] = res[17]
+    row[o + 6:o + 9] = res[18]
+    row[o + 9:o + 12] = res[19]
+    row[o + 12:o + 15] = res[14]
+    row[o + 15:o + 18] = res[24]
+    row[o + 18:o + 26] = res[22]
+    o += 26
+    row[o] = t1
+    row[o + 1] = stamp
+    row[o + 2] = res[4]
+    row[o + 3] = res[20]
+    row[o + 4] = res[12]
+    row[o + 5] = cfg[_C_BOUND]
+    mode = _MODE_OFF
+    if frozen:
+        mode = _MODE_FROZEN
+    elif res[25]:
+        mode = _MODE_ACTIVE
+    row[o + 6] = mode
+    row[o + 7] = res[5]
+    row[o + 8] = t1 - t0
+    active = res[7]
+    for i in range(n):
+        row[o + 9 + i] = 1.0 if active[i] else 0.0
+    return True, res
+
+
+@jit
+def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_t, max_coast, T,
+                time_offset, vmin, min_delay, command, on, off, y, v, starts, ends, count, wn,
+                l1, l2, out, ell, btime, st, x, P, tau_lag, mdot, inertia0, k_inertia,
+                mass_initial, r_iru, C0, C1, embed, embed0, scale, lag_prev, extra, kind, sdiv,
+                svalve, f_ss, cfg, cfg_nogate, att, vel, pos, gate_reset, rate_sigma, counts,
+                rows, log, progress):
+    """
+    Feed the events ``k .. k_end - 1`` of :class:`EventArrays` in order, as far as they go.
+
+    The ordinary case of :meth:`Estimator.process` (and of the guard around it),
+    compiled: valve commands with known room for their pulses, and IRU samples that
+    follow the last one used by about a sample period, through :func:`_valve_entries`
+    and :func:`_iru_step`, the very functions the per-event path calls; rejections that
+    need no decision (non-finite, duplicate, overlapping) are counted as it counts
+    them. It returns before any other event (``WHY_EVENT``: the first sample, one out
+    of stamp order, a gap to coast over, a forward clock jump, a message it cannot
+    take), which the caller then feeds through the per-event path; after the first
+    record at or past ``stop_t`` (``WHY_STOP``); after a step that left the state
+    non-finite (``WHY_NON_FINITE``); when ``rows`` or the log are full. ``progress``
+    holds the next event and the rows written so far, kept current for a caller that
+    meets an exception.
+
+    Returns
+    -------
+    k : int
+        The next event to feed.
+    nrows : int
+        Records written into ``rows``.
+    why : int
+        ``WHY_*``.
+    """
+    nrows = 0
+    room = log.shape[0] - 2
+    cap = rows.shape[0]
+    nv = count.size
+    while k < k_end:
+        progress[0] = k
+        progress[1] = nrows
+        kind_k = ek[k]
+        t = et[k]
+        if kind_k == EV_VALVE:
+            counts[_N_VALVE_MESSAGES] += 1
+            if not np.isfinite(t):
+                counts[_N_V_NON_FINITE] += 1
+                k += 1
+                continue
+            p = epat[k]
+            m = pcnt[p]
+            for i in range(nv):
+                if count[i] + m > starts.shape[1]:
+                    counts[_N_VALVE_MESSAGES] -= 1
+                    return k, nrows, WHY_EVENT
+            _valve_entries(pidx[p, :m], pval[p, :m], 0, t, starts, ends, count, command, on,
+                           off, btime, vmin, min_delay, counts)
+            k += 1
+            continue
+        if kind_k != EV_IRU:
+            return k, nrows, WHY_EVENT
+        last = st[_ST_LAST]
+        if last == last and t - last > max_coast:
+            return k, nrows, WHY_EVENT
+        z = ez[k]
+        finite = np.isfinite(t)
+        for i in range(6):
+            if not np.isfinite(z[i]):
+                finite = False
+        if not finite:
+            counts[_N_NON_FINITE] += 1
+            k += 1
+            continue
+        if last != last or t < last:
+            return k, nrows, WHY_EVENT
+        if t == last:
+            counts[_N_DUPLICATE] += 1
+            k += 1
+            continue
+        tf = st[_ST_T]
+        t_end = t - time_offset
+        if tf != tf:
+            return k, nrows, WHY_EVENT
+        if t_end <= tf + 0.5 * T:
+            counts[_N_OUT_OF_ORDER] += 1
+            k += 1
+            continue
+        if max(t_end - T, tf) - tf >= 1e-3 * T:
+            return k, nrows, WHY_EVENT
+        if nrows == cap:
+            return k, nrows, WHY_FULL
+        if st[_ST_NLOG] > room:
+            return k, nrows, WHY_LOG
+        st[_ST_LAST] = t
+        if eign[k]:
+            counts[_N_COV_IGNORED] += 1
+        used, _ = _iru_step(tf, t_end, t, z, ebase[k], y, v, starts, ends, count, wn, l1, l2,
+                            out, ell, btime, st, x, P, tau_lag, mdot, inertia0, k_inertia,
+                            mass_initial, r_iru, C0, C1, embed, embed0, scale, lag_prev, extra,
+                            kind, sdiv, svalve, f_ss, cfg, cfg_nogate, att, vel, pos,
+                            gate_reset, rate_sigma, counts, rows[nrows], log)
+        k += 1
+        if used:
+            nrows += 1
+        if st[_ST_FINITE] == 0.0:
+            return k, nrows, WHY_NON_FINITE
+        if used and t_end >= stop_t:
+            return k, nrows, WHY_STOP
+    progress[0] = k
+    progress[1] = nrows
+    return k, nrows, WHY_DONE
 
 
 @jit
@@ -870,4 +1454,5 @@ def isp_scale_from_commands(params: Params, commands: Iterable[ValveCommand], t_
     return float(used / (G0 * (veh.mass_initial - veh.mass_final)))
 
 
-__all__ = ['Estimator', 'EstimatorStats', 'isp_scale_from_commands', 'warm_up', 'DIVERT_NAMES']
+__all__ = ['Estimator', 'EstimatorStats', 'EventArrays', 'EventEncoder', 'isp_scale_from_commands',
+           'valve_entries', 'warm_up', 'DIVERT_NAMES']

@@ -134,3 +134,69 @@ class Record:
     position: np.ndarray
     thrust: np.ndarray
     extras: dict = field(default_factory=dict)
+
+
+#: kinds of events in the compiled loop's arrays (``estimator.EventArrays``)
+EV_VALVE, EV_IRU, EV_OTHER = 0, 1, 2
+#: why the compiled loop (``Estimator.run_events``) returned: all fed, a record at the
+#: stop time, an event left to the per-event path, rows full, a non-finite state, log
+#: full, an exception at the event
+WHY_DONE, WHY_STOP, WHY_EVENT, WHY_FULL, WHY_NON_FINITE, WHY_LOG, WHY_ERROR = range(7)
+#: record modes by the code a record row carries
+MODE_NAMES = ('active', 'off', 'frozen')
+
+
+class RecordLayout:
+    """
+    Where each number of a :class:`Record` of ``n`` states sits in one float64 row.
+
+    The compiled filter steps write records as rows of an array, many at a time; the
+    writers take such rows as they are. In row order: ``x`` (n), ``P`` (n*n, row-major),
+    ``innovation`` (6), ``S`` (36), ``inertia``, ``attitude``, ``velocity``,
+    ``position``, ``divert_predicted``, ``divert_implied`` (3 each), ``thrust`` (8) --
+    the first :attr:`arrays` numbers --, then ``t``, ``stamp``, ``nis``, ``mass``,
+    ``mismatch``, ``switch_bound``, the mode's code (index in ``active, off, frozen``),
+    ``nis_dof``, the interval length (s) and ``active`` (n, 0 or 1).
+
+    Parameters
+    ----------
+    n : int
+        Number of states.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        #: numbers of the arrays (x to thrust)
+        self.arrays = n + n * n + 6 + 36 + 18 + 8
+        a = self.arrays
+        self.t, self.stamp, self.nis, self.mass, self.mismatch, self.switch_bound = \
+            range(a, a + 6)
+        self.mode, self.nis_dof, self.dt = a + 6, a + 7, a + 8
+        self.active = a + 9
+        self.width = a + 9 + n
+
+    def record(self, row: np.ndarray) -> Record:
+        """
+        Return the record of one row (its arrays are copies).
+
+        Parameters
+        ----------
+        row : ndarray, shape (width,)
+            A row as the compiled steps write it.
+
+        Returns
+        -------
+        Record
+        """
+        n = self.n
+        r = np.array(row, dtype=np.float64)
+        o = n + n * n
+        return Record(
+            t=float(r[self.t]), stamp=float(r[self.stamp]), x=r[:n], P=r[n:o].reshape(n, n),
+            mode=MODE_NAMES[int(r[self.mode])], active=r[self.active:self.active + n] != 0.0,
+            innovation=r[o:o + 6], S=r[o + 6:o + 42].reshape(6, 6), nis=float(r[self.nis]),
+            nis_dof=int(r[self.nis_dof]), divert_predicted=r[o + 54:o + 57],
+            divert_implied=r[o + 57:o + 60], mismatch=float(r[self.mismatch]),
+            switch_bound=float(r[self.switch_bound]), mass=float(r[self.mass]),
+            inertia=r[o + 42:o + 45], attitude=r[o + 45:o + 48], velocity=r[o + 48:o + 51],
+            position=r[o + 51:o + 54], thrust=r[o + 60:o + 68])

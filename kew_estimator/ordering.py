@@ -45,7 +45,7 @@ from typing import Any, Callable, NamedTuple, Optional
 
 import numpy as np
 
-from .events import Event, IruSample, ValveCommand
+from .events import Event, IruSample, ValveCommand, WHY_ERROR, WHY_EVENT, WHY_NON_FINITE
 
 #: s; a forward stamp jump longer than this restarts the estimator instead of coasting
 #: (the core coasts in steps of one sample period: ~40 us each, so 60 s take ~0.25 s,
@@ -304,6 +304,75 @@ class CoreGuard:
             resets.append((float(t), reason))
         self.estimator = new
         self.restarts += 1
+
+    def process_batch(self, arrays: Any, k: int, stop_t: float = math.inf
+                      ) -> tuple[int, list]:
+        """
+        Feed events of a batch from ``k`` on, as :meth:`process` would one at a time.
+
+        One call of the estimator's compiled loop (``run_events``) where it can, or one
+        event through :meth:`process` (the event the loop left, or any event while the
+        estimator has a ``history`` hook or no such loop).
+
+        Parameters
+        ----------
+        arrays : EventArrays
+            The batch (``arrays.events``), encoded for the estimator's configuration.
+        k : int
+            Next event.
+        stop_t : float
+            The loop returns after the first record at or past this estimate time, s.
+
+        Returns
+        -------
+        k : int
+            The next event to feed.
+        out : list
+            Record rows (ndarray, :class:`~kew_estimator.events.RecordLayout`, valid
+            until the next call) and records, in order.
+        """
+        est = self.estimator
+        run = getattr(est, 'run_events', None)
+        if run is None or getattr(est, 'history', None) is not None:
+            rec = self.process(arrays.events[k])
+            return k + 1, ([] if rec is None else [rec])
+        k1, rows, why = run(arrays, k, stop_t, self.max_coast)
+        out: list = []
+        if len(rows):
+            self._note_stamps(rows[:, est.layout.stamp])
+            out.append(rows)
+        if why == WHY_NON_FINITE:
+            self.restart(float(arrays.events[k1 - 1].t), 'non_finite_state')
+        elif why == WHY_ERROR:
+            exc = est.last_exception
+            ev = arrays.events[k1]
+            stats = est.stats
+            (stats.rejected if type(ev) is IruSample else stats.valve_rejected)[
+                'estimator_error'] += 1
+            self.errors[type(exc).__name__] += 1
+            self.last_error = f'{type(exc).__name__}: {exc}'.splitlines()[0]
+            if not _finite_state(est):
+                self.restart(float(ev.t), 'non_finite_state')
+            k1 += 1
+        elif why == WHY_EVENT and k1 == k:
+            rec = self.process(arrays.events[k])
+            if rec is not None:
+                out.append(rec)
+            k1 = k + 1
+        return k1, out
+
+    def _note_stamps(self, stamps: np.ndarray) -> None:
+        """Count gaps between processed IRU stamps (as :meth:`process` does, at once)."""
+        prev = np.concatenate(([np.nan if self._last_stamp is None else self._last_stamp],
+                               stamps[:-1]))
+        step = stamps - prev
+        with np.errstate(invalid='ignore'):
+            ok = (step > 0.0) & (step <= self.max_coast)
+        if ok.any():
+            s = step[ok]
+            self.gaps += int(np.count_nonzero(s > self._gap))
+            self.longest_gap = max(self.longest_gap, float(s.max()))
+        self._last_stamp = float(stamps[-1])
 
     def process(self, event: Event) -> Optional[Any]:
         """

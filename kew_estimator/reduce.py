@@ -33,7 +33,10 @@ import sys
 import time
 from collections import Counter
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from types import SimpleNamespace
+from typing import Any, Callable, Optional, Sequence
+
+from numpy import ndarray as np_ndarray
 
 from . import __version__
 from .bagio import BagError, BagTruncated, InputBag, OFFLINE_REORDER_WINDOW, TOPIC_IRU
@@ -297,6 +300,15 @@ def _print_summary(summary: dict[str, Any], out_dir: Path) -> None:
         print(line)
 
 
+def _per_event(guard: CoreGuard) -> Callable[[Any, int, float], tuple[int, list]]:
+    """``guard.process_batch`` for a core without a compiled loop: one event per call."""
+    def step(arrays: Any, k: int, stop_t: float) -> tuple[int, list]:
+        rec = guard.process(arrays.events[k])
+        return k + 1, ([] if rec is None else [rec])
+
+    return step
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """
     Run ``kew-estimator reduce``.
@@ -344,7 +356,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     record = None
     t_start: Optional[float] = None
     next_diag = -math.inf
-    process = guard.process
     write_record = outputs.write_record
     smoother = None
     if args.smooth:
@@ -354,28 +365,50 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         smoother = RtsSmoother(est.state_names, out_dir, resets=est.stats.resets)
         est.history = smoother.append
         write_record = smoother.recording(write_record)
-    nis_update = nis.update
+    encoder = core.EventEncoder(est) if hasattr(core, 'EventEncoder') else None
+    process_batch = guard.process_batch
+    write_rows = outputs.write_rows
+    nis_update, nis_many = nis.update, nis.update_many
+    last_rows = None                    # rows of the latest records, until one is needed
     try:
         try:
             for batch in bag.event_batches():
-                for ev in batch:
-                    rec = process(ev)
-                    if rec is None:
-                        continue
-                    record = rec
-                    write_record(rec)
-                    nis_update(rec)
-                    if t_start is None:
-                        t_start = rec.t
-                    if rec.t >= next_diag:
-                        status = filter_status(guard.estimator, rec,
-                                               extra=_input_values(bag, guard),
-                                               nis_monitor=nis,
-                                               valve_seen=bag.stats.valve_messages > 0)
-                        outputs.write_diagnostics([status], rec.t)
-                        next_diag = rec.t + DIAGNOSTICS_PERIOD
+                if encoder is None:
+                    arrays = SimpleNamespace(events=batch)
+                    step = _per_event(guard)
+                else:
+                    arrays = encoder.encode(batch)
+                    step = process_batch
+                k, m = 0, len(batch)
+                while k < m:
+                    k, out = step(arrays, k, next_diag)
+                    for item in out:
+                        if type(item) is np_ndarray:
+                            lay = guard.estimator.layout
+                            write_rows(item)
+                            nis_many(item[:, lay.nis].tolist(), item[:, lay.nis_dof].tolist())
+                            last_rows, record = item, None
+                            t_last = float(item[-1, lay.t])
+                            if t_start is None:
+                                t_start = float(item[0, lay.t])
+                        else:
+                            record, last_rows = item, None
+                            write_record(item)
+                            nis_update(item)
+                            t_last = item.t
+                            if t_start is None:
+                                t_start = item.t
+                        if t_last >= next_diag:
+                            if record is None:
+                                record = guard.estimator.layout.record(last_rows[-1])
+                            status = filter_status(guard.estimator, record,
+                                                   extra=_input_values(bag, guard),
+                                                   nis_monitor=nis,
+                                                   valve_seen=bag.stats.valve_messages > 0)
+                            outputs.write_diagnostics([status], record.t)
+                            next_diag = record.t + DIAGNOSTICS_PERIOD
                 if progress.enabled:
-                    progress.update(bag, est.stats.processed)
+                    progress.update(bag, guard.estimator.stats.processed)
         except BagTruncated as exc:
             complete, failure = False, str(exc)
         except BagError as exc:
@@ -385,6 +418,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         finally:
             progress.close()
             bag.close()
+        if last_rows is not None:
+            record = guard.estimator.layout.record(last_rows[-1])
         if record is None:
             outputs.abort()
             reason = failure or f'{bag_path}: no IRU sample could be processed'

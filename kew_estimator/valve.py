@@ -373,6 +373,41 @@ def _advance_bank(y: np.ndarray, v: np.ndarray, t0: float, t1: float, starts: np
             count[i] = n - drop
 
 
+@jit
+def _set_command(starts: np.ndarray, ends: np.ndarray, count: np.ndarray, command: np.ndarray,
+                 on: np.ndarray, off: np.ndarray, i: int, t: float, is_open: bool) -> bool:
+    """
+    Apply a command of valve ``i`` at driver time ``t`` (s) to its delayed pulses.
+
+    An open starts a pulse ``[t + on, inf)``; a close ends the last one at ``t + off``,
+    or removes it when that falls before its start (no thrust at all). A command equal
+    to the current one changes nothing.
+
+    Returns
+    -------
+    bool
+        False, with nothing changed, when an open finds no room for another pulse
+        (the caller grows the arrays and applies it again).
+    """
+    if is_open == command[i]:
+        return True
+    n = count[i]
+    if is_open:
+        if n == starts.shape[1]:
+            return False
+        starts[i, n] = t + on[i]
+        ends[i, n] = np.inf
+        count[i] = n + 1
+    else:
+        end = t + off[i]
+        if end <= starts[i, n - 1]:
+            count[i] = n - 1
+        else:
+            ends[i, n - 1] = end
+    command[i] = is_open
+    return True
+
+
 class ValveBank:
     """
     Valves integrated together: command histories, delayed pulses and response states.
@@ -399,12 +434,15 @@ class ValveBank:
         self._wn = np.array([d.natural_frequency for d in self.dyns])
         self._l1 = np.array([r[0] for r in roots], dtype=np.complex128)
         self._l2 = np.array([r[1] for r in roots], dtype=np.complex128)
-        self._on = [d.on_delay for d in self.dyns]
-        self._off = [d.off_delay for d in self.dyns]
-        self.command = [False] * nv
+        self._on = np.array([d.on_delay for d in self.dyns], dtype=np.float64)
+        self._off = np.array([d.off_delay for d in self.dyns], dtype=np.float64)
+        #: each valve's current command (open), as the compiled kernels keep it
+        self.command = np.zeros(nv, dtype=np.bool_)
         self.y = np.zeros(nv)
         self.v = np.zeros(nv)
-        self.t: Optional[float] = None
+        #: the bank's time in a one-element array (NaN before the first advance), so that
+        #: compiled event loops advance it in place
+        self.time = np.full(1, np.nan)
         # delayed pulses [start, end) per valve in start order; end inf while open
         self._starts = np.zeros((nv, 8))
         self._ends = np.zeros((nv, 8))
@@ -412,6 +450,16 @@ class ValveBank:
         self._out = np.zeros((5, nv))
         #: first-order lag of each valve's normalised thrust (see ``lag_time_constant``)
         self.ell = np.zeros(nv)
+
+    @property
+    def t(self) -> Optional[float]:
+        """Time the bank has been integrated to, s (None before the first advance)."""
+        t = float(self.time[0])
+        return None if t != t else t
+
+    @t.setter
+    def t(self, value: Optional[float]) -> None:
+        self.time[0] = np.nan if value is None else value
 
     def set_command(self, i: int, t: float, is_open: bool) -> None:
         """
@@ -426,28 +474,19 @@ class ValveBank:
         is_open : bool
             True to open, False to close.
         """
-        if is_open == self.command[i]:
-            return
-        self.command[i] = is_open
-        n = int(self._count[i])
-        if is_open:
-            if n == self._starts.shape[1]:
-                grow = np.zeros((self._starts.shape[0], 2 * n))
-                grow[:, :n] = self._starts
-                self._starts = grow
-                grow = np.zeros_like(self._starts)
-                grow[:, :n] = self._ends
-                self._ends = grow
-            self._starts[i, n] = t + self._on[i]
-            self._ends[i, n] = math.inf
-            self._count[i] = n + 1
-        else:
-            end = t + self._off[i]
-            if end <= self._starts[i, n - 1]:
-                # the delayed close falls before the delayed open: no thrust at all
-                self._count[i] = n - 1
-            else:
-                self._ends[i, n - 1] = end
+        if not _set_command(self._starts, self._ends, self._count, self.command, self._on,
+                            self._off, i, t, is_open):
+            self.grow()
+            _set_command(self._starts, self._ends, self._count, self.command, self._on,
+                         self._off, i, t, is_open)
+
+    def grow(self) -> None:
+        """Double the room for delayed pulses per valve (the arrays are replaced)."""
+        nv, n = self._starts.shape
+        for name in ('_starts', '_ends'):
+            grown = np.zeros((nv, 2 * n))
+            grown[:, :n] = getattr(self, name)
+            setattr(self, name, grown)
 
     def kernel_arrays(self) -> tuple:
         """
@@ -462,6 +501,17 @@ class ValveBank:
         """
         return (self.y, self.v, self._starts, self._ends, self._count, self._wn, self._l1,
                 self._l2, self._out, self.ell)
+
+    def command_arrays(self) -> tuple:
+        """
+        Return the arrays :func:`_set_command` changes, after those of the pulses.
+
+        Returns
+        -------
+        tuple
+            ``command, on_delay, off_delay, time`` (``time``: :attr:`time`).
+        """
+        return self.command, self._on, self._off, self.time
 
     def delayed_command(self, i: int, t: float) -> float:
         """Return ``u(t)`` of valve ``i``, the delayed command (union of its pulses)."""

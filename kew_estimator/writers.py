@@ -46,6 +46,7 @@ from msg_adapters.outputs import EstimateMessages, T_DIAG_ARRAY, TOPIC_DIAGNOSTI
 
 from .cdrtemplate import cdr_bytes, DiagnosticsSerialiser, record_arrays, RecordFramer
 from .config import VALVE_NAMES
+from .events import MODE_NAMES as _MODE_NAMES, RecordLayout
 from .mcapwriter import McapWriter
 from .rostypes import jazzy_typestore
 
@@ -285,7 +286,8 @@ class RecordBatch:
     def __init__(self, n: int, capacity: int = BATCH_ROWS) -> None:
         self.n = n
         self.capacity = capacity
-        self.width = n + n * n + 6 + 36 + 18 + 8       # float64 per record
+        self.layout = RecordLayout(n)
+        self.width = self.layout.arrays                 # float64 per record
         self._nbytes = 8 * self.width
         self._shapes = ((n,), (n, n), (6,), (6, 6))
         self.clear()
@@ -333,6 +335,23 @@ class RecordBatch:
         self.nis_dof.append(dof)
         self.size += 1
         return True
+
+    def add_rows(self, rows: np.ndarray) -> None:
+        """
+        Copy records given as rows (:class:`~kew_estimator.events.RecordLayout`).
+
+        Parameters
+        ----------
+        rows : ndarray, shape (k, width)
+            Rows of records with this batch's number of states.
+        """
+        lay = self.layout
+        self._blobs.append(np.ascontiguousarray(rows[:, :self.width]).tobytes())
+        self._scalars.extend(rows[:, lay.t:lay.t + 6].tolist())
+        modes = _MODE_NAMES
+        self.modes.extend([modes[c] for c in rows[:, lay.mode].astype(np.int64).tolist()])
+        self.nis_dof.extend(rows[:, lay.nis_dof].astype(np.int64).tolist())
+        self.size += len(rows)
 
     def columns(self) -> SimpleNamespace:
         """
@@ -570,6 +589,21 @@ class Outputs:
             block = self.framer.frame(record, ns, mcap.seq, arrays)
             mcap.write_framed(block, self.framer.layout, self._topics, ns)
         self.rows += 1
+
+    def write_rows(self, rows: np.ndarray) -> None:
+        """
+        Append records given as rows (:class:`~kew_estimator.events.RecordLayout`).
+
+        Parameters
+        ----------
+        rows : ndarray, shape (k, width)
+            The compiled filter loop's records (copied at once).
+        """
+        batch = self._batch
+        batch.add_rows(rows)
+        self.rows += len(rows)
+        if batch.size >= batch.capacity:
+            self.flush()
 
     def flush(self) -> None:
         """Write the records held in the batch (CSV rows, then their MCAP messages)."""
