@@ -117,7 +117,7 @@ def symmetrize(P: np.ndarray) -> np.ndarray:
     return out
 
 
-# Small dense products written as loops: for the filter's sizes (n ~ 7..15, m <= 6) a
+# Small dense products written as loops: for the filter's sizes (n ~ 7..20, m <= 6) a
 # compiled loop beats a BLAS call's set-up, and the results are the same to rounding.
 @jit
 def matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -136,14 +136,38 @@ def matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 @jit
 def sandwich(A: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """Return the symmetric ``A @ P @ A.T`` for small 2-D arrays (P symmetric)."""
-    AP = matmul(A, P)
+    """
+    Return the symmetric ``A @ P @ A.T`` for small 2-D arrays (P symmetric).
+
+    Only the non-zero entries of ``A`` are multiplied: the filter's transition Jacobian
+    is the identity but for the rate rows, and ``I - K H`` is on every held state. The
+    sums run over the same terms in the same order as the dense product's, less exact
+    zeros, so for finite numbers the result is the same to the last bit.
+    """
     n, k = A.shape
+    nz = np.empty((n, k), dtype=np.int64)
+    cnt = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        c = 0
+        for p in range(k):
+            if A[i, p] != 0.0:
+                nz[i, c] = p
+                c += 1
+        cnt[i] = c
+    m = P.shape[1]
+    AP = np.zeros((n, m))
+    for i in range(n):
+        for c in range(cnt[i]):
+            p = nz[i, c]
+            a = A[i, p]
+            for j in range(m):
+                AP[i, j] += a * P[p, j]
     out = np.empty((n, n))
     for i in range(n):
         for j in range(i, n):
             acc = 0.0
-            for p in range(k):
+            for c in range(cnt[j]):
+                p = nz[j, c]
                 acc += AP[i, p] * A[j, p]
             out[i, j] = acc
             out[j, i] = acc

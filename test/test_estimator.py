@@ -304,3 +304,28 @@ def test_isp_calibration_brings_the_mass_to_mass_final():
     used = params.vehicle.mass_initial - res.final_mass
     assert abs(masses[0] - res.final_mass) > 0.08 * used        # nominal Isp: 10 % off
     assert masses[1] == pytest.approx(res.final_mass, abs=2e-3 * used)
+
+
+def test_sparse_sandwich_is_the_dense_product_to_the_last_bit():
+    """A P A^T skips A's zeros; the sums keep the dense order, so nothing changes."""
+    rng = np.random.default_rng(5)
+    for n, k in ((18, 18), (7, 7), (6, 18), (18, 6)):
+        A = rng.normal(size=(n, k)) * (rng.random((n, k)) < 0.3)
+        A[: n // 2] = np.eye(n, k)[: n // 2] * rng.normal(size=(n // 2, 1))
+        L = rng.normal(size=(k, k))
+        P = L @ L.T
+        AP = np.zeros((n, k))
+        for i in range(n):
+            for p in range(k):
+                for j in range(k):
+                    AP[i, j] += A[i, p] * P[p, j]
+        dense = np.empty((n, n))
+        for i in range(n):
+            for j in range(n):
+                acc = 0.0
+                for p in range(k):
+                    acc += AP[i, p] * A[j, p]
+                dense[i, j] = acc
+        out = ekf.sandwich(A, P)
+        assert np.array_equal(out, np.triu(dense) + np.triu(dense, 1).T)
+        assert np.allclose(out, A @ P @ A.T, rtol=1e-12, atol=1e-12 * np.abs(P).max())
