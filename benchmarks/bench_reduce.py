@@ -8,12 +8,13 @@ estimates.csv / summary.json / estimates.mcap out). The marginal throughput
 ``(T_long - T_short) / (wall_long - wall_short)`` cancels process start-up.
 
 Usage: python benchmarks/bench_reduce.py [--short 2] [--long 30 [600]] [--repeat 5]
-       [--target 100]
+       [--target 300]
 
 The short and long reductions alternate and each duration keeps its best run, so a
 change of machine load between them does not bias the difference; wall and CPU time
 of the reduce process are both given.
-Exit status 1 when the marginal throughput is below the target.
+Exit status 1 when the marginal throughput is below the target (300x real time, the
+performance issue's; ``--target 100`` checks the earlier 100x).
 """
 from __future__ import annotations
 
@@ -58,7 +59,8 @@ def main() -> int:
     ap.add_argument('--long', type=float, nargs='+', default=[30.0],
                     help='long flight durations, s (e.g. 30 600)')
     ap.add_argument('--repeat', type=int, default=5)
-    ap.add_argument('--target', type=float, default=100.0)
+    ap.add_argument('--target', type=float, default=300.0,
+                    help='marginal throughput to reach, x real time')
     a = ap.parse_args()
     params = load_params(ROOT / 'config' / 'reference.yaml')
     work = Path(tempfile.mkdtemp(prefix='kew_bench_'))

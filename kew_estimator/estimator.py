@@ -145,6 +145,7 @@ class EventArrays:
         self.pidx, self.pval, self.pcnt = tables
 
     def __len__(self) -> int:
+        """Return the number of events."""
         return len(self.events)
 
 
