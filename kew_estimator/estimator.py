@@ -424,6 +424,7 @@ class Estimator:
         self._gate_reset = max(1, int(flt.gate_reset_count))
         self._vmin = np.array(self._valve_min_delay, dtype=float)
         self._counts = np.zeros(_N_SIZE, dtype=np.int64)
+        self._entries: dict[int, tuple] = {}
         self._log = np.zeros((_LOG_SIZE, 2))
         #: where the compiled steps put each number of a record in its row
         self.layout = RecordLayout(self.n)
@@ -548,7 +549,16 @@ class Estimator:
         if not math.isfinite(ev.t):
             self.stats.valve_rejected['non_finite'] += 1
             return
-        idx, val = valve_entries(ev.commands)
+        cmds = ev.commands
+        got = self._entries.get(id(cmds))
+        if got is not None and got[0] is cmds:
+            idx, val = got[1], got[2]
+        else:
+            idx, val = valve_entries(cmds)
+            if len(self._entries) >= 4096:
+                self._entries.clear()
+            # the tuple is kept with its arrays, so that its id is not reused meanwhile
+            self._entries[id(cmds)] = (cmds, idx, val)
         bank = self.valves
         j = 0
         while True:
@@ -630,9 +640,12 @@ class Estimator:
             self.stats.message_covariance_ignored += 1
         row = np.empty(self.row_width)
         bank = self.valves
-        used, res = _iru_step(t0, t1, ev.t, z, base, *bank.kernel_arrays(), bank.time,
-                              *self._step_args(), row, self._log)
-        if self.history is not None:
+        if self.history is None:
+            used = _iru_step(t0, t1, ev.t, z, base, *bank.kernel_arrays(), bank.time,
+                             *self._step_args(), row, self._log)
+        else:
+            used, res = _iru_step_res(t0, t1, ev.t, z, base, *bank.kernel_arrays(),
+                                      bank.time, *self._step_args(), row, self._log)
             self.history(t0, t1, res[9], res[10], res[11], res[0], res[1], res[8])
         self._drain()
         if not used:
@@ -766,14 +779,16 @@ class Estimator:
         stats, lay = self.stats, self.layout
         k = len(rows)
         stats.processed += k
-        codes = rows[:, lay.mode].astype(np.int64)
-        dt = rows[:, lay.dt]
         if k == 1:
-            stats.mode_time[MODES[codes[0]]] += float(dt[0])
-        else:
-            per = np.bincount(codes, weights=dt, minlength=len(MODES))
-            for c in np.flatnonzero(np.bincount(codes, minlength=len(MODES))).tolist():
-                stats.mode_time[MODES[c]] += float(per[c])
+            rec = lay.record(rows[0])
+            stats.mode_time[rec.mode] += float(rows[0, lay.dt])
+            self._mode = rec.mode
+            self.last_record = rec
+            return
+        codes = rows[:, lay.mode].astype(np.int64)
+        per = np.bincount(codes, weights=rows[:, lay.dt], minlength=len(MODES))
+        for c in np.flatnonzero(np.bincount(codes, minlength=len(MODES))).tolist():
+            stats.mode_time[MODES[c]] += float(per[c])
         rec = lay.record(rows[-1])
         self._mode = rec.mode
         self.last_record = rec
@@ -889,6 +904,19 @@ def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out
               st, x, P, tau_lag, mdot, inertia0, k_inertia, mass_initial, r_iru, C0, C1, embed,
               embed0, scale, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg, cfg_nogate, att,
               vel, pos, gate_reset, rate_sigma, counts, row, log):
+    """:func:`_iru_step_res` without its step results (which cost a caller to box)."""
+    return _iru_step_res(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out,
+                         ell, btime, st, x, P, tau_lag, mdot, inertia0, k_inertia,
+                         mass_initial, r_iru, C0, C1, embed, embed0, scale, lag_prev, extra,
+                         kind, sdiv, svalve, f_ss, cfg, cfg_nogate, att, vel, pos, gate_reset,
+                         rate_sigma, counts, row, log)[0]
+
+
+@jit
+def _iru_step_res(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out, ell,
+                  btime, st, x, P, tau_lag, mdot, inertia0, k_inertia, mass_initial, r_iru, C0,
+                  C1, embed, embed0, scale, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg,
+                  cfg_nogate, att, vel, pos, gate_reset, rate_sigma, counts, row, log):
     """
     One IRU interval ``[t0, t1]`` that the filter uses: the step and its bookkeeping.
 
@@ -1073,11 +1101,11 @@ def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_
         st[_ST_LAST] = t
         if eign[k]:
             counts[_N_COV_IGNORED] += 1
-        used, _ = _iru_step(tf, t_end, t, z, ebase[k], y, v, starts, ends, count, wn, l1, l2,
-                            out, ell, btime, st, x, P, tau_lag, mdot, inertia0, k_inertia,
-                            mass_initial, r_iru, C0, C1, embed, embed0, scale, lag_prev, extra,
-                            kind, sdiv, svalve, f_ss, cfg, cfg_nogate, att, vel, pos,
-                            gate_reset, rate_sigma, counts, rows[nrows], log)
+        used = _iru_step(tf, t_end, t, z, ebase[k], y, v, starts, ends, count, wn, l1, l2,
+                         out, ell, btime, st, x, P, tau_lag, mdot, inertia0, k_inertia,
+                         mass_initial, r_iru, C0, C1, embed, embed0, scale, lag_prev, extra,
+                         kind, sdiv, svalve, f_ss, cfg, cfg_nogate, att, vel, pos,
+                         gate_reset, rate_sigma, counts, rows[nrows], log)
         k += 1
         if used:
             nrows += 1
