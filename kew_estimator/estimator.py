@@ -2,9 +2,16 @@
 """
 The adaptive extended Kalman filter of the seed paper: events in, records out.
 
-:meth:`Estimator.process` is the one function the live node and the bag reducer both
-call, once per event, in header-stamp order. An IRU sample yields one
-:class:`~kew_estimator.events.Record`; a valve command updates the valve model.
+Events go in header-stamp order. The live node calls :meth:`Estimator.process` once per
+event: an IRU sample yields one :class:`~kew_estimator.events.Record`, a valve command
+updates the valve model. The bag reducer hands whole runs of events to
+:meth:`Estimator.run_events`, a compiled loop over the ordinary events (valve commands,
+IRU samples one period after the last) that returns before any other, which then goes
+through :meth:`Estimator.process`. Both paths run the same compiled functions for a
+used IRU interval (:func:`_iru_step`: the filter step and its bookkeeping) and for a
+valve command's entries (:func:`_valve_entries`); they differ only in how they decide
+that an event is ordinary. ``test_batch_loop.py`` checks that they give the same
+records, bit for bit, on fuzzed flights.
 
 State: ``[p, q, r, x_cg, y_cg, (z_cg), misalignments of the configured divert
 thrusters, (thrust-level factors), (structural deflections at the IRU)]``. Process

@@ -2,11 +2,14 @@
 """
 ``kew-estimator reduce BAG --params FILE --out DIR``: replay a bag through the filter.
 
-The bag's input topics are read in stamp order (:mod:`kew_estimator.bagio`), fed one
-event at a time to one :class:`~kew_estimator.estimator.Estimator` (the same per-event
-call as the live node), and every record is streamed to the outputs of ICD section 7
-(:mod:`kew_estimator.writers`), with ``/diagnostics`` once per second of estimate time.
-Outputs replace earlier ones atomically, at the end.
+The bag's input topics are read in stamp order (:mod:`kew_estimator.bagio`) and fed to
+one :class:`~kew_estimator.estimator.Estimator` through the live node's guard
+(:class:`~kew_estimator.ordering.CoreGuard`): a batch of events at a time through the
+estimator's compiled event loop, and any event it leaves through the per-event call the
+node makes (with ``--smooth``, every event, for the smoother's hook). Every record is
+streamed to the outputs of ICD section 7 (:mod:`kew_estimator.writers`), with
+``/diagnostics`` once per second of estimate time. Outputs replace earlier ones
+atomically, at the end.
 
 When ``<bag>.truth.json`` (or ``truth.json`` inside a bag directory) exists, written by
 the simulator with ICD state names as keys, ``summary.json`` gains ``truth``,
