@@ -7,19 +7,73 @@ The kernels are ordinary Python/numpy functions written so that numba can compil
 otherwise returns them unchanged. Either way there is one implementation: compiled or
 not, the same code runs (``test_jit.py`` checks they agree). Compiled code is cached
 beside the sources, so only the first run after an install pays the compilation.
+
+numba checks a cached kernel against its own source file only, while a compiled kernel
+holds the code of the kernels it calls from other files: after an edit of
+``model.py`` alone, ``estimator.py``'s cached step would go on running the old model.
+So the caches of this package are dropped whenever any file with kernels changes
+(:func:`drop_stale_caches`, on import).
 """
 from __future__ import annotations
 
+import hashlib
 import os
+from pathlib import Path
 from typing import Callable, TypeVar
 
 F = TypeVar('F', bound=Callable)
+
+#: the modules that define compiled kernels (each imports :func:`jit` from here)
+KERNEL_MODULES = ('_jit.py', 'bagio.py', 'ekf.py', 'estimator.py', 'model.py', 'valve.py')
+_HERE = Path(__file__).resolve().parent
+
+
+def drop_stale_caches(package: Path = _HERE) -> bool:
+    """
+    Delete the package's numba caches when a kernel module differs from when they were made.
+
+    The digest of :data:`KERNEL_MODULES` is kept in ``__pycache__/kernels.sha256``.
+    Nothing fails when the folder cannot be written (the caches stay as they are).
+
+    Parameters
+    ----------
+    package : Path
+        The package folder.
+
+    Returns
+    -------
+    bool
+        Whether caches were dropped.
+    """
+    digest = hashlib.sha256()
+    for name in KERNEL_MODULES:
+        try:
+            digest.update((package / name).read_bytes())
+        except OSError:
+            digest.update(name.encode())
+    cache = package / '__pycache__'
+    stamp = cache / 'kernels.sha256'
+    try:
+        if stamp.read_text() == digest.hexdigest():
+            return False
+    except OSError:
+        pass
+    try:
+        cache.mkdir(exist_ok=True)
+        for f in list(cache.glob('*.nbi')) + list(cache.glob('*.nbc')):
+            f.unlink(missing_ok=True)
+        stamp.write_text(digest.hexdigest())
+    except OSError:
+        return False
+    return True
+
 
 ENABLED = False
 if os.environ.get('KEW_NO_JIT', '') in ('', '0'):
     try:
         import numba
         ENABLED = True
+        drop_stale_caches()
     except ImportError:  # pragma: no cover - numba is a pinned dependency
         pass
 

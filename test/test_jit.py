@@ -40,3 +40,26 @@ def test_compiled_and_plain_python_agree(tmp_path):
     assert plain.shape == compiled.shape and plain.shape[0] > 50
     np.testing.assert_allclose(compiled, plain, rtol=1e-9, atol=1e-13)
     assert _jit.ENABLED, 'numba is a pinned dependency: the kernels should be compiled'
+
+
+def test_caches_are_dropped_when_any_kernel_module_changes(tmp_path):
+    """A cached step holds the model it was compiled with: an edit of model.py drops it."""
+    from kew_estimator import _jit
+    pkg = tmp_path / 'pkg'
+    pkg.mkdir()
+    src = Path(_jit.__file__).parent
+    for name in _jit.KERNEL_MODULES:
+        (pkg / name).write_bytes((src / name).read_bytes())
+    cache = pkg / '__pycache__'
+    cache.mkdir()
+    (cache / 'estimator._step-1.py311.nbi').write_bytes(b'index')
+    (cache / 'estimator._step-1.py311.1.nbc').write_bytes(b'code')
+    (cache / 'other.pyc').write_bytes(b'bytecode')
+    assert _jit.drop_stale_caches(pkg)           # no digest yet: dropped
+    assert sorted(f.name for f in cache.iterdir()) == ['kernels.sha256', 'other.pyc']
+    (cache / 'estimator._step-1.py311.nbi').write_bytes(b'index')
+    assert not _jit.drop_stale_caches(pkg)       # unchanged sources: kept
+    assert (cache / 'estimator._step-1.py311.nbi').exists()
+    (pkg / 'model.py').write_text((pkg / 'model.py').read_text() + '\n# edited\n')
+    assert _jit.drop_stale_caches(pkg)           # another file than the kernel's own
+    assert not (cache / 'estimator._step-1.py311.nbi').exists()
