@@ -339,6 +339,15 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
     f_mean = np.empty((nb, 3))
     f_imp = np.empty((nb, 3))
     fm = np.empty((nr, 6))
+    # misalignments that are zero in every row add nothing: their terms are skipped
+    mis = np.empty(8, dtype=np.int64)
+    nm = 0
+    for m in range(8):
+        for b in range(nb):
+            if z[b, 6 + m] != 0.0:
+                mis[nm] = m
+                nm += 1
+                break
     for b in range(nb):
         fresh = b == 0
         if factors and not fresh:
@@ -358,13 +367,15 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
                 for i in range(4):
                     d = uk[r, 4 + i]
                     if d != 0.0:
-                        for m in range(8):
+                        for c in range(nm):
+                            m = mis[c]
                             for k in range(6):
                                 dmat[r, m, k] += d * C1[i, m * 6 + k]
         for r in range(nr):
             for k in range(6):
                 acc = base[r, k]
-                for m in range(8):
+                for c in range(nm):
+                    m = mis[c]
                     acc += z[b, 6 + m] * dmat[r, m, k]
                 fm[r, k] = acc
         gx, gy, gz = z[b, 3], z[b, 4], z[b, 5]
