@@ -969,6 +969,7 @@ def _iru_step_res(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2,
     st[_ST_GATED_RUN] = 0.0
     if pause > 0.0:
         st[_ST_PAUSE] = pause - 1.0
+    # the record row, in the order of events.RECORD_ARRAYS (RecordLayout reads it back)
     n = x.size
     x1 = res[0]
     P1 = res[1]

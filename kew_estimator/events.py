@@ -144,6 +144,12 @@ EV_VALVE, EV_IRU, EV_OTHER = 0, 1, 2
 WHY_DONE, WHY_STOP, WHY_EVENT, WHY_FULL, WHY_NON_FINITE, WHY_LOG, WHY_ERROR = range(7)
 #: record modes by the code a record row carries
 MODE_NAMES = ('active', 'off', 'frozen')
+#: the arrays of a :class:`Record`, in the order a record row holds them, with their
+#: shapes (``n``: the number of states)
+RECORD_ARRAYS = (('x', ('n',)), ('P', ('n', 'n')), ('innovation', (6,)), ('S', (6, 6)),
+                 ('inertia', (3,)), ('attitude', (3,)), ('velocity', (3,)),
+                 ('position', (3,)), ('divert_predicted', (3,)), ('divert_implied', (3,)),
+                 ('thrust', (8,)))
 
 
 class RecordLayout:
@@ -151,29 +157,43 @@ class RecordLayout:
     Where each number of a :class:`Record` of ``n`` states sits in one float64 row.
 
     The compiled filter steps write records as rows of an array, many at a time; the
-    writers take such rows as they are. In row order: ``x`` (n), ``P`` (n*n, row-major),
-    ``innovation`` (6), ``S`` (36), ``inertia``, ``attitude``, ``velocity``,
-    ``position``, ``divert_predicted``, ``divert_implied`` (3 each), ``thrust`` (8) --
-    the first :attr:`arrays` numbers --, then ``t``, ``stamp``, ``nis``, ``mass``,
-    ``mismatch``, ``switch_bound``, the mode's code (index in ``active, off, frozen``),
-    ``nis_dof``, the interval length (s) and ``active`` (n, 0 or 1).
+    writers take such rows as they are. First the record's arrays in the order of
+    :data:`RECORD_ARRAYS` (the first :attr:`arrays` numbers, ``P`` and ``S`` row-major),
+    then ``t``, ``stamp``, ``nis``, ``mass``, ``mismatch``, ``switch_bound``, the mode's
+    code (index in :data:`MODE_NAMES`), ``nis_dof``, the interval length (s) and
+    ``active`` (n, 0 or 1).
 
     Parameters
     ----------
     n : int
         Number of states.
+
+    Attributes
+    ----------
+    slices : dict
+        Columns of each of :data:`RECORD_ARRAYS`.
+    shapes : dict
+        Shape of each of :data:`RECORD_ARRAYS`.
     """
 
     def __init__(self, n: int) -> None:
         self.n = n
+        self.slices: dict[str, slice] = {}
+        self.shapes: dict[str, tuple[int, ...]] = {}
+        o = 0
+        for name, shape in RECORD_ARRAYS:
+            shape = tuple(n if d == 'n' else d for d in shape)
+            size = int(np.prod(shape))
+            self.slices[name] = slice(o, o + size)
+            self.shapes[name] = shape
+            o += size
         #: numbers of the arrays (x to thrust)
-        self.arrays = n + n * n + 6 + 36 + 18 + 8
-        a = self.arrays
+        self.arrays = o
         self.t, self.stamp, self.nis, self.mass, self.mismatch, self.switch_bound = \
-            range(a, a + 6)
-        self.mode, self.nis_dof, self.dt = a + 6, a + 7, a + 8
-        self.active = a + 9
-        self.width = a + 9 + n
+            range(o, o + 6)
+        self.mode, self.nis_dof, self.dt = o + 6, o + 7, o + 8
+        self.active = o + 9
+        self.width = o + 9 + n
 
     def record(self, row: np.ndarray) -> Record:
         """
@@ -188,15 +208,10 @@ class RecordLayout:
         -------
         Record
         """
-        n = self.n
         r = np.array(row, dtype=np.float64)
-        o = n + n * n
+        arrays = {name: r[sl].reshape(self.shapes[name]) for name, sl in self.slices.items()}
         return Record(
-            t=float(r[self.t]), stamp=float(r[self.stamp]), x=r[:n], P=r[n:o].reshape(n, n),
-            mode=MODE_NAMES[int(r[self.mode])], active=r[self.active:self.active + n] != 0.0,
-            innovation=r[o:o + 6], S=r[o + 6:o + 42].reshape(6, 6), nis=float(r[self.nis]),
-            nis_dof=int(r[self.nis_dof]), divert_predicted=r[o + 54:o + 57],
-            divert_implied=r[o + 57:o + 60], mismatch=float(r[self.mismatch]),
-            switch_bound=float(r[self.switch_bound]), mass=float(r[self.mass]),
-            inertia=r[o + 42:o + 45], attitude=r[o + 45:o + 48], velocity=r[o + 48:o + 51],
-            position=r[o + 51:o + 54], thrust=r[o + 60:o + 68])
+            t=float(r[self.t]), stamp=float(r[self.stamp]), mode=MODE_NAMES[int(r[self.mode])],
+            active=r[self.active:self.active + self.n] != 0.0, nis=float(r[self.nis]),
+            nis_dof=int(r[self.nis_dof]), mismatch=float(r[self.mismatch]),
+            switch_bound=float(r[self.switch_bound]), mass=float(r[self.mass]), **arrays)

@@ -269,11 +269,10 @@ class RecordBatch:
     """
     The numbers of up to ``capacity`` records, copied as they come.
 
-    Each record's arrays are copied as bytes (``x``, ``P``, ``innovation``, ``S``,
-    ``inertia``, ``attitude``, ``velocity``, ``position``, ``divert_predicted``,
-    ``divert_implied``, ``thrust``, all float64), its scalars as floats (``t``, ``stamp``,
-    ``nis``, ``mass``, ``mismatch``, ``switch_bound``), ``mode`` and ``nis_dof`` as they
-    are; :meth:`columns` turns them into one array per column group.
+    Each record's arrays are copied as bytes in the order of a record row
+    (:data:`~kew_estimator.events.RECORD_ARRAYS`, all float64), its scalars as floats
+    (``t``, ``stamp``, ``nis``, ``mass``, ``mismatch``, ``switch_bound``), ``mode`` and
+    ``nis_dof`` as they are; :meth:`columns` turns them into one array per column group.
 
     Parameters
     ----------
@@ -289,7 +288,6 @@ class RecordBatch:
         self.layout = RecordLayout(n)
         self.width = self.layout.arrays                 # float64 per record
         self._nbytes = 8 * self.width
-        self._shapes = ((n,), (n, n), (6,), (6, 6))
         self.clear()
 
     @property
@@ -312,13 +310,11 @@ class RecordBatch:
             False when the record does not have this batch's layout (other array
             sizes or types, non-numeric values); nothing is added then.
         """
-        x, P, innov, S = record.x, record.P, record.innovation, record.S
+        shapes = self.layout.shapes
         try:
-            if (x.shape, P.shape, innov.shape, S.shape) != self._shapes:
+            arrays = [getattr(record, name) for name in shapes]
+            if any(a.shape != shape for a, shape in zip(arrays, shapes.values())):
                 return False
-            arrays = (x, P, innov, S, record.inertia, record.attitude, record.velocity,
-                      record.position, record.divert_predicted, record.divert_implied,
-                      record.thrust)
             # float64 only: any other type is left out, and the length tells (compared by
             # value: arrays made by compiled code carry an equal, not the same, dtype)
             blob = b''.join([a.tobytes() for a in arrays if a.dtype == _F8])
@@ -366,22 +362,22 @@ class RecordBatch:
             lists of float; ``modes``, ``nis_dof``; ``mid`` and ``tail``, the CSV's
             numbers before and after ``nis_dof``.
         """
-        n, k = self.n, self.size
+        n, k, cols = self.n, self.size, self.layout.slices
         A = np.frombuffer(b''.join(self._blobs), np.float64).reshape(k, self.width)
         sc = np.array(self._scalars, dtype=np.float64).reshape(k, 6)
-        P = A[:, n:n + n * n]
-        c = n + n * n + 6
-        S_diag = A[:, c:c + 36:7]
+        x, P, innov = A[:, cols['x']], A[:, cols['P']], A[:, cols['innovation']]
+        S_diag = A[:, cols['S']][:, ::7]
         with np.errstate(invalid='ignore'):
             sigma = np.sqrt(P[:, ::n + 1])
             s_sigma = np.sqrt(S_diag)
-        x, innov = A[:, :n], A[:, c - 6:c]
+        # inertia to divert_implied, one run of columns
+        kinematics = A[:, cols['inertia'].start:cols['divert_implied'].stop]
         return SimpleNamespace(
             t=sc[:, 0], t_list=sc[:, 0].tolist(), stamp=sc[:, 1].tolist(), x=x, sigma=sigma,
             P=P, innovation=innov, s_sigma=s_sigma, S_diagonal=S_diag, modes=self.modes,
             nis_dof=self.nis_dof, mid=np.concatenate((x, sigma, sc[:, 2:3]), axis=1),
-            tail=np.concatenate((innov, s_sigma, sc[:, 3:4], A[:, c + 36:c + 54], sc[:, 4:6],
-                                 A[:, c + 54:]), axis=1))
+            tail=np.concatenate((innov, s_sigma, sc[:, 3:4], kinematics, sc[:, 4:6],
+                                 A[:, cols['thrust']]), axis=1))
 
     def clear(self) -> None:
         """Forget every record."""

@@ -170,3 +170,28 @@ def test_no_compiled_loop_with_a_history_hook():
         assert k1 == k + 1 and all(isinstance(o, Record) for o in out)
         k, n = k1, n + len(out)
     assert n == guard.estimator.stats.processed and len(seen) >= n
+
+
+def test_compiled_record_rows_read_back_as_the_filter_state():
+    """The row the compiled step writes and RecordLayout's reading of it agree field by field."""
+    est = Estimator(PARAMS)
+    recs = [r for r in map(est.process, flight()[:400]) if r is not None]
+    rec = recs[-1]
+    np.testing.assert_array_equal(rec.x, est.x)
+    np.testing.assert_array_equal(rec.P, est.P)
+    for f in ('attitude', 'velocity', 'position'):
+        np.testing.assert_array_equal(getattr(rec, f), getattr(est, f))
+    assert rec.mass == est.mass and rec.t == est.t and rec.stamp == est.last_stamp
+    m = rec.nis_dof
+    assert m in (3, 6) and np.isfinite(rec.S[:m, :m]).all() and np.isnan(rec.S[m:]).all()
+    np.testing.assert_array_equal(rec.S[:m, :m], rec.S[:m, :m].T)
+    assert (np.diag(rec.S)[:m] > 0).all()
+    assert (rec.thrust >= 0).all() and (rec.thrust <= est.f_ss * 1.5).all()
+    assert any(r.thrust[4] > 0 for r in recs)          # a divert thruster fired
+    np.testing.assert_allclose(rec.inertia, est.inertia0 + est.k_inertia
+                               * (rec.mass - PARAMS.vehicle.mass_initial))
+    # implied by the accelerometers with the mass at mid-interval, the record's at its end
+    np.testing.assert_allclose(rec.divert_implied - rec.divert_predicted,
+                               rec.mass * rec.innovation[3:], rtol=1e-4, atol=1e-12)
+    assert rec.mode in ('active', 'off', 'frozen') and rec.active.dtype == bool
+    assert rec.switch_bound > 0 and rec.mismatch >= 0
