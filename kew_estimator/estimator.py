@@ -156,6 +156,63 @@ class EventArrays:
         return len(self.events)
 
 
+class EntryTable:
+    """
+    The entries (:func:`valve_entries`) of each distinct valve ``commands`` tuple, numbered.
+
+    Looked up by the tuple's identity first (the bag reader hands the same tuple for the
+    same bytes; the tuple is held here, so that its id cannot be reused while it is a
+    key), then by its value (decoders that make a fresh tuple per message). Numbers stay
+    valid until :meth:`trim`, which the owner calls only where none is held.
+
+    Parameters
+    ----------
+    limit : int
+        :meth:`trim` forgets everything beyond this many tuples.
+    """
+
+    def __init__(self, limit: int) -> None:
+        self.limit = limit
+        self.rows: list[tuple[np.ndarray, np.ndarray]] = []
+        self._by_id: dict[int, tuple[tuple, int]] = {}
+        self._by_value: dict[tuple, int] = {}
+
+    def number(self, commands: tuple) -> int:
+        """
+        Return the number of a commands tuple's entries in :attr:`rows`.
+
+        Raises
+        ------
+        Exception
+            What :func:`valve_entries` raises for entries that are not (name, value).
+        """
+        got = self._by_id.get(id(commands))
+        if got is not None and got[0] is commands:
+            return got[1]
+        try:
+            p = self._by_value.get(commands)
+        except TypeError:                     # an unhashable entry
+            p = None
+        if p is None:
+            p = len(self.rows)
+            self.rows.append(valve_entries(commands))
+            try:
+                self._by_value[commands] = p
+            except TypeError:
+                pass
+        self._by_id[id(commands)] = (commands, p)
+        return p
+
+    def trim(self) -> bool:
+        """Forget every tuple when more than :attr:`limit` are known; whether it did."""
+        if len(self._by_id) <= self.limit and len(self.rows) <= self.limit:
+            return False
+        self.rows.clear()
+        self._by_id.clear()
+        self._by_value.clear()
+        return True
+
+
 class EventEncoder:
     """
     Encode event lists as :class:`EventArrays` for one estimator configuration.
@@ -168,47 +225,36 @@ class EventEncoder:
 
     #: valve command entries per message the compiled loop takes (more: per event)
     MAX_ENTRIES = 16
-    #: distinct commands tuples remembered
+    #: distinct commands tuples remembered from one list to the next
     MAX_PATTERNS = 4096
 
     def __init__(self, estimator: 'Estimator') -> None:
         self.variances = estimator._variances
-        self._patterns: dict[int, tuple[tuple, int]] = {}
-        self._rows: list[tuple[np.ndarray, np.ndarray]] = []
+        self._entries = EntryTable(self.MAX_PATTERNS)
         self._tables: Optional[tuple[np.ndarray, np.ndarray, np.ndarray]] = None
+        self._tabled = 0
 
     def _pattern(self, commands: tuple) -> int:
-        """Index of a commands tuple's entries in the table; -1 when not encodable."""
-        got = self._patterns.get(id(commands))
-        if got is not None and got[0] is commands:
-            return got[1]
+        """Return the number of a commands tuple's entries; -1 when not encodable."""
         try:
-            idx, val = valve_entries(commands)
+            p = self._entries.number(commands)
         except Exception:  # noqa: BLE001 - the per-event path meets the same and counts it
             return -1
-        if len(idx) > self.MAX_ENTRIES:
-            return -1
-        if len(self._rows) >= self.MAX_PATTERNS:
-            self._patterns.clear()
-            self._rows.clear()
-        p = len(self._rows)
-        self._rows.append((idx, val))
-        # the tuple is held here, so that its id cannot be reused while it is a key
-        self._patterns[id(commands)] = (commands, p)
-        self._tables = None
-        return p
+        return p if len(self._entries.rows[p][0]) <= self.MAX_ENTRIES else -1
 
     def _table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if self._tables is None:
-            m = max(1, len(self._rows))
+        rows = self._entries.rows
+        if self._tables is None or self._tabled != len(rows):
+            m = max(1, len(rows))
             pidx = np.full((m, self.MAX_ENTRIES), -1, dtype=np.int64)
             pval = np.zeros((m, self.MAX_ENTRIES))
             pcnt = np.zeros(m, dtype=np.int64)
-            for p, (idx, val) in enumerate(self._rows):
-                pidx[p, :len(idx)] = idx
-                pval[p, :len(val)] = val
-                pcnt[p] = len(idx)
-            self._tables = (pidx, pval, pcnt)
+            for p, (idx, val) in enumerate(rows):
+                if len(idx) <= self.MAX_ENTRIES:
+                    pidx[p, :len(idx)] = idx
+                    pval[p, :len(val)] = val
+                    pcnt[p] = len(idx)
+            self._tables, self._tabled = (pidx, pval, pcnt), len(rows)
         return self._tables
 
     def encode(self, events: list) -> EventArrays:
@@ -224,6 +270,9 @@ class EventEncoder:
         -------
         EventArrays
         """
+        # numbers handed out below stay valid for this list: the table is trimmed only here
+        if self._entries.trim():
+            self._tables = None
         m = len(events)
         kind = np.full(m, EV_OTHER, dtype=np.int64)
         t = np.zeros(m)
@@ -431,7 +480,7 @@ class Estimator:
         self._gate_reset = max(1, int(flt.gate_reset_count))
         self._vmin = np.array(self._valve_min_delay, dtype=float)
         self._counts = np.zeros(_N_SIZE, dtype=np.int64)
-        self._entries: dict[int, tuple] = {}
+        self._entries = EntryTable(4096)
         self._log = np.zeros((_LOG_SIZE, 2))
         #: where the compiled steps put each number of a record in its row
         self.layout = RecordLayout(self.n)
@@ -556,16 +605,9 @@ class Estimator:
         if not math.isfinite(ev.t):
             self.stats.valve_rejected['non_finite'] += 1
             return
-        cmds = ev.commands
-        got = self._entries.get(id(cmds))
-        if got is not None and got[0] is cmds:
-            idx, val = got[1], got[2]
-        else:
-            idx, val = valve_entries(cmds)
-            if len(self._entries) >= 4096:
-                self._entries.clear()
-            # the tuple is kept with its arrays, so that its id is not reused meanwhile
-            self._entries[id(cmds)] = (cmds, idx, val)
+        entries = self._entries
+        entries.trim()
+        idx, val = entries.rows[entries.number(ev.commands)]
         bank = self.valves
         j = 0
         while True:
@@ -1491,5 +1533,5 @@ def isp_scale_from_commands(params: Params, commands: Iterable[ValveCommand], t_
     return float(used / (G0 * (veh.mass_initial - veh.mass_final)))
 
 
-__all__ = ['Estimator', 'EstimatorStats', 'EventArrays', 'EventEncoder', 'isp_scale_from_commands',
-           'valve_entries', 'warm_up', 'DIVERT_NAMES']
+__all__ = ['EntryTable', 'Estimator', 'EstimatorStats', 'EventArrays', 'EventEncoder',
+           'isp_scale_from_commands', 'valve_entries', 'warm_up', 'DIVERT_NAMES']

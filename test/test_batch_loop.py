@@ -195,3 +195,17 @@ def test_compiled_record_rows_read_back_as_the_filter_state():
                                rec.mass * rec.innovation[3:], rtol=1e-4, atol=1e-12)
     assert rec.mode in ('active', 'off', 'frozen') and rec.active.dtype == bool
     assert rec.switch_bound > 0 and rec.mismatch >= 0
+
+
+def test_a_full_entry_table_is_trimmed_between_batches_not_inside_one(monkeypatch):
+    """Bags decoded one message at a time give a fresh commands tuple per message."""
+    monkeypatch.setattr(EventEncoder, 'MAX_PATTERNS', 8)
+    events = []
+    for ev in flight()[:1500]:
+        if isinstance(ev, ValveCommand):     # fresh tuples, as a per-message decoder makes
+            ev = ValveCommand(ev.t, tuple((n, float(v) + 0.0) for n, v in ev.commands))
+        events.append(ev)
+    assert len({id(e.commands) for e in events if isinstance(e, ValveCommand)}) > 8
+    a = per_event(events)
+    b = batched(events, np.random.default_rng(9))
+    assert_same(a, b)
