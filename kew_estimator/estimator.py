@@ -44,7 +44,8 @@ import numpy as np
 
 from . import ekf
 from .config import DIVERT_NAMES, G0, IN_PLANE, Params, ROLL_PLANE, VALVE_NAMES
-from .events import Event, EV_IRU, EV_OTHER, EV_VALVE, IruSample, Record, RecordLayout
+from .events import Event, EV_IRU, EV_OTHER, EV_VALVE, IruSample, MODE_NAMES, Record
+from .events import RecordLayout
 from .events import ValveCommand, WHY_DONE, WHY_ERROR, WHY_EVENT, WHY_FULL, WHY_LOG
 from .events import WHY_NON_FINITE, WHY_STOP
 from ._jit import jit
@@ -57,7 +58,7 @@ DIVERT_AXES = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0],
                         [0.0, -1.0, 0.0]])
 #: Plausible bounds of message variances; outside them the configured noise is used.
 _VAR_BOUNDS = (1e-16, 1e4)
-MODES = ('active', 'off', 'frozen')
+MODES = MODE_NAMES
 _MODE_ACTIVE, _MODE_OFF, _MODE_FROZEN = 0.0, 1.0, 2.0
 _VALVE_INDEX = {name: i for i, name in enumerate(VALVE_NAMES)}
 
@@ -826,18 +827,14 @@ class Estimator:
     def _book(self, rows: np.ndarray) -> None:
         """Count the records ``rows`` (processed, time per mode) and keep the last."""
         stats, lay = self.stats, self.layout
-        k = len(rows)
-        stats.processed += k
-        if k == 1:
-            rec = lay.record(rows[0])
-            stats.mode_time[rec.mode] += float(rows[0, lay.dt])
-            self._mode = rec.mode
-            self.last_record = rec
-            return
-        codes = rows[:, lay.mode].astype(np.int64)
-        per = np.bincount(codes, weights=rows[:, lay.dt], minlength=len(MODES))
-        for c in np.flatnonzero(np.bincount(codes, minlength=len(MODES))).tolist():
-            stats.mode_time[MODES[c]] += float(per[c])
+        stats.processed += len(rows)
+        if len(rows) == 1:          # the per-event path: no array reductions for one
+            stats.mode_time[MODES[int(rows[0, lay.mode])]] += float(rows[0, lay.dt])
+        else:
+            codes = rows[:, lay.mode].astype(np.int64)
+            per = np.bincount(codes, weights=rows[:, lay.dt], minlength=len(MODES))
+            for c in np.flatnonzero(np.bincount(codes, minlength=len(MODES))).tolist():
+                stats.mode_time[MODES[c]] += float(per[c])
         rec = lay.record(rows[-1])
         self._mode = rec.mode
         self.last_record = rec

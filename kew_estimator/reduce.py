@@ -37,7 +37,7 @@ import time
 from collections import Counter
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any, Callable, Optional, Sequence
+from typing import Any, Optional, Sequence
 
 from numpy import ndarray as np_ndarray
 
@@ -303,15 +303,6 @@ def _print_summary(summary: dict[str, Any], out_dir: Path) -> None:
         print(line)
 
 
-def _per_event(guard: CoreGuard) -> Callable[[Any, int, float], tuple[int, list]]:
-    """``guard.process_batch`` for a core without a compiled loop: one event per call."""
-    def step(arrays: Any, k: int, stop_t: float) -> tuple[int, list]:
-        rec = guard.process(arrays.events[k])
-        return k + 1, ([] if rec is None else [rec])
-
-    return step
-
-
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """
     Run ``kew-estimator reduce``.
@@ -368,7 +359,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         smoother = RtsSmoother(est.state_names, out_dir, resets=est.stats.resets)
         est.history = smoother.append
         write_record = smoother.recording(write_record)
-    encoder = core.EventEncoder(est) if hasattr(core, 'EventEncoder') else None
+    # a core without the compiled loop (a test seam): the guard goes event by event
+    encode = core.EventEncoder(est).encode if hasattr(core, 'EventEncoder') else \
+        (lambda events: SimpleNamespace(events=events))
     process_batch = guard.process_batch
     write_rows = outputs.write_rows
     nis_update, nis_many = nis.update, nis.update_many
@@ -376,15 +369,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         try:
             for batch in bag.event_batches():
-                if encoder is None:
-                    arrays = SimpleNamespace(events=batch)
-                    step = _per_event(guard)
-                else:
-                    arrays = encoder.encode(batch)
-                    step = process_batch
+                arrays = encode(batch)
                 k, m = 0, len(batch)
                 while k < m:
-                    k, out = step(arrays, k, next_diag)
+                    k, out = process_batch(arrays, k, next_diag)
                     for item in out:
                         if type(item) is np_ndarray:
                             lay = guard.estimator.layout
