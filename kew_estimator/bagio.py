@@ -50,9 +50,10 @@ from msg_adapters.inputs import AdapterError, imu_to_event, iru_event, joint_sta
     valve_event
 
 from ._jit import ENABLED as JIT_ENABLED, jit
-from .cdrbatch import imu_events, joint_state_events
+from .cdrbatch import imu_columns, joint_state_columns
+from .columns import EventColumns, interleave
 from .events import Event, ValveCommand
-from .ordering import ReorderBuffer
+from .ordering import Release, ReorderBuffer
 from .rostypes import jazzy_typestore
 
 TOPIC_IRU = '/kew/iru'
@@ -805,6 +806,30 @@ class InputBag:
         BagTruncated, BagError
             As :meth:`events`.
         """
+        for cols in self.column_batches(topics):
+            yield cols.to_list()
+
+    def column_batches(self, topics: Iterable[str] = tuple(INPUT_TOPICS)
+                       ) -> Iterator[EventColumns]:
+        """
+        Yield the events of :meth:`events` as columns, a batch at a time.
+
+        Parameters
+        ----------
+        topics : iterable of str
+            As :meth:`events`.
+
+        Yields
+        ------
+        EventColumns
+            Consecutive events (a few thousand at most); ``cols[i]`` or
+            ``cols.to_list()`` gives them as the events :meth:`events` yields.
+
+        Raises
+        ------
+        BagTruncated, BagError
+            As :meth:`events`.
+        """
         topics = frozenset(topics)
         iru, valve = self._decoders()
         buf = _BatchReorder(self.reorder_window, self.jump)
@@ -814,11 +839,12 @@ class InputBag:
         if isinstance(src, _McapIndexedSource):
             batches = self._chunk_batches(topics, iru, valve)
         else:
-            batches = self._message_batches(topics, iru, valve, streaming_check)
+            batches = (EventColumns.of_events(evs) for evs in
+                       self._message_batches(topics, iru, valve, streaming_check))
         failure: Optional[BaseException] = None
         while True:
             try:
-                evs = next(batches)
+                cols = next(batches)
             except StopIteration:
                 break
             except BagError:
@@ -826,13 +852,13 @@ class InputBag:
             except Exception as exc:  # noqa: BLE001 - any storage failure ends the bag
                 failure = exc
                 break
-            out, late = buf.push_many(evs)
+            out, late = buf.push_columns(cols)
             if late:
                 stats.late += late
-            if out:
+            if len(out):
                 yield out
-        out = buf.flush()
-        if out:
+        out = EventColumns.of_events(buf.flush())
+        if len(out):
             yield out
         stats.iru_rejected['stamp_outlier'] += buf.outliers['iru']
         stats.valve_rejected['stamp_outlier'] += buf.outliers['valve']
@@ -880,71 +906,100 @@ class InputBag:
             yield evs
 
     def _chunk_batches(self, topics: frozenset[str], iru: Callable[[Any], Optional[Event]],
-                       valve: Callable[[Any], Optional[Event]]) -> Iterator[list[Event]]:
-        """Decode a chunk's messages together; yield its events in arrival order."""
+                       valve: Callable[[Any], Optional[Event]]) -> Iterator[EventColumns]:
+        """Decode a chunk's messages together; yield their events in arrival order."""
         stats = self.stats
         for data, is_iru_all, start_all, length_all, log in self._src.chunks(topics):
             # a slice of the chunk at a time: only so many events exist at once
             for a in range(0, len(start_all), _SLICE):
                 is_iru = is_iru_all[a:a + _SLICE]
                 start, length = start_all[a:a + _SLICE], length_all[a:a + _SLICE]
-                evs: list[Optional[Event]] = [None] * len(start)
+                parts: list[tuple[np.ndarray, EventColumns]] = []
+                objects: dict[int, Optional[Event]] = {}
                 ii = np.flatnonzero(is_iru)
                 if len(ii):
-                    got, fallback = imu_events(data, start[ii], length[ii], stats.notes,
-                                               stats.iru_rejected)
+                    pos, cols, fallback = imu_columns(data, start[ii], length[ii], stats.notes,
+                                                      stats.iru_rejected)
                     stats.iru_messages += len(ii) - int(fallback.sum())
-                    for j, ev in zip(ii.tolist(), got):
-                        evs[j] = ev
+                    parts.append((ii[pos], cols))
                     for j in ii[fallback].tolist():
-                        evs[j] = iru(data[start[j]:start[j] + length[j]].tobytes())
+                        objects[j] = iru(data[start[j]:start[j] + length[j]].tobytes())
                 vi = np.flatnonzero(~is_iru)
                 if len(vi):
-                    self._valve_batch(data, start, length, vi, evs, valve)
+                    self._valve_batch(data, start, length, vi, parts, objects, valve)
                 self.position_ns = int(log[min(a + _SLICE, len(log)) - 1])
-                yield [ev for ev in evs if ev is not None]
+                yield interleave(parts, len(start), objects)
 
     def _valve_batch(self, data: np.ndarray, start: np.ndarray, length: np.ndarray,
-                     vi: np.ndarray, evs: list, valve: Callable[[Any], Optional[Event]]
-                     ) -> None:
-        """Decode the valve commands ``vi`` of a chunk into ``evs``."""
+                     vi: np.ndarray, parts: list, objects: dict,
+                     valve: Callable[[Any], Optional[Event]]) -> None:
+        """Decode the valve commands ``vi`` of a chunk into ``parts`` and ``objects``."""
         stats = self.stats
         left = vi
         for _ in range(_NAME_SECTIONS_MAX + 1):
-            got, fallback = joint_state_events(data, start[left], length[left], _NAME_SECTIONS)
+            pos, cols, fallback = joint_state_columns(data, start[left], length[left],
+                                                      _NAME_SECTIONS)
             stats.valve_messages += len(left) - int(fallback.sum())
-            for j, ev in zip(left.tolist(), got):
-                if ev is not None:
-                    evs[j] = ev
+            parts.append((left[pos], cols))
             left = left[fallback]
             if not len(left):
                 return
             # a name list not seen yet: the one-message decoder learns it
             j = int(left[0])
-            evs[j] = valve(data[start[j]:start[j] + length[j]].tobytes())
+            objects[j] = valve(data[start[j]:start[j] + length[j]].tobytes())
             left = left[1:]
             if not len(left):
                 return
         for j in left.tolist():
-            evs[j] = valve(data[start[j]:start[j] + length[j]].tobytes())
+            objects[j] = valve(data[start[j]:start[j] + length[j]].tobytes())
 
 
 class _BatchReorder(ReorderBuffer):
     """
     A :class:`~kew_estimator.ordering.ReorderBuffer` that also takes events in batches.
 
-    :meth:`push_many` gives back exactly what pushing the events one at a time would
+    :meth:`push_columns` gives back exactly what pushing the events one at a time would
     (the same events in the same order, the same counters), and does so for a run of
     events at once whenever none of them can be late, a stamp outlier or a clock jump:
     every stamp finite, above the release limit at its arrival (the newest stamp so far
     less the window) and at most ``jump`` beyond the newest. Such a run only adds to
-    the heap, so what it releases is the stamp-order prefix of the heap and the run,
-    which is sorted with numpy. Any other event goes through :meth:`push`. ``max_size``
-    counts the run as held at once (an upper bound).
+    what is held, so what it releases is the stamp-order prefix of the held events and
+    the run, which is sorted with numpy; the rest stays held as columns. Any other
+    event goes through :meth:`push`, which first turns what is held into the heap of
+    event objects that the one-at-a-time path keeps. ``max_size`` counts the run as
+    held at once (an upper bound).
     """
 
     #: events looked at per vectorised check
     RUN = 4096
+
+    def __init__(self, window: float, jump: float = math.inf) -> None:
+        super().__init__(window, jump)
+        #: events held after a run, in stamp order: columns, sort kinds, sequence numbers
+        #: (while set, the heap is empty)
+        self._held: Optional[tuple[EventColumns, np.ndarray, np.ndarray]] = None
+
+    def __len__(self) -> int:
+        """Return the number of events held."""
+        return len(self._heap) + (0 if self._held is None else len(self._held[0]))
+
+    def _objectify(self) -> None:
+        """Move the events held as columns into the heap (a sorted list is a heap)."""
+        if self._held is not None:
+            cols, kinds, seqs = self._held
+            self._held = None
+            self._heap = list(zip(cols.t.tolist(), kinds.tolist(), seqs.tolist(),
+                                  cols.to_list()))
+
+    def push(self, event: Event) -> Release:
+        """Add one event, as :meth:`ReorderBuffer.push`."""
+        self._objectify()
+        return super().push(event)
+
+    def flush(self, final: bool = True) -> list[Event]:
+        """Release everything held, as :meth:`ReorderBuffer.flush`."""
+        self._objectify()
+        return super().flush(final)
 
     def push_many(self, events: list[Event]) -> tuple[list[Event], int]:
         """
@@ -959,31 +1014,47 @@ class _BatchReorder(ReorderBuffer):
         -------
         out : list
             The events :meth:`push` would have released (``ready`` then ``late`` of
-            each push, in turn).
+            each push, in turn), the very objects given.
         late : int
             How many of ``out`` were late.
         """
-        m = len(events)
-        out: list[Event] = []
+        out, late = self.push_columns(EventColumns.of_events(events))
+        return out.to_list(), late
+
+    def push_columns(self, cols: EventColumns) -> tuple[EventColumns, int]:
+        """
+        Add events given as columns, in arrival order; as :meth:`push_many`.
+
+        Parameters
+        ----------
+        cols : EventColumns
+            The events.
+
+        Returns
+        -------
+        out : EventColumns
+            What is released, in order.
+        late : int
+            How many of ``out`` were late.
+        """
+        m = len(cols)
+        pieces: list[EventColumns] = []
         late = 0
-        if not m:
-            return out, late
-        t = np.array([e.t for e in events], dtype=np.float64)
+        t = cols.t
         i = 0
         while i < m:
             if self._pending is None and self.window > 0.0:
                 j, below = self._clean_run(t, i)
                 if j > i:
-                    out.extend(self._take(events, t, i, j, below))
+                    pieces.append(self._take(cols, t, i, j, below))
                     i = j
                     continue
-            ready, lt = self.push(events[i])
-            out.extend(ready)
-            if lt:
-                out.extend(lt)
+            ready, lt = self.push(cols[i])
+            if ready or lt:
+                pieces.append(EventColumns.of_events(ready + lt))
                 late += len(lt)
             i += 1
-        return out, late
+        return EventColumns.concatenate(pieces), late
 
     def _clean_run(self, t: np.ndarray, i: int) -> tuple[int, int]:
         """End of the run of events from ``i`` that may go at once; how many reordered."""
@@ -996,38 +1067,39 @@ class _BatchReorder(ReorderBuffer):
         n = int(bad[0]) if len(bad) else len(s)
         return i + n, int(np.count_nonzero(s[:n] < prev[:n]))
 
-    def _take(self, events: list[Event], t: np.ndarray, i: int, j: int,
-              below: int) -> list[Event]:
-        """Insert the clean run ``events[i:j]`` and release what it frees."""
-        new = events[i:j]
+    def _take(self, cols: EventColumns, t: np.ndarray, i: int, j: int,
+              below: int) -> EventColumns:
+        """Insert the clean run ``cols[i:j]`` and release what it frees."""
+        new = cols.slice(i, j)
         s = t[i:j]
         seq0 = self._seq
         self._seq += j - i
         self.reordered += below
-        kinds = [0 if type(e) is ValveCommand else 1 for e in new]
-        if self._heap:
+        kinds = new.sort_kind()
+        seqs = np.arange(seq0, seq0 + j - i, dtype=np.int64)
+        if self._heap:                          # held by a one-at-a-time push
             ht, hk, hq, ho = zip(*self._heap)
-            all_t = np.concatenate((ht, s))
-            all_k = np.array(hk + tuple(kinds), np.int64)
-            all_q = np.concatenate((np.array(hq, np.int64),
-                                    np.arange(seq0, seq0 + j - i, dtype=np.int64)))
-            objs = list(ho) + new
+            self._heap = []
+            self._held = (EventColumns.of_events(ho), np.array(hk, np.int64),
+                          np.array(hq, np.int64))
+        if self._held is not None:
+            held, hk, hq = self._held
+            every = EventColumns.concatenate((held, new))
+            all_k = np.concatenate((hk, kinds))
+            all_q = np.concatenate((hq, seqs))
         else:
-            all_t, all_k = s, np.array(kinds, np.int64)
-            all_q = np.arange(seq0, seq0 + j - i, dtype=np.int64)
-            objs = new
+            every, all_k, all_q = new, kinds, seqs
+        all_t = every.t
         order = np.lexsort((all_q, all_k, all_t))
         newest = max(self._newest, float(s.max()))
         self._newest = newest
-        n = int(np.searchsorted(all_t[order], newest - self.window, side='right'))
-        if len(objs) > self.max_size:
-            self.max_size = len(objs)
-        out = [objs[o] for o in order[:n].tolist()]
-        # the held rest, in stamp order: a sorted list is a heap
+        sorted_t = all_t[order]
+        n = int(np.searchsorted(sorted_t, newest - self.window, side='right'))
+        if len(every) > self.max_size:
+            self.max_size = len(every)
         rest = order[n:]
-        self._heap = list(zip(all_t[rest].tolist(), all_k[rest].tolist(), all_q[rest].tolist(),
-                              [objs[o] for o in rest.tolist()]))
-        if out:
-            self.last_released = out[-1].t
+        self._held = (every.take(rest), all_k[rest], all_q[rest]) if len(rest) else None
+        if n:
+            self.last_released = float(sorted_t[n - 1])
             self.released_count += n
-        return out
+        return every.take(order[:n])

@@ -16,13 +16,12 @@ the caller, which decodes them one at a time (``fallback`` in the results): ther
 generic rosbags path takes over. Both paths are checked against each other in the
 tests, on the same bytes.
 
-The events are frozen dataclasses; when :data:`FAST_EVENTS` (checked at import on the
-classes as they are) they are made by setting their ``__dict__``, which is what their
-``__init__`` leaves, at a third of its cost.
+:func:`imu_columns` and :func:`joint_state_columns` give the events as
+:class:`~kew_estimator.columns.EventColumns` (the offline reader keeps them so up to the
+encoder); :func:`imu_events` and :func:`joint_state_events` give them as event objects.
 """
 from __future__ import annotations
 
-import dataclasses
 import struct
 from collections import Counter
 from typing import Optional, Sequence
@@ -32,7 +31,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from msg_adapters.inputs import MAX_ACCEL, MAX_RATE, MAX_VARIANCE
 
-from .events import IruSample, ValveCommand
+from .columns import EventColumns, iru_columns, valve_columns
 
 _NS = 1_000_000_000
 #: payload offset of angular_velocity in an Imu after the aligned frame_id: orientation
@@ -42,42 +41,6 @@ _IMU_SKIP = 8 * 13
 _IMU_BYTES = 8 * 24
 _DIAG = [0, 4, 8]
 _OFF = [1, 2, 3, 5, 6, 7]
-
-
-def _plain_frozen(cls: type, names: tuple[str, ...], sample: tuple) -> bool:
-    """
-    Whether ``cls`` instances may be made by filling ``__dict__`` instead of ``__init__``.
-
-    True for a frozen dataclass without slots, ``__post_init__`` or custom
-    ``__init__``/``__setattr__`` beyond the dataclass's own, whose fields are exactly
-    ``names``, and for which both ways give equal objects with equal hashes on
-    ``sample``. A frozen dataclass's ``__init__`` sets each field through
-    ``object.__setattr__`` (~1 us for six fields); the dictionary is what it leaves.
-    """
-    try:
-        params = getattr(cls, '__dataclass_params__', None)
-        if params is None or not params.frozen or '__slots__' in cls.__dict__ or \
-                hasattr(cls, '__post_init__'):
-            return False
-        if tuple(f.name for f in dataclasses.fields(cls)) != names or \
-                not all(f.init for f in dataclasses.fields(cls)):
-            return False
-        a = cls(*sample)
-        b = object.__new__(cls)
-        object.__setattr__(b, '__dict__', dict(zip(names, sample)))
-        return a == b and hash(a) == hash(b) and vars(a) == vars(b) and repr(a) == repr(b)
-    except Exception:  # noqa: BLE001 - anything unexpected: use the constructor
-        return False
-
-
-_IRU_FIELDS = ('t', 'rate', 'accel', 'gyro_var', 'accel_var', 'receipt')
-_VALVE_FIELDS = ('t', 'commands', 'receipt')
-#: whether events may be made without their dataclass __init__ (see _plain_frozen)
-FAST_EVENTS = _plain_frozen(IruSample, _IRU_FIELDS, (1.5, (1.0, 2.0, 3.0), (4.0, 5.0, 6.0),
-                                                     (1e-6, 2e-6, 3e-6), None, None)) and \
-    _plain_frozen(ValveCommand, _VALVE_FIELDS, (2.5, (('acs1', 1.0),), None))
-_new = object.__new__
-_set = object.__setattr__
 
 
 def _gather(buf: np.ndarray, offsets: np.ndarray, size: int) -> np.ndarray:
@@ -131,11 +94,11 @@ def _variances(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return ~zero & good, ~zero & ~good
 
 
-def imu_events(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
-               notes: Optional[Counter] = None,
-               rejected: Optional[Counter] = None) -> tuple[list, np.ndarray]:
+def imu_columns(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
+                notes: Optional[Counter] = None, rejected: Optional[Counter] = None
+                ) -> tuple[np.ndarray, EventColumns, np.ndarray]:
     """
-    Decode ``sensor_msgs/msg/Imu`` messages lying in ``buf`` into :class:`IruSample`.
+    Decode ``sensor_msgs/msg/Imu`` messages lying in ``buf`` into IRU sample columns.
 
     Parameters
     ----------
@@ -152,12 +115,14 @@ def imu_events(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
 
     Returns
     -------
-    events : list
-        Per message: the event, or None (refused, or left to the caller).
+    pos : ndarray of int64
+        The messages that became samples (refused ones and those left to the caller
+        did not).
+    columns : EventColumns
+        Their samples, in the order of ``pos``.
     fallback : ndarray of bool
         Messages not decoded here (not little-endian CDR of the expected size).
     """
-    m = len(start)
     ok, ns, slen = _headers(buf, start, length)
     # the fields after frame_id: CDR aligns the doubles to 8 from the payload start
     at = (12 + slen + 7) & ~7
@@ -180,38 +145,47 @@ def imu_events(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
             notes['bad_gyro_covariance'] += nb_g
         if nb_a:
             notes['bad_accel_covariance'] += nb_a
-    # columns to lists, zipped back into the events' 3-tuples without per-row lists
-    c = np.concatenate((rate, accel, gcov[:, _DIAG], acov[:, _DIAG]), axis=1).T.tolist()
-    events: list = [None] * m
-    it = zip(idx.tolist(), ns[idx].tolist(), zip(c[0], c[1], c[2]), zip(c[3], c[4], c[5]),
-             zip(c[6], c[7], c[8]), zip(c[9], c[10], c[11]), g_known.tolist(),
-             a_known.tolist(), keep.tolist())
-    if FAST_EVENTS:
-        cls = IruSample
-        for i, n, r, a, gv, av, gk, ak, k in it:
-            if k:
-                e = _new(cls)
-                _set(e, '__dict__', {'t': n / _NS, 'rate': r, 'accel': a,
-                                     'gyro_var': gv if gk else None,
-                                     'accel_var': av if ak else None, 'receipt': None})
-                events[i] = e
-    else:
-        for i, n, r, a, gv, av, gk, ak, k in it:
-            if k:
-                events[i] = IruSample(n / _NS, r, a, gv if gk else None,
-                                      av if ak else None, None)
-    return events, ~ok
+    k = np.flatnonzero(keep)
+    # stamps as the one-message decoders make them: integer ns / 1e9, rounded once
+    t = np.array([n / _NS for n in ns[idx[k]].tolist()], dtype=np.float64)
+    z = np.concatenate((rate[k], accel[k]), axis=1)
+    var = np.concatenate((gcov[k][:, _DIAG], acov[k][:, _DIAG]), axis=1)
+    known = np.stack((g_known[k], a_known[k]), axis=1)
+    return idx[k], iru_columns(t, z, var, known), ~ok
 
 
-def joint_state_events(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
-                       sections: Sequence[tuple[bytes, tuple[str, ...], int]]
-                       ) -> tuple[list, np.ndarray]:
+def imu_events(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
+               notes: Optional[Counter] = None,
+               rejected: Optional[Counter] = None) -> tuple[list, np.ndarray]:
     """
-    Decode ``sensor_msgs/msg/JointState`` valve commands lying in ``buf``.
+    Decode ``sensor_msgs/msg/Imu`` messages lying in ``buf`` into :class:`IruSample`.
+
+    As :func:`imu_columns`, with the samples as event objects.
+
+    Returns
+    -------
+    events : list
+        Per message: the event, or None (refused, or left to the caller).
+    fallback : ndarray of bool
+        Messages not decoded here (not little-endian CDR of the expected size).
+    """
+    pos, cols, fallback = imu_columns(buf, start, length, notes, rejected)
+    events: list = [None] * len(start)
+    for i, ev in zip(pos.tolist(), cols.to_list()):
+        events[i] = ev
+    return events, fallback
+
+
+def joint_state_columns(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
+                        sections: Sequence[tuple[bytes, tuple[str, ...], int]]
+                        ) -> tuple[np.ndarray, EventColumns, np.ndarray]:
+    """
+    Decode ``sensor_msgs/msg/JointState`` valve commands lying in ``buf`` as columns.
 
     Only messages whose ``name`` list is one of ``sections`` (byte for byte, as kept by
     :func:`kew_estimator.bagio.decode_joint_state_cdr`) and that hold one position per
-    name are decoded here; they become ``ValveCommand(t, tuple(zip(names, positions)))``.
+    name are decoded here; they become ``ValveCommand(t, tuple(zip(names, positions)))``
+    rows.
 
     Parameters
     ----------
@@ -224,17 +198,19 @@ def joint_state_events(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
 
     Returns
     -------
-    events : list
-        Per message: the event, or None where left to the caller.
+    pos : ndarray of int64
+        The messages decoded here, in increasing order.
+    columns : EventColumns
+        Their commands, in the order of ``pos``.
     fallback : ndarray of bool
         Messages not decoded here.
     """
-    m = len(start)
     ok, ns, slen = _headers(buf, start, length)
-    events: list = [None] * m
     todo = ok.copy()
     rel = (12 + slen + 3) & ~3              # payload offset of the name section
     end = start + length
+    got_pos: list[np.ndarray] = []
+    got_cmd: list[list] = []
     for raw, names, size in sections:
         idx = np.flatnonzero(todo & (start + 4 + rel + size <= end))
         if not len(idx):
@@ -263,9 +239,40 @@ def joint_state_events(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
                                            ).view(f'V{8 * count}')[:, 0].tolist()
         else:
             raw_pos = [b''] * len(idx)
-        _valve_commands(events, idx.tolist(), ns[idx].tolist(), names, raw_pos)
+        get = _COMMANDS.get
+        got_pos.append(idx)
+        got_cmd.append([get((names, p)) or _commands(names, p) for p in raw_pos])
         todo[idx] = False
-    return events, todo | ~ok
+    if not got_pos:
+        return np.zeros(0, np.int64), EventColumns.empty(), todo | ~ok
+    pos = np.concatenate(got_pos)
+    commands = [c for part in got_cmd for c in part]
+    order = np.argsort(pos, kind='stable')
+    t = np.array([n / _NS for n in ns[pos[order]].tolist()], dtype=np.float64)
+    cols = valve_columns(t, [commands[i] for i in order.tolist()])
+    return pos[order], cols, todo | ~ok
+
+
+def joint_state_events(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
+                       sections: Sequence[tuple[bytes, tuple[str, ...], int]]
+                       ) -> tuple[list, np.ndarray]:
+    """
+    Decode ``sensor_msgs/msg/JointState`` valve commands lying in ``buf``.
+
+    As :func:`joint_state_columns`, with the commands as :class:`ValveCommand` objects.
+
+    Returns
+    -------
+    events : list
+        Per message: the event, or None where left to the caller.
+    fallback : ndarray of bool
+        Messages not decoded here.
+    """
+    pos, cols, fallback = joint_state_columns(buf, start, length, sections)
+    events: list = [None] * len(start)
+    for i, ev in zip(pos.tolist(), cols.to_list()):
+        events[i] = ev
+    return events, fallback
 
 
 #: (names, position bytes) -> the commands tuple (shared: tuples are immutable)
@@ -278,20 +285,3 @@ def _commands(names: tuple[str, ...], raw: bytes) -> tuple:
         _COMMANDS.clear()
     got = _COMMANDS[names, raw] = tuple(zip(names, struct.unpack(f'<{len(names)}d', raw)))
     return got
-
-
-def _valve_commands(events: list, idx: list[int], ns: list[int], names: tuple[str, ...],
-                    raw_pos: list[bytes]) -> None:
-    """Set ``events[i] = ValveCommand(n / 1e9, tuple(zip(names, positions)))``."""
-    get = _COMMANDS.get
-    if FAST_EVENTS:
-        cls = ValveCommand
-        for i, n, p in zip(idx, ns, raw_pos):
-            e = _new(cls)
-            _set(e, '__dict__', {'t': n / _NS,
-                                 'commands': get((names, p)) or _commands(names, p),
-                                 'receipt': None})
-            events[i] = e
-    else:
-        for i, n, p in zip(idx, ns, raw_pos):
-            events[i] = ValveCommand(n / _NS, get((names, p)) or _commands(names, p))

@@ -38,11 +38,12 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Optional
+from typing import Any, Callable, Iterable, Optional, Sequence
 
 import numpy as np
 
 from . import ekf
+from .columns import EventColumns, ROW_IRU, ROW_OBJECT, ROW_VALVE
 from .config import DIVERT_NAMES, G0, IN_PLANE, Params, ROLL_PLANE, VALVE_NAMES
 from .events import Event, EV_IRU, EV_OTHER, EV_VALVE, IruSample, MODE_NAMES, Record
 from .events import RecordLayout
@@ -231,6 +232,7 @@ class EventEncoder:
 
     def __init__(self, estimator: 'Estimator') -> None:
         self.variances = estimator._variances
+        self.estimator_variances = estimator._variances_many
         self._entries = EntryTable(self.MAX_PATTERNS)
         self._tables: Optional[tuple[np.ndarray, np.ndarray, np.ndarray]] = None
         self._tabled = 0
@@ -258,22 +260,24 @@ class EventEncoder:
             self._tables, self._tabled = (pidx, pval, pcnt), len(rows)
         return self._tables
 
-    def encode(self, events: list) -> EventArrays:
+    def encode(self, events: list | EventColumns) -> EventArrays:
         """
         Return the arrays of ``events``.
 
         Parameters
         ----------
-        events : list of IruSample or ValveCommand
+        events : list of IruSample or ValveCommand, or EventColumns
             In the order they are to be fed.
 
         Returns
         -------
         EventArrays
+            Its ``events`` are ``events`` as given (columns give event objects by index).
         """
         # numbers handed out below stay valid for this list: the table is trimmed only here
         if self._entries.trim():
             self._tables = None
+        cols = events if type(events) is EventColumns else None
         m = len(events)
         kind = np.full(m, EV_OTHER, dtype=np.int64)
         t = np.zeros(m)
@@ -281,10 +285,39 @@ class EventEncoder:
         base = np.zeros((m, 6))
         ignored = np.zeros(m, dtype=np.bool_)
         pattern = np.zeros(m, dtype=np.int64)
+        if cols is None:
+            self._encode_objects(events, range(m), kind, t, z, base, ignored, pattern)
+        else:
+            row = cols.row
+            ii = np.flatnonzero(row == ROW_IRU)
+            if len(ii):
+                kind[ii] = EV_IRU
+                t[ii] = cols.t[ii]
+                z[ii] = cols.z[ii]
+                base[ii], ignored[ii] = self.estimator_variances(cols.var[ii], cols.known[ii])
+            vi = np.flatnonzero(row == ROW_VALVE)
+            if len(vi):
+                ref, pat = cols.ref, self._pattern
+                p = np.array([pat(ref[i]) for i in vi.tolist()], dtype=np.int64)
+                vi = vi[p >= 0]
+                kind[vi] = EV_VALVE
+                t[vi] = cols.t[vi]
+                pattern[vi] = p[p >= 0]
+            oi = np.flatnonzero(row == ROW_OBJECT)
+            if len(oi):
+                self._encode_objects(cols.ref, oi.tolist(), kind, t, z, base, ignored,
+                                     pattern)
+        return EventArrays(events, kind, t, z, base, ignored, pattern, self._table())
+
+    def _encode_objects(self, events: Sequence[Any], which: Iterable[int], kind: np.ndarray,
+                        t: np.ndarray, z: np.ndarray, base: np.ndarray, ignored: np.ndarray,
+                        pattern: np.ndarray) -> None:
+        """Fill the arrays' rows ``which`` from the event objects ``events[i]``."""
         iru_i, iru_z, iru_b, iru_ign = [], [], [], []
         valve_i, valve_t, valve_p = [], [], []
         variances, pat = self.variances, self._pattern
-        for i, ev in enumerate(events):
+        for i in which:
+            ev = events[i]
             typ = type(ev)
             if typ is IruSample:
                 zi = ev.rate + ev.accel
@@ -324,7 +357,6 @@ class EventEncoder:
                 kind[vi] = EV_VALVE
                 t[vi] = vt
                 pattern[vi] = valve_p
-        return EventArrays(events, kind, t, z, base, ignored, pattern, self._table())
 
 
 class Estimator:
@@ -748,6 +780,42 @@ class Estimator:
                 return self._base_var, True
         self._var_key, self._var_value = key, base
         return base, False
+
+    def _variances_many(self, var: np.ndarray, known: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """
+        :meth:`_variances` of many samples given as columns.
+
+        Parameters
+        ----------
+        var : ndarray, shape (m, 6)
+            Gyro then accelerometer variances from the messages.
+        known : ndarray of bool, shape (m, 2)
+            Whether each sample's gyro / accelerometer variances are given.
+
+        Returns
+        -------
+        base : ndarray, shape (m, 6)
+            Sensor variances to use.
+        ignored : ndarray of bool, shape (m,)
+            Whether a sample's own variances were implausible (and not used).
+        """
+        m = len(var)
+        base = np.broadcast_to(self._base_var, (m, 6)).copy()
+        if not self.params.filter.use_message_covariance:
+            return base, np.zeros(m, np.bool_)
+        lo, hi = _VAR_BOUNDS
+        with np.errstate(invalid='ignore'):
+            inside = (var >= lo) & (var <= hi)
+        g_ok = inside[:, :3].all(axis=1)
+        a_ok = inside[:, 3:].all(axis=1)
+        gk, ak = known[:, 0], known[:, 1]
+        ignored = (gk & ~g_ok) | (ak & ~a_ok)
+        use_g = gk & ~ignored
+        use_a = ak & ~ignored
+        base[use_g, :3] = var[use_g, :3]
+        base[use_a, 3:] = var[use_a, 3:]
+        return base, ignored
 
     # ----------------------------------------------------------------- batches
     def run_events(self, arrays: EventArrays, k: int, stop_t: float = math.inf,

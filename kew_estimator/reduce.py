@@ -368,7 +368,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     last_rows = None                    # rows of the latest records, until one is needed
     try:
         try:
-            for batch in bag.event_batches():
+            for batch in bag.column_batches():
                 arrays = encode(batch)
                 k, m = 0, len(batch)
                 while k < m:

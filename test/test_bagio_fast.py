@@ -18,7 +18,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from rosbags.typesys import Stores, get_typestore
 
-from kew_estimator import bagio
+from kew_estimator import bagio, columns
 from kew_estimator.bagio import _BatchReorder, _McapIndexedSource, decode_imu_cdr, \
     decode_joint_state_cdr, InputBag
 from kew_estimator.cdrbatch import imu_events, joint_state_events
@@ -434,9 +434,7 @@ def test_overlapping_chunks_and_foreign_schemas_go_through_anyreader(tmp_path):
 def test_events_made_without_init_only_for_plain_frozen_dataclasses():
     import dataclasses
 
-    from kew_estimator import cdrbatch
-
-    assert cdrbatch.FAST_EVENTS       # the event classes as they are
+    assert columns.FAST_EVENTS       # the event classes as they are
     names = ('t', 'x')
 
     @dataclasses.dataclass(frozen=True)
@@ -464,10 +462,10 @@ def test_events_made_without_init_only_for_plain_frozen_dataclasses():
         x: tuple
 
     sample = (1.0, (2.0,))
-    assert cdrbatch._plain_frozen(Plain, names, sample)
-    assert not cdrbatch._plain_frozen(Plain, ('t', 'y'), sample)
+    assert columns._plain_frozen(Plain, names, sample)
+    assert not columns._plain_frozen(Plain, ('t', 'y'), sample)
     for cls in (Checked, Slotted, Mutable, tuple):
-        assert not cdrbatch._plain_frozen(cls, names, sample), cls
+        assert not columns._plain_frozen(cls, names, sample), cls
 
 
 def test_record_walk_compiled_equals_python():

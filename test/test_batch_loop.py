@@ -27,6 +27,7 @@ from kew_estimator.ordering import clock_jump_threshold, CoreGuard, ReorderBuffe
 from msg_adapters import AdapterError, imu_to_event, joint_state_to_event
 
 sys.path.insert(0, os.path.dirname(__file__))
+from test_columns import as_columns  # noqa: E402
 from test_fuzz import flight, mutate, PARAMS  # noqa: E402
 
 FIELDS = ('t', 'stamp', 'x', 'P', 'mode', 'active', 'innovation', 'S', 'nis', 'nis_dof',
@@ -55,8 +56,8 @@ def per_event(events: list, params: Any = PARAMS) -> tuple[list, CoreGuard]:
     return recs, guard
 
 
-def batched(events: list, rng: np.random.Generator, params: Any = PARAMS
-            ) -> tuple[list, CoreGuard]:
+def batched(events: list, rng: np.random.Generator, params: Any = PARAMS,
+            columns: bool = False) -> tuple[list, CoreGuard]:
     """Random batch sizes and stop times, as the reducer's diagnostics cut them."""
     guard = CoreGuard(lambda: Estimator(params), sample_period=params.iru.sample_period)
     enc = EventEncoder(guard.estimator)
@@ -66,7 +67,7 @@ def batched(events: list, rng: np.random.Generator, params: Any = PARAMS
     while i < len(events):
         chunk = events[i:i + int(rng.integers(1, 400))]
         i += len(chunk)
-        arrays = enc.encode(chunk)
+        arrays = enc.encode(as_columns(chunk, rng) if columns else chunk)
         k = 0
         while k < len(chunk):
             t = events[0].t if not recs else recs[-1].t
@@ -117,6 +118,16 @@ def test_faulty_flights_give_the_same_records_both_ways(seed, start, rate):
     assert a[0], 'no record at all'
     # the compiled loop made nearly all of them, not the per-event path it falls back on
     assert b[1].from_loop >= (0.9 if rate <= 0.05 else 0.5) * len(b[0])
+
+
+@pytest.mark.parametrize('seed, start, rate', [(6, 200, 0.0), (7, 700, 0.05), (8, 0, 0.3)])
+def test_faulty_flights_as_columns_give_the_same_records(seed, start, rate):
+    """The reader's columns, with some rows as objects, encode to the same records."""
+    events = ordered_events(seed, start, rate)
+    a = per_event(events)
+    b = batched(events, np.random.default_rng(seed), columns=True)
+    assert_same(a, b)
+    assert a[0] and b[1].from_loop >= (0.9 if rate <= 0.05 else 0.5) * len(b[0])
 
 
 def test_piled_up_pulses_grow_the_bank_the_same_way():
