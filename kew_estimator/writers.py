@@ -269,10 +269,11 @@ class RecordBatch:
     """
     The numbers of up to ``capacity`` records, copied as they come.
 
-    Each record's arrays are copied as bytes in the order of a record row
-    (:data:`~kew_estimator.events.RECORD_ARRAYS`, all float64), its scalars as floats
-    (``t``, ``stamp``, ``nis``, ``mass``, ``mismatch``, ``switch_bound``), ``mode`` and
-    ``nis_dof`` as they are; :meth:`columns` turns them into one array per column group.
+    Each record is copied into one row of a preallocated array, laid out as a record
+    row of the compiled loop (:class:`~kew_estimator.events.RecordLayout`): its arrays
+    in the order of :data:`~kew_estimator.events.RECORD_ARRAYS` (all float64), then its
+    scalars; ``mode`` as given is kept beside. :meth:`columns` gives one array per
+    column group.
 
     Parameters
     ----------
@@ -286,14 +287,18 @@ class RecordBatch:
         self.n = n
         self.capacity = capacity
         self.layout = RecordLayout(n)
-        self.width = self.layout.arrays                 # float64 per record
-        self._nbytes = 8 * self.width
+        self._rows = np.empty((capacity, self.layout.width))
         self.clear()
 
     @property
     def full(self) -> bool:
         """Whether no more record fits."""
         return self.size >= self.capacity
+
+    @property
+    def room(self) -> int:
+        """How many more records fit."""
+        return self.capacity - self.size
 
     def add(self, record: Any) -> bool:
         """
@@ -308,31 +313,34 @@ class RecordBatch:
         -------
         bool
             False when the record does not have this batch's layout (other array
-            sizes or types, non-numeric values); nothing is added then.
+            sizes or types, non-numeric values) or the batch is full; nothing is added
+            then.
         """
-        shapes = self.layout.shapes
+        lay = self.layout
+        if self.size >= self.capacity:
+            return False
+        row = self._rows[self.size]
         try:
-            arrays = [getattr(record, name) for name in shapes]
-            if any(a.shape != shape for a, shape in zip(arrays, shapes.values())):
-                return False
-            # float64 only: any other type is left out, and the length tells (compared by
-            # value: arrays made by compiled code carry an equal, not the same, dtype)
-            blob = b''.join([a.tobytes() for a in arrays if a.dtype == _F8])
-            scalars = (float(record.t), float(record.stamp), float(record.nis),
-                       float(record.mass), float(record.mismatch), float(record.switch_bound))
+            for name, shape in lay.shapes.items():
+                a = getattr(record, name)
+                # float64 only (compared by value: arrays made by compiled code carry an
+                # equal, not the same, dtype)
+                if a.shape != shape or a.dtype != _F8:
+                    return False
+                row[lay.slices[name]] = a.reshape(-1)
+            row[lay.t:lay.t + 6] = (float(record.t), float(record.stamp), float(record.nis),
+                                    float(record.mass), float(record.mismatch),
+                                    float(record.switch_bound))
             dof = int(record.nis_dof)
         except (AttributeError, TypeError, ValueError):
             return False
-        if len(blob) != self._nbytes:
-            return False
-        self._blobs.append(blob)
-        self._scalars.append(scalars)
+        row[lay.nis_dof] = dof
         self.modes.append(record.mode)
         self.nis_dof.append(dof)
         self.size += 1
         return True
 
-    def add_rows(self, rows: np.ndarray) -> None:
+    def add_rows(self, rows: np.ndarray) -> int:
         """
         Copy records given as rows (:class:`~kew_estimator.events.RecordLayout`).
 
@@ -340,14 +348,22 @@ class RecordBatch:
         ----------
         rows : ndarray, shape (k, width)
             Rows of records with this batch's number of states.
+
+        Returns
+        -------
+        int
+            How many were copied (as many as there is room for, from the first).
         """
         lay = self.layout
-        self._blobs.append(np.ascontiguousarray(rows[:, :self.width]).tobytes())
-        self._scalars.extend(rows[:, lay.t:lay.t + 6].tolist())
+        k = min(len(rows), self.capacity - self.size)
+        if k <= 0:
+            return 0
+        self._rows[self.size:self.size + k] = rows[:k]
         modes = _MODE_NAMES
-        self.modes.extend([modes[c] for c in rows[:, lay.mode].astype(np.int64).tolist()])
-        self.nis_dof.extend(rows[:, lay.nis_dof].astype(np.int64).tolist())
-        self.size += len(rows)
+        self.modes.extend([modes[c] for c in rows[:k, lay.mode].astype(np.int64).tolist()])
+        self.nis_dof.extend(rows[:k, lay.nis_dof].astype(np.int64).tolist())
+        self.size += k
+        return k
 
     def columns(self) -> SimpleNamespace:
         """
@@ -360,11 +376,11 @@ class RecordBatch:
             negative), ``P`` (row-major), ``innovation``, ``s_sigma`` and ``S_diagonal``
             (of ``S``) as arrays with one row per record; ``t_list`` and ``stamp`` as
             lists of float; ``modes``, ``nis_dof``; ``mid`` and ``tail``, the CSV's
-            numbers before and after ``nis_dof``.
+            numbers before and after ``nis_dof``. Views of the batch: valid until it
+            is cleared.
         """
-        n, k, cols = self.n, self.size, self.layout.slices
-        A = np.frombuffer(b''.join(self._blobs), np.float64).reshape(k, self.width)
-        sc = np.array(self._scalars, dtype=np.float64).reshape(k, 6)
+        n, lay, cols = self.n, self.layout, self.layout.slices
+        A = self._rows[:self.size]
         x, P, innov = A[:, cols['x']], A[:, cols['P']], A[:, cols['innovation']]
         S_diag = A[:, cols['S']][:, ::7]
         with np.errstate(invalid='ignore'):
@@ -372,18 +388,19 @@ class RecordBatch:
             s_sigma = np.sqrt(S_diag)
         # inertia to divert_implied, one run of columns
         kinematics = A[:, cols['inertia'].start:cols['divert_implied'].stop]
+        t = A[:, lay.t]
         return SimpleNamespace(
-            t=sc[:, 0], t_list=sc[:, 0].tolist(), stamp=sc[:, 1].tolist(), x=x, sigma=sigma,
+            t=t, t_list=t.tolist(), stamp=A[:, lay.stamp].tolist(), x=x, sigma=sigma,
             P=P, innovation=innov, s_sigma=s_sigma, S_diagonal=S_diag, modes=self.modes,
-            nis_dof=self.nis_dof, mid=np.concatenate((x, sigma, sc[:, 2:3]), axis=1),
-            tail=np.concatenate((innov, s_sigma, sc[:, 3:4], kinematics, sc[:, 4:6],
+            nis_dof=self.nis_dof, mid=np.concatenate((x, sigma, A[:, lay.nis:lay.nis + 1]),
+                                                     axis=1),
+            tail=np.concatenate((innov, s_sigma, A[:, lay.mass:lay.mass + 1], kinematics,
+                                 A[:, lay.mismatch:lay.switch_bound + 1],
                                  A[:, cols['thrust']]), axis=1))
 
     def clear(self) -> None:
         """Forget every record."""
         self.size = 0
-        self._blobs: list[bytes] = []
-        self._scalars: list[tuple[float, ...]] = []
         self.modes: list[str] = []
         self.nis_dof: list[int] = []
 
@@ -573,6 +590,8 @@ class Outputs:
         the files with the rest of their batch.
         """
         batch = self._batch
+        if batch.size >= batch.capacity:
+            self.flush()
         if batch.add(record):
             if batch.size >= batch.capacity:
                 self.flush()
@@ -596,10 +615,12 @@ class Outputs:
             The compiled filter loop's records (copied at once).
         """
         batch = self._batch
-        batch.add_rows(rows)
+        k = 0
+        while k < len(rows):
+            k += batch.add_rows(rows[k:])
+            if batch.size >= batch.capacity:
+                self.flush()
         self.rows += len(rows)
-        if batch.size >= batch.capacity:
-            self.flush()
 
     def flush(self) -> None:
         """Write the records held in the batch (CSV rows, then their MCAP messages)."""

@@ -417,3 +417,43 @@ def test_the_estimators_own_records_take_the_batch_path():
             assert batch.add(rec)
             added += 1
     assert added > 20 and batch.size == added
+
+
+def test_record_rows_give_the_files_their_records_give(tmp_path):
+    """Rows of the compiled loop, in runs longer than a batch, as the records written."""
+    from kew_estimator.estimator import Estimator, EventEncoder
+    from kew_estimator.sim.flight import SimOptions, simulate
+    from kew_estimator.writers import BATCH_ROWS
+    from test_accuracy import sim_events
+
+    p = params_from_mapping(REFERENCE)
+    est = Estimator(p)
+    events = list(sim_events(simulate(p, SimOptions.for_case('2', duration=8.0, seed=3))))
+    arrays = EventEncoder(est).encode(events)
+    runs, k = [], 0
+    while k < len(events):
+        k1, rows, _ = est.run_events(arrays, k)
+        if len(rows):
+            runs.append(rows.copy())
+        if k1 == k:
+            est.process(events[k])
+            k1 += 1
+        k = k1
+    rows = np.concatenate(runs)
+    assert len(rows) > 700
+    fast = Outputs(tmp_path / 'fast', p, p.state_names)
+    slow = Outputs(tmp_path / 'slow', p, p.state_names)
+    rng = np.random.default_rng(1)
+    i = 0
+    while i < len(rows):               # pieces of every size, some beyond a batch's room
+        j = i + int(rng.integers(1, 2 * BATCH_ROWS))
+        fast.write_rows(rows[i:j])
+        for row in rows[i:j]:
+            slow.write_record(est.layout.record(row))
+        i = j
+    for o in (fast, slow):
+        o.commit({})
+    for name in ('estimates.csv', 'estimates.mcap'):
+        assert (tmp_path / 'fast' / name).read_bytes() == \
+            (tmp_path / 'slow' / name).read_bytes(), name
+    assert fast.rows == slow.rows == len(rows)
