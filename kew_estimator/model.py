@@ -361,7 +361,13 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
             for r in range(nr):
                 for i in range(8):
                     uk[r, i] = u[r, i] * z[b, 14 + i] if factors else u[r, i]
-            base[:, :] = uk @ C0
+            # a loop, not a matrix product: a BLAS call costs more than these 144 terms
+            for r in range(nr):
+                for k in range(6):
+                    acc = 0.0
+                    for i in range(8):
+                        acc += uk[r, i] * C0[i, k]
+                    base[r, k] = acc
             dmat[:, :, :] = 0.0
             for r in range(nr):
                 for i in range(4):
@@ -444,7 +450,18 @@ def state_model(X: np.ndarray, embed: np.ndarray, embed0: np.ndarray, u: np.ndar
         Per row: the state at the end of the interval (rates propagated, parameters
         constant), then the predicted IRU means [p, q, r, fx, fy, fz].
     """
-    z = X @ embed + embed0
+    nb, n = X.shape
+    nz = embed.shape[1]
+    z = np.empty((nb, nz))
+    for b in range(nb):
+        for j in range(nz):
+            z[b, j] = embed0[j]
+    for i in range(n):          # embed is mostly zeros: only its non-zero terms are added
+        for j in range(nz):
+            e = embed[i, j]
+            if e != 0.0:
+                for b in range(nb):
+                    z[b, j] += X[b, i] * e
     w1, wm, fmean, _ = interval_model(z, u, dt, mass, inertia, r_iru, C0, C1, tau)
     n = X.shape[1]
     out = np.empty((X.shape[0], n + 6))
