@@ -142,7 +142,19 @@ def sandwich(A: np.ndarray, P: np.ndarray) -> np.ndarray:
     Only the non-zero entries of ``A`` are multiplied: the filter's transition Jacobian
     is the identity but for the rate rows, and ``I - K H`` is on every held state. The
     sums run over the same terms in the same order as the dense product's, less exact
-    zeros, so for finite numbers the result is the same to the last bit.
+    zeros, so for finite numbers the result is the same to the last bit. It is
+    symmetric by construction (each pair is computed once).
+    """
+    return _times_transpose(matmul(A, P), A)
+
+
+@jit
+def _times_transpose(AP: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """
+    Return the symmetric ``AP @ A.T`` given ``AP = A @ P`` (P symmetric).
+
+    The upper triangle is computed, over the non-zero entries of ``A`` only, and
+    mirrored.
     """
     n, k = A.shape
     nz = np.empty((n, k), dtype=np.int64)
@@ -154,14 +166,6 @@ def sandwich(A: np.ndarray, P: np.ndarray) -> np.ndarray:
                 nz[i, c] = p
                 c += 1
         cnt[i] = c
-    m = P.shape[1]
-    AP = np.zeros((n, m))
-    for i in range(n):
-        for c in range(cnt[i]):
-            p = nz[i, c]
-            a = A[i, p]
-            for j in range(m):
-                AP[i, j] += a * P[p, j]
     out = np.empty((n, n))
     for i in range(n):
         for j in range(i, n):
@@ -245,7 +249,7 @@ def decouple(P: np.ndarray, inactive: np.ndarray) -> np.ndarray:
 
 @jit
 def innovation(z: np.ndarray, hx: np.ndarray, H: np.ndarray, P: np.ndarray,
-               R: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+               R: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
     """
     Innovation, its covariance and the normalised innovation squared.
 
@@ -268,19 +272,23 @@ def innovation(z: np.ndarray, hx: np.ndarray, H: np.ndarray, P: np.ndarray,
         ``H P H^T + R``.
     nis : float
         ``y^T S^-1 y``.
+    HP : ndarray, shape (m, n)
+        ``H P`` (:func:`matmul`'s), which :func:`joseph_update` needs too.
     """
     y = z - hx
-    S = symmetrize(sandwich(H, P) + R)
+    HP = matmul(H, P)
+    S = symmetrize(_times_transpose(HP, H) + R)
     w = cholesky_solve(S, y.reshape((y.size, 1)))
     nis = 0.0
     for i in range(y.size):
         nis += y[i] * w[i, 0]
-    return y, S, nis
+    return y, S, nis, HP
 
 
 @jit
 def joseph_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R: np.ndarray,
-                  S: np.ndarray, frozen: Optional[np.ndarray] = None
+                  S: np.ndarray, frozen: Optional[np.ndarray] = None,
+                  HP: Optional[np.ndarray] = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     Kalman update in Joseph form, optionally with some states held (Schmidt-Kalman).
@@ -298,8 +306,10 @@ def joseph_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R:
     R, S : ndarray, shape (m, m)
         Measurement noise and innovation covariances.
     frozen : ndarray of bool, shape (n,), optional
-        States the update must not change: their gain rows are zeroed. Their
+        States the update must not change: their gain rows are zero. Their
         uncertainty still enters ``S`` (they are *considered*, not ignored).
+    HP : ndarray, shape (m, n), optional
+        ``H P`` as :func:`innovation` returns it (computed here otherwise).
 
     Returns
     -------
@@ -307,17 +317,38 @@ def joseph_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R:
         Posterior state and covariance.
     K : ndarray, shape (n, m)
         The gain used.
+
+    Notes
+    -----
+    Only the gain rows of the states not held are solved for (each is a column of
+    ``S^-1 H P`` on its own), and the posterior is the symmetric sum of two
+    :func:`sandwich` products, so it needs no symmetrising.
     """
-    K = np.ascontiguousarray(cholesky_solve(S, matmul(H, P)).T)
-    if frozen is not None:
-        for i in range(x.size):
-            if frozen[i]:
-                K[i, :] = 0.0
-    x_post = x + matmul(K, y.reshape((y.size, 1)))[:, 0]
+    n, m = x.size, y.size
+    if HP is None:
+        HP = matmul(H, P)
+    act = np.empty(n, dtype=np.int64)
+    na = 0
+    for i in range(n):
+        if frozen is None or not frozen[i]:
+            act[na] = i
+            na += 1
+    B = np.empty((m, na))
+    for p in range(m):
+        for c in range(na):
+            B[p, c] = HP[p, act[c]]
+    X = cholesky_solve(S, B)
+    K = np.zeros((n, m))
+    for c in range(na):
+        for p in range(m):
+            K[act[c], p] = X[p, c]
+    x_post = x + matmul(K, y.reshape((m, 1)))[:, 0]
     # Joseph form: stays symmetric positive definite for any gain, including the
     # suboptimal one with zeroed rows, where the short form (I - K H) P would not.
-    IKH = np.eye(x.size) - matmul(K, H)
-    P_post = symmetrize(sandwich(IKH, P) + sandwich(K, R))
+    IKH = -matmul(K, H)
+    for i in range(n):
+        IKH[i, i] += 1.0
+    P_post = sandwich(IKH, P) + sandwich(K, R)
     return x_post, P_post, K
 
 
@@ -346,4 +377,11 @@ def predict(x1: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray,
         State and covariance at the end of the interval.
     """
     x = x1 if dx0 is None else x1 + matmul(F, dx0.reshape((dx0.size, 1)))[:, 0]
-    return x, symmetrize(sandwich(F, P) + Q)
+    P1 = sandwich(F, P)            # symmetric by construction
+    n = P1.shape[0]
+    for i in range(n):
+        for j in range(i, n):
+            v = P1[i, j] + 0.5 * (Q[i, j] + Q[j, i])
+            P1[i, j] = v
+            P1[j, i] = v
+    return x, P1

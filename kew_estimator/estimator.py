@@ -1417,7 +1417,7 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
     m = 3 if frozen or cfg[_C_RATE_ONLY] > 0.0 else 6
     Hr = np.ascontiguousarray(H[:m])
     Rr = np.ascontiguousarray(R[:m, :m])
-    y, S, nis = ekf.innovation(z[:m], hx[:m], Hr, P0, Rr)
+    y, S, nis, HP = ekf.innovation(z[:m], hx[:m], Hr, P0, Rr)
     S_full = np.full((6, 6), np.nan)
     S_full[:m, :m] = S
     gated = cfg[_C_GATE] != 0.0 and nis > cfg[_C_GATE]
@@ -1430,7 +1430,7 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
         held = np.ones(n, dtype=np.bool_)
         for i in range(n):
             held[i] = not active[i]
-        x0p, P0p, _ = ekf.joseph_update(x0, P0, y, Hr, Rr, S, held)
+        x0p, P0p, _ = ekf.joseph_update(x0, P0, y, Hr, Rr, S, held, HP)
         P0p = ekf.decouple(P0p, inactive)
         x, P1 = ekf.predict(x1, F, P0p, Q, x0p - x0)
     # the record's attitude, velocity and position (not estimated)

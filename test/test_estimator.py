@@ -114,7 +114,7 @@ assert not _jit.ENABLED
 calls = {{'update': 0, 'predict': 0}}
 
 
-def fp_update(x, P, y, H, R, S, frozen=None):
+def fp_update(x, P, y, H, R, S, frozen=None, HP=None):
     assert frozen is None or not frozen.any()
     calls['update'] += 1
     kf = ExtendedKalmanFilter(dim_x=x.size, dim_z=y.size)
@@ -195,7 +195,7 @@ def test_joseph_update_with_held_states_stays_positive_definite():
         R = np.diag(rng.uniform(0.1, 2.0, m))
         frozen = rng.random(n) < 0.4
         P = ekf.decouple(P, frozen)
-        y, S, _ = ekf.innovation(rng.normal(size=m), np.zeros(m), H, P, R)
+        y, S, _, _ = ekf.innovation(rng.normal(size=m), np.zeros(m), H, P, R)
         _, Pp, K = ekf.joseph_update(np.zeros(n), P, y, H, R, S, frozen)
         Pp = ekf.decouple(Pp, frozen)
         assert np.all(K[frozen] == 0.0)
