@@ -176,6 +176,14 @@ def _zero_crossings(tau_s: float, u: float, c1: complex, c2: complex, l1: comple
     for (lo, ylo), (hi, yhi) in zip(zip(pts, vals), zip(pts[1:], vals[1:])):
         if (ylo > 0.0) == (yhi > 0.0):
             continue
+        # y is monotonic in between: an end where it is at rest level (a valve opening
+        # from rest starts at y = 0) is the crossing, to within ~1e-9 s
+        if abs(ylo) < _REST:
+            out.append(lo)
+            continue
+        if abs(yhi) < _REST:
+            out.append(hi)
+            continue
         for _ in range(50):
             mid = 0.5 * (lo + hi)
             ym = u + _e(mid, c1, c2, l1, l2)
