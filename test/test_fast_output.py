@@ -97,6 +97,17 @@ def test_reference_path_is_the_old_serialiser():
     assert block == b''.join(parts)
 
 
+@pytest.fixture(autouse=True)
+def _lz4_as_ours(monkeypatch):
+    """The mcap library's writer compresses lz4 chunks with the settings ours uses."""
+    lz4_frame = pytest.importorskip('lz4.frame')
+    from kew_estimator.mcapwriter import LZ4_OPTIONS
+
+    real = lz4_frame.compress
+    monkeypatch.setattr(lz4_frame, 'compress', lambda data, **kw: real(data, **{
+        **LZ4_OPTIONS, **kw}))
+
+
 def _write_both(ops, chunk_size: int, compression: str) -> tuple[bytes, bytes]:
     ref, new = io.BytesIO(), io.BytesIO()
     comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
