@@ -135,6 +135,20 @@ def matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 @jit
+def vecmat(v: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """Return ``v @ M`` for a small vector and matrix (exact zeros of ``M`` skipped)."""
+    k, m = M.shape
+    out = np.zeros(m)
+    for i in range(k):
+        a = v[i]
+        for j in range(m):
+            b = M[i, j]
+            if b != 0.0:
+                out[j] += a * b
+    return out
+
+
+@jit
 def sandwich(A: np.ndarray, P: np.ndarray) -> np.ndarray:
     """
     Return the symmetric ``A @ P @ A.T`` for small 2-D arrays (P symmetric).

@@ -1373,7 +1373,7 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
         R[i, i] += extra[i]
     # seed modification 3: accelerometer-implied divert force vs the valve model
     residual = mass * (z[3:] - hx[3:])
-    div_pred = u[0, 4:] @ DIVERT_AXES / dt
+    div_pred = ekf.vecmat(u[0, 4:], DIVERT_AXES) / dt
     mismatch = np.sqrt(np.sum(residual * residual))
     frozen = cfg[_C_ADAPTIVE] > 0.0 and mismatch > cfg[_C_BOUND]
     # which thrusters produce thrust on this interval
@@ -1435,7 +1435,7 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
         x, P1 = ekf.predict(x1, F, P0p, Q, x0p - x0)
     # the record's attitude, velocity and position (not estimated)
     zrow = np.empty((1, embed.shape[1]))
-    zrow[0] = x @ embed + embed0
+    zrow[0] = ekf.vecmat(x, embed) + embed0
     f_imp = interval_model(zrow, u, dt, mass, inertia, r_iru, C0, C1, tau_lag)[3][0]
     att1, vel1, pos1 = _kinematics(att, vel, pos, x0p[:3], x[:3], f_imp, mass, dt,
                                    cfg[_C_GRAVITY])
@@ -1477,7 +1477,7 @@ def _known_noise(base: np.ndarray, rate_var: float, y0: np.ndarray, y1: np.ndarr
     lag : ndarray, shape (6,)
         This sample's lag allowance, carried into the next sample.
     """
-    dfm = (y1 - y0) @ C0                      # step of [F, M0] across the interval
+    dfm = ekf.vecmat(y1 - y0, C0)             # step of [F, M0] across the interval
     lag = np.zeros(6)
     if c > 0.0:
         wx, wy, wz = dfm[3] / inertia[0], dfm[4] / inertia[1], dfm[5] / inertia[2]
@@ -1524,7 +1524,7 @@ def _kinematics(att: np.ndarray, vel: np.ndarray, pos: np.ndarray, w0: np.ndarra
     mid = att + 0.5 * dt * euler_321_rates(att[0], att[1], w)
     att1 = att + dt * euler_321_rates(mid[0], mid[1], w)
     T = inertial_to_body(mid[0], mid[1], mid[2])
-    dv = T.T @ f_imp / mass
+    dv = ekf.vecmat(f_imp, T) / mass
     dv[2] += gravity * dt
     pos1 = pos + (vel + 0.5 * dv) * dt
     return att1, vel + dv, pos1
