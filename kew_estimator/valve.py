@@ -88,20 +88,26 @@ def _e(tau: float, c1: complex, c2: complex, l1: complex, l2: complex) -> float:
 
 
 @jit
-def _prim(tau: float, c: complex, lam: complex) -> tuple[complex, complex]:
-    """Antiderivatives of ``c exp(lam tau)`` and ``tau c exp(lam tau)`` at ``tau``."""
-    ex = c * cmath.exp(lam * tau)
+def _prim(tau: float, c: complex, lam: complex, ex: complex) -> tuple[complex, complex]:
+    """Antiderivatives of ``c exp(lam tau)`` and ``tau c exp(lam tau)``; ``ex = exp(lam tau)``."""
+    ex = c * ex
     return ex / lam, ex * (tau / lam - 1.0 / (lam * lam))
 
 
 @jit
 def _piece(a: float, b: float, u: float, c1: complex, c2: complex, l1: complex,
-           l2: complex) -> tuple[float, float]:
-    """Return the integrals of ``y`` and ``tau * y`` over ``[a, b]`` (no clamp)."""
-    pa1, qa1 = _prim(a, c1, l1)
-    pb1, qb1 = _prim(b, c1, l1)
-    pa2, qa2 = _prim(a, c2, l2)
-    pb2, qb2 = _prim(b, c2, l2)
+           l2: complex, ea1: complex, eb1: complex, ea2: complex,
+           eb2: complex) -> tuple[float, float]:
+    """
+    Return the integrals of ``y`` and ``tau * y`` over ``[a, b]`` (no clamp).
+
+    ``ea1 .. eb2`` are ``exp(l1 a), exp(l1 b), exp(l2 a), exp(l2 b)`` (shared by the
+    pieces of a segment).
+    """
+    pa1, qa1 = _prim(a, c1, l1, ea1)
+    pb1, qb1 = _prim(b, c1, l1, eb1)
+    pa2, qa2 = _prim(a, c2, l2, ea2)
+    pb2, qb2 = _prim(b, c2, l2, eb2)
     i0 = u * (b - a) + (pb1 - pa1 + pb2 - pa2).real
     i1 = u * 0.5 * (b * b - a * a) + (qb1 - qa1 + qb2 - qa2).real
     return i0, i1
@@ -109,20 +115,20 @@ def _piece(a: float, b: float, u: float, c1: complex, c2: complex, l1: complex,
 
 @jit
 def _lag_piece(a: float, b: float, u: float, c1: complex, c2: complex, l1: complex,
-               l2: complex, inv_tau: float, ell: float) -> float:
+               l2: complex, inv_tau: float, ell: float, eb1: complex, eb2: complex) -> float:
     """
     Carry a first-order lag ``tau l' = y - l`` of ``y`` across ``[a, b]`` (no clamp).
 
     With ``y = u + c1 exp(l1 s) + c2 exp(l2 s)`` the lag at ``b`` is exact:
     ``l(b) = l(a) E + u (1 - E) + sum c (exp(lam b) - exp(lam a) E) / (tau lam + 1)``
-    with ``E = exp(-(b - a) / tau)``.
+    with ``E = exp(-(b - a) / tau)``; ``eb1, eb2`` are ``exp(l1 b), exp(l2 b)``.
     """
     h = b - a
     E = math.exp(-h * inv_tau)
     out = ell * E + u * (1.0 - E)
-    for c, lam in ((c1, l1), (c2, l2)):
+    for c, lam, ex in ((c1, l1, eb1), (c2, l2, eb2)):
         x = (lam + inv_tau) * h
-        eb = c * cmath.exp(lam * b)
+        eb = c * ex
         if abs(x) < 1e-4:
             # (1 - exp(-x)) / x by its series: no cancellation near lam = -1/tau
             g = h * (1.0 - 0.5 * x + x * x / 6.0)
@@ -282,25 +288,36 @@ def _segment_lag(y0: float, v0: float, u: float, tau_s: float, wn: float, l1: co
         return u, 0.0, u * tau_s, 0.5 * u * tau_s * tau_s, ell
     underdamped = l1.imag != 0.0
     c1, c2 = _coeffs(e0, v0, l1, l2)
-    ex1, ex2 = cmath.exp(l1 * tau_s), cmath.exp(l2 * tau_s)
-    e1 = (c1 * ex1 + c2 * ex2).real
-    v1 = (c1 * l1 * ex1 + c2 * l2 * ex2).real
+    zc = _zero_crossings(tau_s, u, c1, c2, l1, l2, underdamped)
+    # the pieces between crossings, and exp(l tau) at their ends, computed once each
+    nc = len(zc) + 2
+    cuts = np.empty(nc)
+    cuts[0] = 0.0
+    for j in range(nc - 2):
+        cuts[j + 1] = zc[j]
+    cuts[nc - 1] = tau_s
+    ex1 = np.empty(nc, dtype=np.complex128)
+    ex2 = np.empty(nc, dtype=np.complex128)
+    for j in range(nc):
+        ex1[j] = cmath.exp(l1 * cuts[j])
+        ex2[j] = cmath.exp(l2 * cuts[j])
+    e1 = (c1 * ex1[nc - 1] + c2 * ex2[nc - 1]).real
+    v1 = (c1 * l1 * ex1[nc - 1] + c2 * l2 * ex2[nc - 1]).real
     if abs(e1) < _REST and abs(v1) < _REST * wn:
         e1, v1 = 0.0, 0.0
-    cuts = [0.0] + _zero_crossings(tau_s, u, c1, c2, l1, l2, underdamped) + [tau_s]
     i0 = 0.0
     i1 = 0.0
-    for j in range(len(cuts) - 1):
+    for j in range(nc - 1):
         a, b = cuts[j], cuts[j + 1]
         if b <= a:
             continue
         mid = 0.5 * (a + b)
         if u + _e(mid, c1, c2, l1, l2) > 0.0:
-            p0, p1 = _piece(a, b, u, c1, c2, l1, l2)
+            p0, p1 = _piece(a, b, u, c1, c2, l1, l2, ex1[j], ex1[j + 1], ex2[j], ex2[j + 1])
             i0 += p0
             i1 += p1
             if inv_tau > 0.0:
-                ell = _lag_piece(a, b, u, c1, c2, l1, l2, inv_tau, ell)
+                ell = _lag_piece(a, b, u, c1, c2, l1, l2, inv_tau, ell, ex1[j + 1], ex2[j + 1])
         elif inv_tau > 0.0:
             ell *= math.exp(-(b - a) * inv_tau)
     return u + e1, v1, i0, i1, ell
