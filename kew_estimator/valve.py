@@ -175,7 +175,7 @@ def _zero_crossings(tau_s: float, u: float, c1: complex, c2: complex, l1: comple
     if abs(c1) + abs(c2) < 1.0:
         return _floats()
     # y is monotonic between the extrema of e, which are known in closed form: check
-    # the sign at the ends and at every extremum, bisect where it changes
+    # the sign at the ends and at every extremum, find the crossing where it changes
     pts = [0.0] + _extrema(tau_s, c1, c2, l1, l2, underdamped) + [tau_s]
     vals = [u + _e(t, c1, c2, l1, l2) for t in pts]
     out = _floats()
@@ -190,17 +190,38 @@ def _zero_crossings(tau_s: float, u: float, c1: complex, c2: complex, l1: comple
         if abs(yhi) < _REST:
             out.append(hi)
             continue
-        for _ in range(50):
-            mid = 0.5 * (lo + hi)
-            ym = u + _e(mid, c1, c2, l1, l2)
-            if (ym > 0.0) == (ylo > 0.0):
-                lo, ylo = mid, ym
-            else:
-                hi = mid
-            if hi - lo < 1e-15:
-                break
-        out.append(0.5 * (lo + hi))
+        out.append(_crossing(lo, hi, ylo > 0.0, u, c1, c2, l1, l2))
     return out
+
+
+@jit
+def _crossing(lo: float, hi: float, pos_lo: bool, u: float, c1: complex, c2: complex,
+              l1: complex, l2: complex) -> float:
+    """
+    The zero of ``y = u + e(tau)`` in ``(lo, hi)``, where ``y`` is monotonic.
+
+    Newton steps (``e'`` costs nothing more than ``e``) kept inside the bracket, which
+    each evaluation narrows, and a bisection step wherever Newton would leave it: to
+    1e-15 s, in a handful of evaluations where bisection alone needs ~45.
+    """
+    t = 0.5 * (lo + hi)
+    for _ in range(100):
+        ex1, ex2 = cmath.exp(l1 * t), cmath.exp(l2 * t)
+        y = u + (c1 * ex1 + c2 * ex2).real
+        if (y > 0.0) == pos_lo:
+            lo = t
+        else:
+            hi = t
+        if hi - lo < 1e-15 or y == 0.0:
+            break
+        dy = (c1 * l1 * ex1 + c2 * l2 * ex2).real
+        nt = t - y / dy if dy != 0.0 else 0.5 * (lo + hi)
+        if not lo < nt < hi:
+            nt = 0.5 * (lo + hi)
+        if abs(nt - t) < 1e-15:
+            return nt
+        t = nt
+    return t
 
 
 @jit
