@@ -310,37 +310,32 @@ def _segment_lag(y0: float, v0: float, u: float, tau_s: float, wn: float, l1: co
     underdamped = l1.imag != 0.0
     c1, c2 = _coeffs(e0, v0, l1, l2)
     zc = _zero_crossings(tau_s, u, c1, c2, l1, l2, underdamped)
-    # the pieces between crossings, and exp(l tau) at their ends, computed once each
-    nc = len(zc) + 2
-    cuts = np.empty(nc)
-    cuts[0] = 0.0
-    for j in range(nc - 2):
-        cuts[j + 1] = zc[j]
-    cuts[nc - 1] = tau_s
-    ex1 = np.empty(nc, dtype=np.complex128)
-    ex2 = np.empty(nc, dtype=np.complex128)
-    for j in range(nc):
-        ex1[j] = cmath.exp(l1 * cuts[j])
-        ex2[j] = cmath.exp(l2 * cuts[j])
-    e1 = (c1 * ex1[nc - 1] + c2 * ex2[nc - 1]).real
-    v1 = (c1 * l1 * ex1[nc - 1] + c2 * l2 * ex2[nc - 1]).real
-    if abs(e1) < _REST and abs(v1) < _REST * wn:
-        e1, v1 = 0.0, 0.0
+    # the pieces between crossings; exp(l tau) at each cut is computed once, for the
+    # pieces on both sides of it
     i0 = 0.0
     i1 = 0.0
-    for j in range(nc - 1):
-        a, b = cuts[j], cuts[j + 1]
-        if b <= a:
-            continue
-        mid = 0.5 * (a + b)
-        if u + _e(mid, c1, c2, l1, l2) > 0.0:
-            p0, p1 = _piece(a, b, u, c1, c2, l1, l2, ex1[j], ex1[j + 1], ex2[j], ex2[j + 1])
-            i0 += p0
-            i1 += p1
-            if inv_tau > 0.0:
-                ell = _lag_piece(a, b, u, c1, c2, l1, l2, inv_tau, ell, ex1[j + 1], ex2[j + 1])
-        elif inv_tau > 0.0:
-            ell *= math.exp(-(b - a) * inv_tau)
+    a = 0.0
+    ea1, ea2 = cmath.exp(l1 * a), cmath.exp(l2 * a)
+    nz = len(zc)
+    for j in range(nz + 1):
+        b = zc[j] if j < nz else tau_s
+        eb1, eb2 = cmath.exp(l1 * b), cmath.exp(l2 * b)
+        if b > a:
+            mid = 0.5 * (a + b)
+            if u + _e(mid, c1, c2, l1, l2) > 0.0:
+                p0, p1 = _piece(a, b, u, c1, c2, l1, l2, ea1, eb1, ea2, eb2)
+                i0 += p0
+                i1 += p1
+                if inv_tau > 0.0:
+                    ell = _lag_piece(a, b, u, c1, c2, l1, l2, inv_tau, ell, eb1, eb2)
+            elif inv_tau > 0.0:
+                ell *= math.exp(-(b - a) * inv_tau)
+        a, ea1, ea2 = b, eb1, eb2
+    # the end state, from exp(l tau_s)
+    e1 = (c1 * ea1 + c2 * ea2).real
+    v1 = (c1 * l1 * ea1 + c2 * l2 * ea2).real
+    if abs(e1) < _REST and abs(v1) < _REST * wn:
+        e1, v1 = 0.0, 0.0
     return u + e1, v1, i0, i1, ell
 
 
