@@ -319,21 +319,24 @@ class RecordBatch:
         lay = self.layout
         if self.size >= self.capacity:
             return False
-        row = self._rows[self.size]
+        shapes = lay.shapes
         try:
-            for name, shape in lay.shapes.items():
-                a = getattr(record, name)
-                # float64 only (compared by value: arrays made by compiled code carry an
-                # equal, not the same, dtype)
-                if a.shape != shape or a.dtype != _F8:
-                    return False
-                row[lay.slices[name]] = a.reshape(-1)
-            row[lay.t:lay.t + 6] = (float(record.t), float(record.stamp), float(record.nis),
-                                    float(record.mass), float(record.mismatch),
-                                    float(record.switch_bound))
+            arrays = [getattr(record, name) for name in shapes]
+            if any(a.shape != shape for a, shape in zip(arrays, shapes.values())):
+                return False
+            # float64 only: any other type is left out, and the length tells (compared by
+            # value: arrays made by compiled code carry an equal, not the same, dtype)
+            blob = b''.join([a.tobytes() for a in arrays if a.dtype == _F8])
+            scalars = (float(record.t), float(record.stamp), float(record.nis),
+                       float(record.mass), float(record.mismatch), float(record.switch_bound))
             dof = int(record.nis_dof)
         except (AttributeError, TypeError, ValueError):
             return False
+        if len(blob) != 8 * lay.arrays:
+            return False
+        row = self._rows[self.size]
+        row[:lay.arrays] = np.frombuffer(blob, np.float64)
+        row[lay.t:lay.t + 6] = scalars
         row[lay.nis_dof] = dof
         self.modes.append(record.mode)
         self.nis_dof.append(dof)
