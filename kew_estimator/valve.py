@@ -68,11 +68,21 @@ def _roots(wn: float, z: float) -> tuple[complex, complex]:
 
 
 @jit
-def _floats() -> list:
-    """Return an empty list of floats (typed, for the compiled kernels)."""
-    out = [0.0]
-    out.pop()
-    return out
+def _periodic(phase: float, wd: float, tau_s: float) -> np.ndarray:
+    """The times ``(pi/2 + k pi - phase) / wd`` (``k`` integer) in ``(0, tau_s)``, sorted."""
+    k = math.ceil((phase - 0.5 * math.pi) / math.pi)
+    out = np.empty(int(tau_s * wd / math.pi) + 2)     # they are pi / wd apart
+    n = 0
+    while True:
+        tau = (0.5 * math.pi + k * math.pi - phase) / wd
+        if tau >= tau_s:
+            return out[:n]
+        if tau > 0.0:
+            if n == out.size:
+                out = np.concatenate((out, np.empty(out.size)))
+            out[n] = tau
+            n += 1
+        k += 1
 
 
 @jit
@@ -140,58 +150,55 @@ def _lag_piece(a: float, b: float, u: float, c1: complex, c2: complex, l1: compl
 
 @jit
 def _zero_crossings(tau_s: float, u: float, c1: complex, c2: complex, l1: complex,
-                    l2: complex, underdamped: bool) -> list[float]:
+                    l2: complex, underdamped: bool) -> np.ndarray:
     """Zero crossings of ``y = u + e(tau)`` inside ``(0, tau_s)``, sorted."""
+    none = np.empty(0)
     if u == 0.0:
         if underdamped:
             # e = 2|c1| exp(Re(l1) tau) cos(Im(l1) tau + arg c1): zeros are periodic.
-            wd = l1.imag
             if abs(c1) == 0.0:
-                return _floats()
-            phase = cmath.phase(c1)
-            k0 = math.ceil((phase - 0.5 * math.pi) / math.pi)
-            out = _floats()
-            k = k0
-            while True:
-                tau = (0.5 * math.pi + k * math.pi - phase) / wd
-                if tau >= tau_s:
-                    break
-                if tau > 0.0:
-                    out.append(tau)
-                k += 1
-            return out
+                return none
+            return _periodic(cmath.phase(c1), l1.imag, tau_s)
         # overdamped: c1 e^{l1 t} = -c2 e^{l2 t} has at most one root
         if c1.real == 0.0:
-            return _floats()
+            return none
         ratio = -c2.real / c1.real
         if ratio <= 0.0:
-            return _floats()
+            return none
         tau = math.log(ratio) / (l1.real - l2.real)
-        out = _floats()
         if 0.0 < tau < tau_s:
-            out.append(tau)
-        return out
+            return np.full(1, tau)
+        return none
     # u == 1: |e| <= |c1| + |c2| for tau >= 0, so y > 0 unless that bound reaches 1
     if abs(c1) + abs(c2) < 1.0:
-        return _floats()
+        return none
     # y is monotonic between the extrema of e, which are known in closed form: check
     # the sign at the ends and at every extremum, find the crossing where it changes
-    pts = [0.0] + _extrema(tau_s, c1, c2, l1, l2, underdamped) + [tau_s]
-    vals = [u + _e(t, c1, c2, l1, l2) for t in pts]
-    out = _floats()
-    for (lo, ylo), (hi, yhi) in zip(zip(pts, vals), zip(pts[1:], vals[1:])):
+    ext = _extrema(tau_s, c1, c2, l1, l2, underdamped)
+    m = ext.size + 2
+    pts = np.empty(m)
+    pts[0] = 0.0
+    pts[1:m - 1] = ext
+    pts[m - 1] = tau_s
+    vals = np.empty(m)
+    for j in range(m):
+        vals[j] = u + _e(pts[j], c1, c2, l1, l2)
+    out = np.empty(m - 1)
+    n = 0
+    for j in range(m - 1):
+        lo, ylo, hi, yhi = pts[j], vals[j], pts[j + 1], vals[j + 1]
         if (ylo > 0.0) == (yhi > 0.0):
             continue
         # y is monotonic in between: an end where it is at rest level (a valve opening
         # from rest starts at y = 0) is the crossing, to within ~1e-9 s
         if abs(ylo) < _REST:
-            out.append(lo)
-            continue
-        if abs(yhi) < _REST:
-            out.append(hi)
-            continue
-        out.append(_crossing(lo, hi, ylo > 0.0, u, c1, c2, l1, l2))
-    return out
+            out[n] = lo
+        elif abs(yhi) < _REST:
+            out[n] = hi
+        else:
+            out[n] = _crossing(lo, hi, ylo > 0.0, u, c1, c2, l1, l2)
+        n += 1
+    return out[:n]
 
 
 @jit
@@ -226,31 +233,22 @@ def _crossing(lo: float, hi: float, pos_lo: bool, u: float, c1: complex, c2: com
 
 @jit
 def _extrema(tau_s: float, c1: complex, c2: complex, l1: complex, l2: complex,
-             underdamped: bool) -> list[float]:
+             underdamped: bool) -> np.ndarray:
     """Return the times in ``(0, tau_s)`` where ``e'(tau) = 0``, sorted."""
+    none = np.empty(0)
     if underdamped:
         # e' = 2|c1 l1| exp(Re(l1) tau) cos(Im(l1) tau + arg(c1 l1))
         g = c1 * l1
         if abs(g) == 0.0:
-            return _floats()
-        phase, wd = cmath.phase(g), l1.imag
-        k = math.ceil((phase - 0.5 * math.pi) / math.pi)
-        out = _floats()
-        while True:
-            tau = (0.5 * math.pi + k * math.pi - phase) / wd
-            if tau >= tau_s:
-                return out
-            if tau > 0.0:
-                out.append(tau)
-            k += 1
+            return none
+        return _periodic(cmath.phase(g), l1.imag, tau_s)
     g1, g2 = (c1 * l1).real, (c2 * l2).real
     if g1 == 0.0 or -g2 / g1 <= 0.0:
-        return _floats()
+        return none
     tau = math.log(-g2 / g1) / (l1.real - l2.real)
-    out = _floats()
     if 0.0 < tau < tau_s:
-        out.append(tau)
-    return out
+        return np.full(1, tau)
+    return none
 
 
 def segment_response(y0: float, v0: float, u: float, tau_s: float,
