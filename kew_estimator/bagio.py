@@ -25,6 +25,11 @@ order, which is not stamp order, so events go through a
 the same result as one event at a time). Events that arrive later still are yielded as
 they come, and the estimator counts them (``out_of_order`` / ``late``).
 
+:meth:`InputBag.column_batches` (what ``reduce`` reads) keeps the decoded messages as
+:class:`~kew_estimator.columns.EventColumns` through the reordering, for the encoder of
+the compiled event loop; :meth:`InputBag.events` and :meth:`InputBag.event_batches`
+give the same events as objects.
+
 Decoding: little-endian CDR ``Imu`` and ``JointState`` messages, which is what every
 ROS 2 recorder writes, are unpacked straight from their bytes (numpy for a chunk's
 worth, precompiled ``struct`` layouts one message at a time; both checked against the
