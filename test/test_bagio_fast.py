@@ -241,6 +241,16 @@ def _stamps(rng, n: int, faults: bool) -> list[float]:
     return out
 
 
+def spans(n: int, cuts: list[int]):
+    """The pieces ``(i, j)`` of ``range(n)``, of the lengths in ``cuts`` in turn."""
+    i = k = 0
+    while i < n:
+        j = min(n, i + cuts[k % len(cuts)])
+        k += 1
+        yield i, j
+        i = j
+
+
 def _state(buf: ReorderBuffer) -> tuple:
     return (buf.late_count, buf.released_count, dict(buf.outliers), buf.jumps,
             buf.reordered, buf.last_released, buf._newest, buf._seq,
@@ -259,11 +269,7 @@ def test_batch_reorder_equals_pushing_one_at_a_time(seed, window, jump, faults, 
     one, many = ReorderBuffer(window, jump), _BatchReorder(window, jump)
     want, want_late = [], 0
     got, got_late = [], 0
-    i = 0
-    k = 0
-    while i < n:
-        j = min(n, i + cuts[k % len(cuts)])
-        k += 1
+    for i, j in spans(n, cuts):
         for ev in evs[i:j]:
             ready, late = one.push(ev)
             want += ready + late
@@ -273,7 +279,6 @@ def test_batch_reorder_equals_pushing_one_at_a_time(seed, window, jump, faults, 
         got_late += late
         assert [id(e) for e in got] == [id(e) for e in want]
         assert got_late == want_late and _state(many) == _state(one)
-        i = j
     assert [id(e) for e in many.flush()] == [id(e) for e in one.flush()]
     assert _state(many) == _state(one)
 

@@ -27,7 +27,7 @@ from kew_estimator.events import IruSample, ValveCommand
 from kew_estimator.ordering import ReorderBuffer
 
 sys.path.insert(0, os.path.dirname(__file__))
-from test_bagio_fast import _stamps  # noqa: E402
+from test_bagio_fast import _stamps, spans  # noqa: E402
 from test_fuzz import PARAMS  # noqa: E402
 
 COMMANDS = ((('acs1', 1.0),), (('dvt1', 0.0), ('dvt2', 1.0)), (('acs3', float('nan')),),
@@ -119,10 +119,7 @@ def test_column_reorder_equals_pushing_events_one_at_a_time(seed, window, jump, 
     cols = as_columns(evs, rng)
     one, many = ReorderBuffer(window, jump), _BatchReorder(window, jump)
     want, want_late, got, got_late = [], 0, [], 0
-    i = k = 0
-    while i < n:
-        j = min(n, i + cuts[k % len(cuts)])
-        k += 1
+    for i, j in spans(n, cuts):
         for ev in evs[i:j]:
             ready, late = one.push(ev)
             want += ready + late
@@ -132,7 +129,6 @@ def test_column_reorder_equals_pushing_events_one_at_a_time(seed, window, jump, 
         got_late += late
         assert len(got) == len(want) and got_late == want_late
         assert _state(many) == _state(one)
-        i = j
     got += many.flush()
     want += one.flush()
     assert many.max_size >= one.max_size          # a run counts as held at once
