@@ -69,7 +69,7 @@ def _roots(wn: float, z: float) -> tuple[complex, complex]:
 
 @jit
 def _periodic(phase: float, wd: float, tau_s: float) -> np.ndarray:
-    """The times ``(pi/2 + k pi - phase) / wd`` (``k`` integer) in ``(0, tau_s)``, sorted."""
+    """Return the times ``(pi/2 + k pi - phase) / wd`` (integer ``k``) in ``(0, tau_s)``."""
     k = math.ceil((phase - 0.5 * math.pi) / math.pi)
     out = np.empty(int(tau_s * wd / math.pi) + 2)     # they are pi / wd apart
     n = 0
@@ -205,7 +205,7 @@ def _zero_crossings(tau_s: float, u: float, c1: complex, c2: complex, l1: comple
 def _crossing(lo: float, hi: float, pos_lo: bool, u: float, c1: complex, c2: complex,
               l1: complex, l2: complex) -> float:
     """
-    The zero of ``y = u + e(tau)`` in ``(lo, hi)``, where ``y`` is monotonic.
+    Return the zero of ``y = u + e(tau)`` in ``(lo, hi)``, where ``y`` is monotonic.
 
     Newton steps (``e'`` costs nothing more than ``e``) kept inside the bracket, which
     each evaluation narrows, and a bisection step wherever Newton would leave it: to
