@@ -27,8 +27,7 @@ they come, and the estimator counts them (``out_of_order`` / ``late``).
 
 :meth:`InputBag.column_batches` (what ``reduce`` reads) keeps the decoded messages as
 :class:`~kew_estimator.columns.EventColumns` through the reordering, for the encoder of
-the compiled event loop; :meth:`InputBag.events` and :meth:`InputBag.event_batches`
-give the same events as objects.
+the compiled event loop; :meth:`InputBag.events` gives the same events as objects.
 
 Decoding: little-endian CDR ``Imu`` and ``JointState`` messages, which is what every
 ROS 2 recorder writes, are unpacked straight from their bytes (numpy for a chunk's
@@ -788,31 +787,8 @@ class InputBag:
         BagError
             When a topic turns out to have the wrong type (unfinished mcap files).
         """
-        for batch in self.event_batches(topics):
-            yield from batch
-
-    def event_batches(self, topics: Iterable[str] = tuple(INPUT_TOPICS)
-                      ) -> Iterator[list[Event]]:
-        """
-        Yield the events of :meth:`events` a list at a time (the same events in order).
-
-        Parameters
-        ----------
-        topics : iterable of str
-            As :meth:`events`.
-
-        Yields
-        ------
-        list
-            Consecutive events (a few thousand at most).
-
-        Raises
-        ------
-        BagTruncated, BagError
-            As :meth:`events`.
-        """
         for cols in self.column_batches(topics):
-            yield cols.to_list()
+            yield from cols.to_list()
 
     def column_batches(self, topics: Iterable[str] = tuple(INPUT_TOPICS)
                        ) -> Iterator[EventColumns]:
@@ -1006,29 +982,9 @@ class _BatchReorder(ReorderBuffer):
         self._objectify()
         return super().flush(final)
 
-    def push_many(self, events: list[Event]) -> tuple[list[Event], int]:
-        """
-        Add events in arrival order; return what is released and how many were late.
-
-        Parameters
-        ----------
-        events : list
-            Events with a float ``t``.
-
-        Returns
-        -------
-        out : list
-            The events :meth:`push` would have released (``ready`` then ``late`` of
-            each push, in turn), the very objects given.
-        late : int
-            How many of ``out`` were late.
-        """
-        out, late = self.push_columns(EventColumns.of_events(events))
-        return out.to_list(), late
-
     def push_columns(self, cols: EventColumns) -> tuple[EventColumns, int]:
         """
-        Add events given as columns, in arrival order; as :meth:`push_many`.
+        Add events in arrival order; return what is released and how many were late.
 
         Parameters
         ----------
@@ -1038,7 +994,8 @@ class _BatchReorder(ReorderBuffer):
         Returns
         -------
         out : EventColumns
-            What is released, in order.
+            The events :meth:`push` would have released (``ready`` then ``late`` of
+            each push, in turn); rows given as objects come back as those objects.
         late : int
             How many of ``out`` were late.
         """

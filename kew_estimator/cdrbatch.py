@@ -5,20 +5,18 @@ Input messages decoded many at a time, straight from CDR bytes (offline reader).
 An mcap chunk holds thousands of ``sensor_msgs/msg/Imu`` and
 ``sensor_msgs/msg/JointState`` messages, all laid out alike: after the header's
 ``frame_id`` every field sits at a fixed distance, up to CDR's alignment. Given where
-each message lies in the chunk, :func:`imu_events` and :func:`joint_state_events` read
+each message lies in the chunk, :func:`imu_columns` and :func:`joint_state_columns` read
 the fields of all of them with numpy (one gather per field group), apply the
 adapters' checks (:mod:`msg_adapters.inputs`) element-wise, and build the same events
-as the one-message decoders of :mod:`kew_estimator.bagio` would.
+as the one-message decoders of :mod:`kew_estimator.bagio` would, as
+:class:`~kew_estimator.columns.EventColumns` (the offline reader keeps them so up to the
+encoder of the compiled loop).
 
 Messages that are not plain little-endian CDR of the expected layout (another
 encapsulation, a short or garbled message, a name list not seen before) are left to
 the caller, which decodes them one at a time (``fallback`` in the results): there the
 generic rosbags path takes over. Both paths are checked against each other in the
 tests, on the same bytes.
-
-:func:`imu_columns` and :func:`joint_state_columns` give the events as
-:class:`~kew_estimator.columns.EventColumns` (the offline reader keeps them so up to the
-encoder); :func:`imu_events` and :func:`joint_state_events` give them as event objects.
 """
 from __future__ import annotations
 
@@ -154,28 +152,6 @@ def imu_columns(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
     return idx[k], iru_columns(t, z, var, known), ~ok
 
 
-def imu_events(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
-               notes: Optional[Counter] = None,
-               rejected: Optional[Counter] = None) -> tuple[list, np.ndarray]:
-    """
-    Decode ``sensor_msgs/msg/Imu`` messages lying in ``buf`` into :class:`IruSample`.
-
-    As :func:`imu_columns`, with the samples as event objects.
-
-    Returns
-    -------
-    events : list
-        Per message: the event, or None (refused, or left to the caller).
-    fallback : ndarray of bool
-        Messages not decoded here (not little-endian CDR of the expected size).
-    """
-    pos, cols, fallback = imu_columns(buf, start, length, notes, rejected)
-    events: list = [None] * len(start)
-    for i, ev in zip(pos.tolist(), cols.to_list()):
-        events[i] = ev
-    return events, fallback
-
-
 def joint_state_columns(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
                         sections: Sequence[tuple[bytes, tuple[str, ...], int]]
                         ) -> tuple[np.ndarray, EventColumns, np.ndarray]:
@@ -251,28 +227,6 @@ def joint_state_columns(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
     t = np.array([n / _NS for n in ns[pos[order]].tolist()], dtype=np.float64)
     cols = valve_columns(t, [commands[i] for i in order.tolist()])
     return pos[order], cols, todo | ~ok
-
-
-def joint_state_events(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
-                       sections: Sequence[tuple[bytes, tuple[str, ...], int]]
-                       ) -> tuple[list, np.ndarray]:
-    """
-    Decode ``sensor_msgs/msg/JointState`` valve commands lying in ``buf``.
-
-    As :func:`joint_state_columns`, with the commands as :class:`ValveCommand` objects.
-
-    Returns
-    -------
-    events : list
-        Per message: the event, or None where left to the caller.
-    fallback : ndarray of bool
-        Messages not decoded here.
-    """
-    pos, cols, fallback = joint_state_columns(buf, start, length, sections)
-    events: list = [None] * len(start)
-    for i, ev in zip(pos.tolist(), cols.to_list()):
-        events[i] = ev
-    return events, fallback
 
 
 #: (names, position bytes) -> the commands tuple (shared: tuples are immutable)

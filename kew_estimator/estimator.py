@@ -232,7 +232,7 @@ class EventEncoder:
 
     def __init__(self, estimator: 'Estimator') -> None:
         self.variances = estimator._variances
-        self.estimator_variances = estimator._variances_many
+        self.variances_many = estimator._variances_many
         self._entries = EntryTable(self.MAX_PATTERNS)
         self._tables: Optional[tuple[np.ndarray, np.ndarray, np.ndarray]] = None
         self._tabled = 0
@@ -294,7 +294,7 @@ class EventEncoder:
                 kind[ii] = EV_IRU
                 t[ii] = cols.t[ii]
                 z[ii] = cols.z[ii]
-                base[ii], ignored[ii] = self.estimator_variances(cols.var[ii], cols.known[ii])
+                base[ii], ignored[ii] = self.variances_many(cols.var[ii], cols.known[ii])
             vi = np.flatnonzero(row == ROW_VALVE)
             if len(vi):
                 ref, pat = cols.ref, self._pattern

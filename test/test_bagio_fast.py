@@ -21,7 +21,8 @@ from rosbags.typesys import Stores, get_typestore
 from kew_estimator import bagio, columns
 from kew_estimator.bagio import _BatchReorder, _McapIndexedSource, decode_imu_cdr, \
     decode_joint_state_cdr, InputBag
-from kew_estimator.cdrbatch import imu_events, joint_state_events
+from kew_estimator.cdrbatch import imu_columns, joint_state_columns
+from kew_estimator.columns import EventColumns
 from kew_estimator.events import IruSample, ValveCommand
 from kew_estimator.ordering import ReorderBuffer
 from kew_estimator.writers import write_input_bag
@@ -114,6 +115,21 @@ def _scalar_iru(raw: bytes, notes: Counter, rejected: Counter):
     return None
 
 
+def per_message(decoded: tuple, m: int) -> tuple[list, np.ndarray]:
+    """A batch decoder's result as one event (or None) per message, and the fallback."""
+    pos, cols, fallback = decoded
+    got: list = [None] * m
+    for i, ev in zip(pos.tolist(), cols.to_list()):
+        got[i] = ev
+    return got, fallback
+
+
+def push_many(buf: _BatchReorder, events: list) -> tuple[list, int]:
+    """Push event objects as a batch; the released objects and how many were late."""
+    out, late = buf.push_columns(EventColumns.of_events(events))
+    return out.to_list(), late
+
+
 def test_imu_batch_decoder_agrees_with_the_one_message_path_and_rosbags():
     rng = np.random.default_rng(3)
     msgs = [_imu(rng, k) for k in range(600)]
@@ -125,7 +141,7 @@ def test_imu_batch_decoder_agrees_with_the_one_message_path_and_rosbags():
         raws.append(raw)
     buf, start, length = _pack(raws, rng)
     notes, rejected = Counter(), Counter()
-    got, fallback = imu_events(buf, start, length, notes, rejected)
+    got, fallback = per_message(imu_columns(buf, start, length, notes, rejected), len(raws))
     ref_notes, ref_rejected = Counter(), Counter()
     for k, raw in enumerate(raws):
         le = k % 17 != 5
@@ -145,8 +161,8 @@ def test_imu_batch_decoder_agrees_with_the_one_message_path_and_rosbags():
 
 
 def test_imu_batch_decoder_of_nothing():
-    got, fallback = imu_events(np.zeros(10, np.uint8), np.zeros(0, np.int64),
-                               np.zeros(0, np.int64))
+    got, fallback = per_message(imu_columns(np.zeros(10, np.uint8), np.zeros(0, np.int64),
+                                            np.zeros(0, np.int64)), 0)
     assert got == [] and fallback.shape == (0,)
 
 
@@ -191,12 +207,14 @@ def test_joint_state_batch_decoder_agrees_with_the_one_message_path(monkeypatch)
             raw = raw[:int(rng.integers(0, len(raw)))]
         raws.append(raw)
     buf, start, length = _pack(raws, rng)
-    got, fallback = joint_state_events(buf, start, length, bagio._NAME_SECTIONS)
+    got, fallback = per_message(joint_state_columns(buf, start, length, bagio._NAME_SECTIONS),
+                                len(raws))
     assert fallback.all()                       # no name list known yet
     ref_rejected = Counter()
     want = [_scalar_valve(raw, ref_rejected) for raw in raws]     # learns the lists
     assert len(bagio._NAME_SECTIONS) == 5
-    got, fallback = joint_state_events(buf, start, length, bagio._NAME_SECTIONS)
+    got, fallback = per_message(joint_state_columns(buf, start, length, bagio._NAME_SECTIONS),
+                                len(raws))
     for k, raw in enumerate(raws):
         if fallback[k]:
             assert got[k] is None
@@ -274,7 +292,7 @@ def test_batch_reorder_equals_pushing_one_at_a_time(seed, window, jump, faults, 
             ready, late = one.push(ev)
             want += ready + late
             want_late += len(late)
-        out, late = many.push_many(evs[i:j])
+        out, late = push_many(many, evs[i:j])
         got += out
         got_late += late
         assert [id(e) for e in got] == [id(e) for e in want]
@@ -291,7 +309,7 @@ def test_batch_reorder_takes_clean_runs_at_once(monkeypatch):
     rng = np.random.default_rng(1)
     evs = _stream(rng.integers(0, 2, 3000), _stamps(rng, 3000, False))
     buf = _BatchReorder(5.0, 10.0)
-    out, late = buf.push_many(evs)
+    out, late = push_many(buf, evs)
     out += buf.flush()
     assert late == 0 and not calls
     assert [e.t for e in out] == sorted(e.t for e in evs)
