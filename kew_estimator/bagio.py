@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import math
 import struct
-import zlib
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,6 +54,7 @@ from msg_adapters.inputs import AdapterError, imu_to_event, iru_event, joint_sta
 
 from ._jit import ENABLED as JIT_ENABLED, jit
 from .cdrbatch import imu_columns, joint_state_columns
+from .checksum import crc32
 from .columns import EventColumns, interleave
 from .events import Event, ValveCommand
 from .ordering import Release, ReorderBuffer
@@ -515,7 +515,7 @@ def _decompress(chunk: Any) -> bytes:
         raise ValueError(f'unsupported chunk compression {chunk.compression!r}')
     if len(data) != chunk.uncompressed_size:
         raise ValueError('chunk size mismatch')
-    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+    if chunk.uncompressed_crc and crc32(data) != chunk.uncompressed_crc:
         raise ValueError('chunk checksum mismatch')
     return data
 

@@ -16,7 +16,6 @@ one block of bytes, which is appended to the chunk in one go.
 from __future__ import annotations
 
 import struct
-import zlib
 from collections import defaultdict
 from typing import Any, Mapping, Sequence
 
@@ -25,6 +24,8 @@ from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import Channel, ChunkIndex, DataEnd, Footer, Header, Schema, Statistics, \
     SummaryOffset
+
+from .checksum import crc32
 
 MAGIC = b'\x89MCAP0\r\n'
 #: opcode, record length, channel id, sequence, log time, publish time
@@ -151,7 +152,7 @@ class McapWriter:
         comp = self._compression.encode()
         head = _CHUNK_HEAD.pack(int(Opcode.CHUNK), 32 + len(comp) + 8 + len(packed),
                                 self._chunk_start, self._chunk_end, len(data),
-                                zlib.crc32(data), len(comp))
+                                crc32(data), len(comp))
         head += comp + struct.pack('<Q', len(packed))
         start = self._stream.tell()
         self._stream.write(head)
@@ -356,9 +357,8 @@ class McapWriter:
         for o in offsets:
             o.write(sb)
         summary = sb.end()
-        crc = zlib.crc32(summary)
-        crc = zlib.crc32(struct.pack('<BQQQ', Opcode.FOOTER, 20, summary_start, offset_start),
-                         crc)
+        crc = crc32(summary)
+        crc = crc32(struct.pack('<BQQQ', Opcode.FOOTER, 20, summary_start, offset_start), crc)
         stream.write(summary)
         rb = RecordBuilder()
         Footer(summary_start=summary_start, summary_offset_start=offset_start,
