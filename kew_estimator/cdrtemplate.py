@@ -262,7 +262,7 @@ class RecordFramer:
 
     def frame_rows(self, t: np.ndarray, x: np.ndarray, sigma: np.ndarray, P: np.ndarray,
                    innovation: np.ndarray, s_sigma: np.ndarray,
-                   sequence: int) -> Optional[tuple[np.ndarray, np.ndarray]]:
+                   sequence: int | np.ndarray) -> Optional[tuple[np.ndarray, np.ndarray]]:
         """
         Return the blocks of ``k`` records at once, one row of bytes per record.
 
@@ -276,14 +276,15 @@ class RecordFramer:
             Covariances, row-major.
         innovation, s_sigma : ndarray, shape (k, 6)
             Innovations and the square roots of the diagonals of ``S``.
-        sequence : int
-            Sequence number of the first message of the first record.
+        sequence : int or ndarray of int, shape (k,)
+            Sequence number of the first message of the first record (the records'
+            messages numbered on from it), or of each record.
 
         Returns
         -------
         blocks : ndarray of uint8, shape (k, size)
             Row ``i`` equals :meth:`frame` of record ``i`` at log time ``log_time[i]`` and
-            sequence ``sequence + i * count``.
+            sequence ``sequence + i * count`` (or ``sequence[i]``).
         log_time : ndarray of int64, shape (k,)
             ns of each ``t`` (see :func:`stamp_fields`).
 
@@ -307,8 +308,10 @@ class RecordFramer:
         sb[:, 8 * nf:8 * nf + 8].view('<u8')[:, 0] = \
             (sec & 0xFFFFFFFF).astype(np.uint64) | (nanosec.astype(np.uint64) << np.uint64(32))
         hdr = np.empty((k, count), _MSG_FIELDS)
-        hdr['seq'] = (sequence + count * np.arange(k, dtype=np.int64)[:, None]
-                      + np.arange(count, dtype=np.int64)) & 0xFFFFFFFF
+        first = np.asarray(sequence, dtype=np.int64)
+        if first.ndim == 0:
+            first = first + count * np.arange(k, dtype=np.int64)
+        hdr['seq'] = (first[:, None] + np.arange(count, dtype=np.int64)) & 0xFFFFFFFF
         hdr['log'] = log_time[:, None]
         hdr['pub'] = log_time[:, None]
         sb[:, self._hdr:self._hdr + 20 * count] = hdr.view(np.uint8).reshape(k, 20 * count)

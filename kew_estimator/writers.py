@@ -19,9 +19,10 @@ rosbags (:mod:`kew_estimator.cdrtemplate`) and written by a chunked MCAP writer 
 produces the ``mcap`` library's bytes (:mod:`kew_estimator.mcapwriter`).
 
 Records are copied, as numbers, into a :class:`RecordBatch` as they come; every
-:data:`BATCH_ROWS` records, before a ``/diagnostics`` message and at the end, the batch
-is written: its CSV rows formatted together, its estimate messages framed together. The
-files hold the same bytes in the same order as writing each record at once would.
+:data:`BATCH_ROWS` records and at the end, the batch is written: its CSV rows formatted
+together, its estimate messages framed together, with any ``/diagnostics`` message
+written meanwhile in its place among them. The files hold the same bytes in the same
+order as writing each record at once would.
 
 Numbers in ``estimates.csv``: ``t`` and ``stamp`` as Python's ``repr``, every other
 float as the shortest decimal text that reads back as the same double (``orjson``'s
@@ -579,6 +580,9 @@ class Outputs:
         self.n = len(state_names)
         self._batch = RecordBatch(self.n)
         self._diagnostics = DiagnosticsSerialiser(self.typestore)
+        # /diagnostics messages written while records are held: (records before it,
+        # log time ns, CDR bytes), put in their place when the batch is written
+        self._pending: list[tuple[int, int, bytes]] = []
 
     def _open(self, name: str, binary: bool) -> AtomicFile:
         f = AtomicFile(self.dir / name, binary=binary)
@@ -633,20 +637,50 @@ class Outputs:
         cols = batch.columns()
         self.csv.write_rows(cols.t_list, cols.stamp, cols.modes, cols.mid, cols.nis_dof,
                             cols.tail)
-        self.write_messages(cols)
+        pending, self._pending = self._pending, []
+        self.write_messages(cols, pending)
         batch.clear()
 
-    def write_messages(self, cols: SimpleNamespace) -> None:
-        """Append the estimate messages of a batch's records (:meth:`RecordBatch.columns`)."""
-        mcap, framer = self.mcap, self.framer
+    def write_messages(self, cols: SimpleNamespace,
+                       between: Sequence[tuple[int, int, bytes]] = ()) -> None:
+        """
+        Append the estimate messages of a batch's records (:meth:`RecordBatch.columns`).
+
+        Parameters
+        ----------
+        cols : SimpleNamespace
+            The batch's columns.
+        between : sequence of (int, int, bytes)
+            ``/diagnostics`` messages to put in among them: after how many records, log
+            time (ns) and CDR bytes, in order.
+        """
+        mcap, framer, topics = self.mcap, self.framer, self._topics
+        k, count = len(cols.t), len(framer.layout)
+        # each record's first sequence number, one more after each diagnostics message
+        first = mcap.seq + count * np.arange(k, dtype=np.int64)
+        if between:
+            first += np.searchsorted(np.array([b[0] for b in between]), np.arange(k),
+                                     side='right')
         framed = framer.frame_rows(cols.t, cols.x, cols.sigma, cols.P, cols.innovation,
-                                   cols.s_sigma, mcap.seq)
-        if framed is not None:
-            mcap.write_framed_many(framed[0], framer.layout, self._topics, framed[1])
-            return
-        n = self.n
+                                   cols.s_sigma, first)
+        start = 0
+        for end, ns, data in [*between, (k, 0, None)]:
+            if end > start:
+                if framed is not None:
+                    mcap.write_framed_many(framed[0][start:end], framer.layout, topics,
+                                           framed[1][start:end])
+                else:
+                    self._write_framed_one_by_one(cols, start, end)
+                start = end
+            if data is not None:
+                mcap.write_raw(TOPIC_DIAGNOSTICS, ns, data)
+
+    def _write_framed_one_by_one(self, cols: SimpleNamespace, start: int, end: int) -> None:
+        """Frame and append the messages of records ``start:end`` of ``cols``, one by one."""
+        mcap, framer, n = self.mcap, self.framer, self.n
         S = np.full((6, 6), np.nan)
-        for i, ti in enumerate(cols.t_list):
+        for i in range(start, end):
+            ti = cols.t_list[i]
             S[np.diag_indices(6)] = cols.S_diagonal[i]
             rec = SimpleNamespace(t=ti, x=cols.x[i], P=cols.P[i].reshape(n, n),
                                   innovation=cols.innovation[i], S=S)
@@ -654,10 +688,17 @@ class Outputs:
             mcap.write_framed(framer.frame(rec, ns, mcap.seq), framer.layout, self._topics, ns)
 
     def write_diagnostics(self, statuses: Iterable[Any], t: float) -> None:
-        """Append one ``/diagnostics`` message stamped (and logged at) ``t``."""
-        self.flush()
-        self.mcap.write_raw(TOPIC_DIAGNOSTICS, _ns(t),
-                            self._diagnostics.serialise(list(statuses), t))
+        """
+        Append one ``/diagnostics`` message stamped (and logged at) ``t``.
+
+        While records are held, it is kept to be written with them, after those held now:
+        the same place in the file, without writing a part batch.
+        """
+        data = self._diagnostics.serialise(list(statuses), t)
+        if self._batch.size:
+            self._pending.append((self._batch.size, _ns(t), data))
+        else:
+            self.mcap.write_raw(TOPIC_DIAGNOSTICS, _ns(t), data)
 
     def commit(self, summary: Mapping[str, Any]) -> None:
         """
@@ -688,6 +729,7 @@ class Outputs:
         batch = getattr(self, '_batch', None)
         if batch is not None:
             batch.clear()
+        self._pending = []
         for f in self._files:
             f.abort()
         self._files = []

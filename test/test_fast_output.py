@@ -343,9 +343,11 @@ def test_batched_outputs_equal_record_by_record(tmp_path, monkeypatch, chunk_siz
         block = slow.framer.frame(r, ns, slow.mcap.seq, arrays)
         slow.mcap.write_framed(block, slow.framer.layout, slow._topics, ns)
         r.x[:] = 0.0                    # the writer keeps numbers, not the record
-        if k % 100 == 99 or k == 450:
+        if k % 100 == 99 or k in (0, 450, 451):
             for o in (fast, slow):
                 o.write_diagnostics([Status(level=0, message='ok')], r.t)
+                if k == 450:            # two in a row, with nothing between
+                    o.write_diagnostics([Status(level=1, message='again')], r.t)
     for o in (fast, slow):
         o.commit({'rows': len(recs)})
     assert isinstance(slow.csv, CsvWriter)
@@ -432,6 +434,7 @@ def test_the_estimators_own_records_take_the_batch_path():
 
 def test_record_rows_give_the_files_their_records_give(tmp_path):
     """Rows of the compiled loop, in runs longer than a batch, as the records written."""
+    from kew_estimator.diagnostics import Status
     from kew_estimator.estimator import Estimator, EventEncoder
     from kew_estimator.sim.flight import SimOptions, simulate
     from kew_estimator.writers import BATCH_ROWS
@@ -461,7 +464,13 @@ def test_record_rows_give_the_files_their_records_give(tmp_path):
         fast.write_rows(rows[i:j])
         for row in rows[i:j]:
             slow.write_record(est.layout.record(row))
-        i = j
+        i = min(j, len(rows))
+        # /diagnostics between pieces: slow writes each record's messages at once, fast
+        # holds the diagnostics until its batch is written
+        slow.flush()
+        for o in (fast, slow):
+            o.write_diagnostics([Status(level=0, message=f'{i} rows')],
+                                float(rows[i - 1, est.layout.t]))
     for o in (fast, slow):
         o.commit({})
     for name in ('estimates.csv', 'estimates.mcap'):
