@@ -335,17 +335,24 @@ def joseph_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R:
     Notes
     -----
     Only the gain rows of the states not held are solved for (each is a column of
-    ``S^-1 H P`` on its own), and the posterior is the symmetric sum of two
-    :func:`sandwich` products, so it needs no symmetrising.
+    ``S^-1 H P`` on its own). ``I - K H`` is the identity on the rows of held states,
+    so only the rows of the others are formed, and ``(I - K H) P (I - K H)^T + K R K^T``
+    is summed term by term as the dense products (:func:`matmul`, :func:`sandwich`)
+    would sum it, less the terms known to be exact zeros: the same numbers to the last
+    bit (``test_estimator.py`` holds it to them), with a fraction of the work and of
+    the temporary matrices when most states are held. The posterior is symmetric by
+    construction (each pair is computed once).
     """
     n, m = x.size, y.size
     if HP is None:
         HP = matmul(H, P)
     act = np.empty(n, dtype=np.int64)
+    pos = np.full(n, -1, dtype=np.int64)         # row of each state not held in A, AP
     na = 0
     for i in range(n):
         if frozen is None or not frozen[i]:
             act[na] = i
+            pos[i] = na
             na += 1
     B = np.empty((m, na))
     for p in range(m):
@@ -356,13 +363,61 @@ def joseph_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R:
     for c in range(na):
         for p in range(m):
             K[act[c], p] = X[p, c]
-    x_post = x + matmul(K, y.reshape((m, 1)))[:, 0]
-    # Joseph form: stays symmetric positive definite for any gain, including the
-    # suboptimal one with zeroed rows, where the short form (I - K H) P would not.
-    IKH = -matmul(K, H)
+    x_post = np.empty(n)
     for i in range(n):
-        IKH[i, i] += 1.0
-    P_post = sandwich(IKH, P) + sandwich(K, R)
+        acc = 0.0
+        for p in range(m):
+            if K[i, p] != 0.0:
+                acc += K[i, p] * y[p]
+        x_post[i] = x[i] + acc
+    # A: the rows of I - K H of the states not held; AP: the same rows of (I - K H) P;
+    # KR: of K R. nz: where a row of A is not zero
+    A = np.zeros((na, n))
+    AP = np.zeros((na, n))
+    KR = np.zeros((na, m))
+    nz = np.empty((na, n), dtype=np.int64)
+    cnt = np.zeros(na, dtype=np.int64)
+    for c in range(na):
+        i = act[c]
+        for q in range(m):
+            a = K[i, q]
+            if a != 0.0:
+                for j in range(n):
+                    A[c, j] += a * H[q, j]
+                for j in range(m):
+                    KR[c, j] += a * R[q, j]
+        for j in range(n):
+            A[c, j] = -A[c, j]
+        A[c, i] += 1.0
+        for p in range(n):
+            a = A[c, p]
+            if a != 0.0:
+                nz[c, cnt[c]] = p
+                cnt[c] += 1
+                for j in range(n):
+                    AP[c, j] += a * P[p, j]
+    P_post = np.empty((n, n))
+    for j in range(n):
+        c = pos[j]
+        for i in range(j + 1):
+            r = pos[i]
+            if c < 0:
+                # a held j: its row of I - K H is e_j, and K's is zero
+                v = (AP[r, j] if r >= 0 else 0.0 + P[i, j]) * 1.0
+                v = (0.0 + v) + 0.0
+            else:
+                acc = 0.0
+                for e in range(cnt[c]):
+                    p = nz[c, e]
+                    acc += (AP[r, p] if r >= 0 else 0.0 + P[i, p]) * A[c, p]
+                acc2 = 0.0
+                for q in range(m):
+                    k = K[j, q]
+                    if k != 0.0:
+                        acc2 += (KR[r, q] if r >= 0 else 0.0) * k
+                v = acc + acc2
+            P_post[i, j] = v
+            P_post[j, i] = v
     return x_post, P_post, K
 
 

@@ -204,6 +204,45 @@ def test_joseph_update_with_held_states_stays_positive_definite():
         np.testing.assert_allclose(np.diag(Pp)[frozen], np.diag(P)[frozen])
 
 
+def _joseph_dense(x, P, y, H, R, K):
+    """The Joseph-form update as the dense products of ``ekf`` form it."""
+    m = y.size
+    IKH = -ekf.matmul(K, H)
+    for i in range(x.size):
+        IKH[i, i] += 1.0
+    return (x + ekf.matmul(K, y.reshape((m, 1)))[:, 0],
+            ekf.sandwich(IKH, P) + ekf.sandwich(K, R))
+
+
+def test_joseph_update_is_the_dense_products_to_the_last_bit():
+    """Held states' rows skipped, the sums the dense products' sums: the same bits."""
+    rng = np.random.default_rng(4)
+    for trial in range(300):
+        n, m = int(rng.integers(2, 20)), int(rng.choice([3, 6]))
+        L = rng.normal(size=(n, n)) * rng.uniform(1e-4, 1.0, n)
+        P = L @ L.T + 1e-9 * np.eye(n)
+        P[rng.random((n, n)) < 0.1] = 0.0       # exact zeros, as decoupling leaves them
+        P = 0.5 * (P + P.T) + n * 1e-3 * np.eye(n)
+        H = rng.normal(size=(m, n))
+        H[:, rng.random(n) < 0.3] = 0.0          # states the measurements do not see
+        if trial % 5 == 0:
+            H[0, 0] = -0.0
+        R = np.diag(rng.uniform(0.1, 2.0, m))
+        frozen = rng.random(n) < rng.choice([0.0, 0.5, 0.9, 1.0])
+        x = rng.normal(size=n)
+        x[0] = -0.0
+        y, S, _, HP = ekf.innovation(rng.normal(size=m), np.zeros(m), H, P, R)
+        xp, Pp, K = ekf.joseph_update(x, P, y, H, R, S, frozen, HP)
+        xd, Pd = _joseph_dense(x, P, y, H, R, K)
+        assert xp.tobytes() == xd.tobytes()
+        assert Pp.tobytes() == Pd.tobytes()
+        assert np.array_equal(Pp, Pp.T)
+        # and the textbook formula, in plain numpy
+        I_KH = np.eye(n) - K @ H
+        np.testing.assert_allclose(Pp, I_KH @ P @ I_KH.T + K @ R @ K.T, rtol=1e-9,
+                                   atol=1e-12 * np.abs(P).max())
+
+
 def test_rejections_are_counted_by_reason(params):
     ev = self_flight(params, duration=0.5, seed=1)
     irus = [e for e in ev if isinstance(e, IruSample)]
