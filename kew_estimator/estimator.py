@@ -50,7 +50,7 @@ from .events import RecordLayout
 from .events import ValveCommand, WHY_DONE, WHY_ERROR, WHY_EVENT, WHY_FULL, WHY_LOG
 from .events import WHY_NON_FINITE, WHY_STOP
 from ._jit import jit
-from .model import euler_321_rates, Geometry, inertial_to_body, interval_model
+from .model import euler_321_rates_of, force_impulse, Geometry, inertial_to_body
 from .model import MISALIGNMENT_NAMES, state_model, thrust_matrices
 from .valve import _advance_bank, _set_command, ValveBank, ValveDynamics
 
@@ -1434,9 +1434,7 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
         P0p = ekf.decouple(P0p, inactive)
         x, P1 = ekf.predict(x1, F, P0p, Q, x0p - x0)
     # the record's attitude, velocity and position (not estimated)
-    zrow = np.empty((1, embed.shape[1]))
-    zrow[0] = ekf.vecmat(x, embed) + embed0
-    f_imp = interval_model(zrow, u, dt, mass, inertia, r_iru, C0, C1, tau_lag)[3][0]
+    f_imp = force_impulse(x, embed, embed0, u, C0, C1)
     att1, vel1, pos1 = _kinematics(att, vel, pos, x0p[:3], x[:3], f_imp, mass, dt,
                                    cfg[_C_GRAVITY])
     return (x, P1, hx, S_full, nis, m, frozen, active, inactive, x0p, P0p, F, mismatch,
@@ -1519,15 +1517,36 @@ def _adapt_extra(extra: np.ndarray, y: np.ndarray, S: np.ndarray, R_known: np.nd
 def _kinematics(att: np.ndarray, vel: np.ndarray, pos: np.ndarray, w0: np.ndarray,
                 w1: np.ndarray, f_imp: np.ndarray, mass: float, dt: float,
                 gravity: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One midpoint step of Euler angles (3-2-1), inertial velocity and position."""
-    w = 0.5 * (w0 + w1)
-    mid = att + 0.5 * dt * euler_321_rates(att[0], att[1], w)
-    att1 = att + dt * euler_321_rates(mid[0], mid[1], w)
-    T = inertial_to_body(mid[0], mid[1], mid[2])
-    dv = ekf.vecmat(f_imp, T) / mass
-    dv[2] += gravity * dt
-    pos1 = pos + (vel + 0.5 * dv) * dt
-    return att1, vel + dv, pos1
+    """
+    One midpoint step of Euler angles (3-2-1), inertial velocity and position.
+
+    Element by element, as the array expressions ``w = (w0 + w1) / 2``,
+    ``mid = att + dt/2 euler_321_rates(att, w)``, ``att1 = att + dt
+    euler_321_rates(mid, w)``, ``dv = f_imp T(mid) / mass + [0, 0, g dt]`` (the product
+    as :func:`~kew_estimator.ekf.vecmat` forms it), ``pos1 = pos + (vel + dv/2) dt``
+    would compute them, without their temporary arrays.
+    """
+    wx, wy, wz = 0.5 * (w0[0] + w1[0]), 0.5 * (w0[1] + w1[1]), 0.5 * (w0[2] + w1[2])
+    e0, e1, e2 = euler_321_rates_of(att[0], att[1], wx, wy, wz)
+    h = 0.5 * dt
+    m0, m1, m2 = att[0] + h * e0, att[1] + h * e1, att[2] + h * e2
+    e0, e1, e2 = euler_321_rates_of(m0, m1, wx, wy, wz)
+    att1 = np.empty(3)
+    att1[0], att1[1], att1[2] = att[0] + dt * e0, att[1] + dt * e1, att[2] + dt * e2
+    T = inertial_to_body(m0, m1, m2)
+    vel1 = np.empty(3)
+    pos1 = np.empty(3)
+    for j in range(3):
+        acc = 0.0
+        for i in range(3):
+            if T[i, j] != 0.0:
+                acc += f_imp[i] * T[i, j]
+        dv = acc / mass
+        if j == 2:
+            dv += gravity * dt
+        pos1[j] = pos[j] + (vel[j] + 0.5 * dv) * dt
+        vel1[j] = vel[j] + dv
+    return att1, vel1, pos1
 
 
 def warm_up(params: Params) -> float:

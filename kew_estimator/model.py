@@ -473,6 +473,64 @@ def state_model(X: np.ndarray, embed: np.ndarray, embed0: np.ndarray, u: np.ndar
 
 
 @jit
+def force_impulse(x: np.ndarray, embed: np.ndarray, embed0: np.ndarray, u: np.ndarray,
+                  C0: np.ndarray, C1: np.ndarray) -> np.ndarray:
+    """
+    Force impulse over one interval at the filter state ``x``, N s.
+
+    :func:`interval_model`'s ``f_impulse`` of the one row ``x @ embed + embed0`` (formed
+    as :func:`~kew_estimator.ekf.vecmat` forms it), with the same operations in the
+    same order, so the same numbers to the last bit; only the terms it needs (the
+    misalignments and thrust-level factors of the row, row 0 of ``u``) are formed.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,)
+        Filter state.
+    embed, embed0 : ndarray, shapes (n, 14 or 22) and (14 or 22,)
+        As :func:`state_model`'s.
+    u : ndarray, shape (2, 8) or (3, 8)
+        As :func:`interval_model`'s (row 0, the thrust impulses, N s).
+    C0, C1 : ndarray
+        :class:`ThrustMatrices` of the geometry.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        Body-axis force impulse, N s.
+    """
+    nz = embed.shape[1]
+    factors = nz >= 22
+    z = np.zeros(nz)
+    for i in range(x.size):
+        a = x[i]
+        for j in range(6, nz):
+            e = embed[i, j]
+            if e != 0.0:
+                z[j] += a * e
+    for j in range(6, nz):
+        z[j] += embed0[j]
+    uk = np.empty(8)
+    for i in range(8):
+        uk[i] = u[0, i] * z[14 + i] if factors else u[0, i]
+    f = np.empty(3)
+    for k in range(3):
+        acc = 0.0
+        for i in range(8):
+            acc += uk[i] * C0[i, k]
+        f[k] = acc
+    for m in range(8):
+        if z[6 + m] != 0.0:
+            for k in range(3):
+                d = 0.0
+                for i in range(4):
+                    if uk[4 + i] != 0.0:
+                        d += uk[4 + i] * C1[i, m * 6 + k]
+                f[k] += z[6 + m] * d
+    return f
+
+
+@jit
 def euler_321_rates(phi: float, theta: float, omega: np.ndarray) -> np.ndarray:
     """
     Euler-angle rates (phi', theta', psi') of the 3-2-1 sequence (ICD 2), rad/s.
@@ -489,11 +547,17 @@ def euler_321_rates(phi: float, theta: float, omega: np.ndarray) -> np.ndarray:
     ndarray, shape (3,)
         rad/s.
     """
-    p, q, r = omega[0], omega[1], omega[2]
+    return np.array(euler_321_rates_of(phi, theta, omega[0], omega[1], omega[2]))
+
+
+@jit
+def euler_321_rates_of(phi: float, theta: float, p: float, q: float,
+                       r: float) -> tuple[float, float, float]:
+    """:func:`euler_321_rates` of the body rates ``p, q, r`` as a tuple (rad/s)."""
     sp, cp = np.sin(phi), np.cos(phi)
     ct = np.cos(theta)
-    return np.array([p + (q * sp + r * cp) * np.tan(theta), q * cp - r * sp,
-                     (q * sp + r * cp) / ct])
+    return (p + (q * sp + r * cp) * np.tan(theta), q * cp - r * sp,
+            (q * sp + r * cp) / ct)
 
 
 @jit

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from kew_estimator.model import cross, forces_moments, Geometry, interval_model
+from kew_estimator.ekf import vecmat
+from kew_estimator.model import cross, force_impulse, forces_moments, Geometry, interval_model
 from kew_estimator.model import IntervalInputs, rate_derivative, specific_force
 from kew_estimator.model import thrust_matrices
 
@@ -94,3 +95,27 @@ def test_interval_model_matches_fine_integration(rate, tol):
     np.testing.assert_allclose(w1[0], w_start, atol=tol)
     np.testing.assert_allclose(wm[0], np.trapezoid(w, tt, axis=0) / T, atol=tol)
     np.testing.assert_allclose(fmean[0], f_true, atol=max(2e-6, 100 * tol))
+
+
+@pytest.mark.parametrize('width,rows', [(14, 2), (22, 2), (22, 3)])
+def test_force_impulse_is_interval_models_to_the_last_bit(width, rows):
+    """The record's force impulse: interval_model's on the embedded row, same bits."""
+    tm = thrust_matrices(GEO)
+    rng = np.random.default_rng(width + rows)
+    for trial in range(200):
+        n = int(rng.integers(3, 19))
+        embed = np.zeros((n, width))
+        for i in range(n):               # each state feeds one row entry, scaled
+            embed[i, int(rng.integers(0, width))] = rng.choice([1.0, -1.0, 0.5e-3])
+        embed0 = np.zeros(width)
+        if width == 22:
+            embed0[14:] = 1.0            # thrust-level factors default to nominal
+        embed0[int(rng.integers(0, width))] += rng.normal(0, 1e-2)
+        x = rng.normal(0, 1e-2, n)
+        x[rng.random(n) < 0.3] = 0.0     # misalignments and offsets exactly zero
+        u = rng.uniform(0.0, 20.0, (rows, 8)) * (rng.random(8) < 0.6)
+        z = (vecmat(x, embed) + embed0)[None]
+        want = interval_model(z, u, 0.01, 100.0, np.array([10.0, 20.0, 21.0]),
+                              np.array([0.3, 0.0, 0.05]), tm.C0, tm.C1,
+                              0.002 if rows == 3 else 0.0)[3][0]
+        assert force_impulse(x, embed, embed0, u, tm.C0, tm.C1).tobytes() == want.tobytes()
