@@ -333,7 +333,8 @@ class RtsSmoother:
             ``forward_sigma_time_average``, and with ``truth`` the time-averaged absolute
             errors ``errors_time_average`` and ``forward_errors_time_average``.
         """
-        from .writers import AtomicFile, number_rows, OutputError
+        from .csvtext import csv_lines
+        from .writers import AtomicFile, OutputError
 
         n, names = self.n, self.state_names
         rows = self.records or len(self)
@@ -373,13 +374,10 @@ class RtsSmoother:
         try:
             fh = out.fh
             fh.write(','.join(['t', *names, *(f'sigma_{s}' for s in names)]) + '\n')
-            # numbers as in estimates.csv: t as repr, the rest as the shortest text that
-            # reads back as the same double
+            # numbers as in estimates.csv: the shortest text that reads back as the
+            # same double
             for r0 in range(0, rows, 1000):
-                block = np.asarray(table[r0:min(rows, r0 + 1000)])
-                lines = number_rows(block[:, 1:])
-                fh.write(''.join(f'{t!r},{line.decode()}\n'
-                                 for t, line in zip(block[:, 0].tolist(), lines)))
+                fh.write(csv_lines(np.asarray(table[r0:min(rows, r0 + 1000)])).decode())
             if outputs is None:
                 out.commit()
         except OSError as exc:

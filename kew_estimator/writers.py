@@ -24,9 +24,9 @@ together, its estimate messages framed together, with any ``/diagnostics`` messa
 written meanwhile in its place among them. The files hold the same bytes in the same
 order as writing each record at once would.
 
-Numbers in ``estimates.csv``: ``t`` and ``stamp`` as Python's ``repr``, every other
-float as the shortest decimal text that reads back as the same double (``orjson``'s
-formatting, e.g. ``0.00125``, ``2.5e-7``, ``1e+16``), ``nan``, ``inf`` and ``-inf`` for
+Numbers in ``estimates.csv``: every float as the shortest decimal text that reads back
+as the same double (``orjson``'s formatting, e.g. ``1765000000.02``, ``0.00125``,
+``2.5e-7``, ``1e+16``; :mod:`kew_estimator.csvtext`), ``nan``, ``inf`` and ``-inf`` for
 the non-finite ones, ``nis_dof`` as an integer.
 """
 from __future__ import annotations
@@ -41,12 +41,12 @@ from types import SimpleNamespace
 from typing import Any, Iterable, Mapping, Optional, Sequence
 
 import numpy as np
-import orjson
 
 from msg_adapters.outputs import EstimateMessages, T_DIAG_ARRAY, TOPIC_DIAGNOSTICS
 
 from .cdrtemplate import cdr_bytes, DiagnosticsSerialiser, record_arrays, RecordFramer
 from .config import VALVE_NAMES
+from .csvtext import csv_lines
 from .events import MODE_NAMES as _MODE_NAMES, RecordLayout
 from .mcapwriter import McapWriter
 from .rostypes import jazzy_typestore
@@ -148,44 +148,7 @@ def csv_columns(state_names: Sequence[str]) -> list[str]:
     return cols
 
 
-_NUMPY = orjson.OPT_SERIALIZE_NUMPY
 _F8 = np.dtype(np.float64)
-
-
-def number_rows(values: np.ndarray) -> list[bytes]:
-    """
-    Format the rows of a float array as comma-separated numbers.
-
-    Parameters
-    ----------
-    values : ndarray, shape (k, m)
-        The numbers.
-
-    Returns
-    -------
-    list of bytes
-        One line (ASCII, without newline) per row: each number as the shortest decimal
-        text that reads back as the same double, ``nan``, ``inf`` or ``-inf``.
-    """
-    M = np.ascontiguousarray(values, dtype=np.float64)
-    if M.shape[1] == 0:
-        return [b''] * M.shape[0]
-    # orjson writes every finite double as its shortest round-trip text, and null for
-    # the non-finite ones: null is nan unless the value was infinite
-    dumps = orjson.dumps
-    rows = [dumps(r, option=_NUMPY)[1:-1] for r in M]
-    nan = np.isnan(M)
-    if nan.any():
-        for i in np.flatnonzero(nan.any(axis=1)).tolist():
-            rows[i] = rows[i].replace(b'null', b'nan')
-    inf = np.isinf(M)
-    if inf.any():
-        for i in np.flatnonzero(inf.any(axis=1)).tolist():
-            toks = rows[i].split(b',')
-            for j in np.flatnonzero(inf[i]).tolist():
-                toks[j] = b'inf' if M[i, j] > 0 else b'-inf'
-            rows[i] = b','.join(toks)
-    return rows
 
 
 class CsvWriter:
@@ -205,7 +168,8 @@ class CsvWriter:
         self._text = isinstance(fh, io.TextIOBase)
         self.columns = csv_columns(state_names)
         self._n = len(state_names)
-        self._modes: dict[str, bytes] = {}
+        self._modes: dict[str, int] = {}
+        self._mode_texts: list[bytes] = []
         self.rows = 0
         self._write((','.join(self.columns) + '\n').encode())
 
@@ -245,7 +209,7 @@ class CsvWriter:
         Parameters
         ----------
         t, stamp : sequence of float
-            ``t`` and ``stamp`` of each row (Python floats, written as ``repr``).
+            ``t`` and ``stamp`` of each row.
         modes : sequence of str
             ``mode`` of each row.
         mid : ndarray, shape (k, 2 n + 1)
@@ -255,15 +219,26 @@ class CsvWriter:
         tail : ndarray, shape (k, m)
             The columns after ``nis_dof``.
         """
+        k, w = len(modes), mid.shape[1]
+        if not k:
+            return
+        M = np.empty((k, 3 + w + tail.shape[1]))
+        M[:, 0] = t
+        M[:, 1] = stamp
+        M[:, 2:2 + w] = mid
+        M[:, 2 + w] = nis_dof
+        M[:, 3 + w:] = tail
         known = self._modes
-        mb = [known.get(m) or known.setdefault(m, str(m).encode()) for m in modes]
-        lines = [b'%r,%r,%s,%s,%d,%s\n' % row for row in
-                 zip(t, stamp, mb, number_rows(mid), nis_dof, number_rows(tail))]
-        if self._text:
-            self.fh.write(b''.join(lines).decode())
-        else:
-            self.fh.writelines(lines)
-        self.rows += len(mb)
+        codes = [known[m] if m in known else self._new_mode(m) for m in modes]
+        data = csv_lines(M, integer=2 + w, text_at=2, texts=self._mode_texts, codes=codes)
+        self._write(data)
+        self.rows += k
+
+    def _new_mode(self, mode: str) -> int:
+        """Give a ``mode`` text its code."""
+        self._mode_texts.append(str(mode).encode())
+        self._modes[mode] = len(self._mode_texts) - 1
+        return self._modes[mode]
 
 
 class RecordBatch:

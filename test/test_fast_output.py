@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import os
+import subprocess
 import sys
 from types import SimpleNamespace
 
@@ -236,7 +237,7 @@ def _same_number(text: str, value: float) -> bool:
 
 
 def test_csv_row_format(tmp_path):
-    """t and stamp as repr, every other number reads back as the same double."""
+    """Every number reads back as the same double; t and stamp as repr writes them."""
     from kew_estimator.writers import CsvWriter
     from test_writers import record
 
@@ -272,29 +273,80 @@ def test_csv_row_format(tmp_path):
 
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=1,
-                max_size=40), st.integers(1, 4))
-def test_number_rows_read_back_as_the_same_doubles(vals, rows):
-    from kew_estimator.writers import number_rows
+                max_size=40), st.integers(1, 4), st.data())
+def test_csv_lines_read_back_as_the_same_doubles(vals, rows, data):
+    from kew_estimator.csvtext import csv_lines
 
     M = np.resize(np.array(vals, dtype=np.float64), (rows, len(vals)))
     M[rows - 1] = M[rows - 1][::-1]
-    out = number_rows(M)
-    assert len(out) == rows
-    for line, row in zip(out, M.tolist()):
-        toks = line.decode('ascii').split(',')
+    m = M.shape[1]
+    at = data.draw(st.integers(-1, m))
+    integer = data.draw(st.integers(-1, m - 1))
+    if integer >= 0:
+        M[:, integer] = data.draw(st.integers(0, 6))
+    texts = [b'active', b'off', b'x']
+    codes = data.draw(st.lists(st.integers(0, 2), min_size=rows, max_size=rows))
+    out = csv_lines(M, integer=integer, text_at=at, texts=texts, codes=codes)
+    lines = out.decode('ascii').split('\n')
+    assert lines[-1] == '' and len(lines) == rows + 1
+    for i, (line, row) in enumerate(zip(lines, M.tolist())):
+        toks = line.split(',')
+        if at >= 0:
+            assert toks.pop(at) == texts[codes[i]].decode()
         assert len(toks) == len(row)
-        for tok, v in zip(toks, row):
+        for j, (tok, v) in enumerate(zip(toks, row)):
             assert _same_number(tok, v), (tok, v)
+            if j == integer:
+                assert tok == str(int(v))
 
 
-def test_number_rows_random_bit_patterns():
-    from kew_estimator.writers import number_rows
+def test_csv_lines_random_bit_patterns():
+    from kew_estimator.csvtext import csv_lines
 
     rng = np.random.default_rng(11)
     M = rng.integers(0, 2**63, (200, 50), dtype=np.int64).view(np.float64)
     M[::7] = np.negative(M[::7])
-    for line, row in zip(number_rows(M), M.tolist()):
-        assert all(_same_number(t, v) for t, v in zip(line.decode().split(','), row))
+    lines = csv_lines(M).decode().splitlines()
+    for line, row in zip(lines, M.tolist()):
+        assert all(_same_number(t, v) for t, v in zip(line.split(','), row))
+
+
+def test_csv_lines_without_compilation_are_the_same_bytes(tmp_path):
+    """The plain-Python pass (KEW_NO_JIT, or no numba) writes what the compiled one does."""
+    from kew_estimator.csvtext import csv_lines
+
+    rng = np.random.default_rng(2)
+    M = rng.normal(0.0, 1e-3, (300, 30))
+    M[::17, 3] = np.nan
+    M[5, 0], M[6, 29], M[:, 9] = np.inf, -np.inf, rng.integers(0, 7, 300)
+    codes = rng.integers(0, 3, 300)
+    np.save(tmp_path / 'M.npy', M)
+    np.save(tmp_path / 'codes.npy', codes)
+    code = ('import sys, numpy as np; from kew_estimator.csvtext import csv_lines; '
+            f'M = np.load({str(tmp_path / "M.npy")!r}); '
+            f'c = np.load({str(tmp_path / "codes.npy")!r}); '
+            "sys.stdout.buffer.write(csv_lines(M, integer=9, text_at=2, "
+            "texts=[b'active', b'frozen', b'off'], codes=c))")
+    env = dict(os.environ, KEW_NO_JIT='1')
+    plain = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
+                           check=True, timeout=300).stdout
+    assert plain == csv_lines(M, integer=9, text_at=2, texts=[b'active', b'frozen', b'off'],
+                              codes=codes)
+
+
+def test_csv_lines_refuses_what_it_cannot_write():
+    from kew_estimator.csvtext import csv_lines
+
+    M = np.zeros((2, 3))
+    assert csv_lines(np.zeros((0, 3))) == b''
+    for kw in ({'integer': 3}, {'text_at': 4, 'texts': [b'a'], 'codes': [0, 0]},
+               {'text_at': 1, 'texts': [b'a,b'], 'codes': [0, 0]},
+               {'text_at': 1, 'texts': [b'a'], 'codes': [0, 1]},
+               {'text_at': 1, 'texts': [b'a'], 'codes': [0]}):
+        with pytest.raises(ValueError):
+            csv_lines(M, **kw)
+    with pytest.raises(ValueError):
+        csv_lines(np.zeros((2, 0)))
 
 
 def _full_record(rng, n: int, t: float, mode: str = 'active'):
