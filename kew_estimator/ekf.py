@@ -445,12 +445,61 @@ def predict(x1: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray,
     x, P : ndarray
         State and covariance at the end of the interval.
     """
-    x = x1 if dx0 is None else x1 + matmul(F, dx0.reshape((dx0.size, 1)))[:, 0]
-    P1 = sandwich(F, P)            # symmetric by construction
-    n = P1.shape[0]
+    n = P.shape[0]
+    # rows of F that are zero off the diagonal (the parameters', the identity's); the
+    # others (the rates') are few. F P is kept for the others only, and every sum runs
+    # over the terms sandwich(F, P) sums, in its order, less exact zeros: its numbers
+    # to the last bit
+    full = np.empty(n, dtype=np.int64)       # row of F P kept for a full row, else -1
+    nf = 0
     for i in range(n):
-        for j in range(i, n):
-            v = P1[i, j] + 0.5 * (Q[i, j] + Q[j, i])
+        full[i] = -1
+        for p in range(n):
+            if p != i and F[i, p] != 0.0:
+                full[i] = nf
+                nf += 1
+                break
+    FP = np.zeros((nf, n))
+    for i in range(n):
+        r = full[i]
+        if r >= 0:
+            for p in range(n):
+                a = F[i, p]
+                if a != 0.0:
+                    for j in range(n):
+                        FP[r, j] += a * P[p, j]
+    if dx0 is None:
+        x = x1
+    else:
+        x = np.empty(n)
+        for i in range(n):
+            acc = 0.0
+            for p in range(n):
+                if F[i, p] != 0.0:
+                    acc += F[i, p] * dx0[p]
+            x[i] = x1[i] + acc
+    P1 = np.empty((n, n))
+    for j in range(n):
+        fj = F[j, j]
+        for i in range(j + 1):
+            r = full[i]
+            if full[j] < 0:
+                acc = 0.0
+                if fj != 0.0:
+                    if r >= 0:
+                        acc += FP[r, j] * fj
+                    else:
+                        acc += (0.0 + F[i, i] * P[i, j] if F[i, i] != 0.0 else 0.0) * fj
+            else:
+                acc = 0.0
+                for p in range(n):
+                    b = F[j, p]
+                    if b != 0.0:
+                        if r >= 0:
+                            acc += FP[r, p] * b
+                        else:
+                            acc += (0.0 + F[i, i] * P[i, p] if F[i, i] != 0.0 else 0.0) * b
+            v = acc + 0.5 * (Q[i, j] + Q[j, i])
             P1[i, j] = v
             P1[j, i] = v
     return x, P1

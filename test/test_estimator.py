@@ -243,6 +243,34 @@ def test_joseph_update_is_the_dense_products_to_the_last_bit():
                                    atol=1e-12 * np.abs(P).max())
 
 
+def test_predict_is_the_dense_products_to_the_last_bit():
+    """F's identity-like rows used as such, the sums sandwich()'s sums: the same bits."""
+    rng = np.random.default_rng(6)
+    for trial in range(300):
+        n = int(rng.integers(1, 20))
+        F = np.diag(1.0 + rng.normal(0.0, 1e-9, n))
+        F[rng.random(n) < 0.1] = 0.0                     # an all-zero row
+        for i in rng.choice(n, size=int(rng.integers(0, min(n, 4) + 1)), replace=False):
+            F[i] = rng.normal(size=n) * (rng.random(n) < 0.7)   # a full row (the rates')
+        L = rng.normal(size=(n, n))
+        P = L @ L.T
+        P[rng.random((n, n)) < 0.1] = 0.0
+        P = 0.5 * (P + P.T)
+        Q = np.diag(rng.uniform(0.0, 1e-6, n))
+        x1, dx = rng.normal(size=n), rng.normal(size=n) * (rng.random(n) < 0.5)
+        x, P1 = ekf.predict(x1, F, P, Q, dx)
+        want = ekf.sandwich(F, P)
+        for i in range(n):
+            for j in range(i, n):
+                v = want[i, j] + 0.5 * (Q[i, j] + Q[j, i])
+                want[i, j] = want[j, i] = v
+        assert P1.tobytes() == want.tobytes()
+        assert x.tobytes() == (x1 + ekf.matmul(F, dx.reshape((n, 1)))[:, 0]).tobytes()
+        np.testing.assert_allclose(P1, F @ P @ F.T + Q, rtol=1e-9, atol=1e-12 * np.abs(P).max())
+        x0, _ = ekf.predict(x1, F, P, Q)
+        assert x0 is x1
+
+
 def test_rejections_are_counted_by_reason(params):
     ev = self_flight(params, duration=0.5, seed=1)
     irus = [e for e in ev if isinstance(e, IruSample)]
