@@ -291,7 +291,22 @@ def innovation(z: np.ndarray, hx: np.ndarray, H: np.ndarray, P: np.ndarray,
     """
     y = z - hx
     HP = matmul(H, P)
-    S = symmetrize(_times_transpose(HP, H) + R)
+    # symmetrize(_times_transpose(HP, H) + R), each entry formed once, in its order
+    m, n = H.shape
+    S = np.empty((m, m))
+    for i in range(m):
+        for j in range(i, m):
+            acc = 0.0
+            for p in range(n):
+                b = H[j, p]
+                if b != 0.0:
+                    acc += HP[i, p] * b
+            if i == j:
+                S[i, i] = acc + R[i, i]
+            else:
+                v = 0.5 * ((acc + R[i, j]) + (acc + R[j, i]))
+                S[i, j] = v
+                S[j, i] = v
     w = cholesky_solve(S, y.reshape((y.size, 1)))
     nis = 0.0
     for i in range(y.size):

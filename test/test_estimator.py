@@ -271,6 +271,22 @@ def test_predict_is_the_dense_products_to_the_last_bit():
         assert x0 is x1
 
 
+def test_innovation_covariance_is_the_dense_products_to_the_last_bit():
+    rng = np.random.default_rng(8)
+    for trial in range(200):
+        n, m = int(rng.integers(1, 20)), int(rng.choice([1, 3, 6]))
+        L = rng.normal(size=(n, n))
+        P = L @ L.T
+        H = rng.normal(size=(m, n)) * (rng.random((m, n)) < 0.7)
+        R = rng.normal(size=(m, m)) if trial % 2 else np.diag(rng.uniform(0.1, 1.0, m))
+        z, hx = rng.normal(size=m), rng.normal(size=m)
+        y, S, nis, HP = ekf.innovation(z, hx, H, P, R)
+        want = ekf.symmetrize(ekf._times_transpose(ekf.matmul(H, P), H) + R)
+        assert S.tobytes() == want.tobytes()
+        assert HP.tobytes() == ekf.matmul(H, P).tobytes()
+        assert y.tobytes() == (z - hx).tobytes()
+
+
 def test_rejections_are_counted_by_reason(params):
     ev = self_flight(params, duration=0.5, seed=1)
     irus = [e for e in ev if isinstance(e, IruSample)]
