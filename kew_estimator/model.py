@@ -325,6 +325,24 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
     f_impulse : ndarray, shape (B, 3)
         Force impulse over the interval, N s.
     """
+    res = np.empty((z.shape[0], 12))
+    _interval_rows(z, u, dt, mass, inertia, r_iru, C0, C1, tau, res, 0, 3, 6, 9)
+    return (np.ascontiguousarray(res[:, 0:3]), np.ascontiguousarray(res[:, 3:6]),
+            np.ascontiguousarray(res[:, 6:9]), np.ascontiguousarray(res[:, 9:12]))
+
+
+@jit
+def _interval_rows(z: np.ndarray, u: np.ndarray, dt: float, mass: float,
+                   inertia: np.ndarray, r_iru: np.ndarray, C0: np.ndarray, C1: np.ndarray,
+                   tau: float, out: np.ndarray, c_w1: int, c_wm: int, c_f: int,
+                   c_imp: int) -> None:
+    """
+    :func:`interval_model`, its four results written into columns of ``out``.
+
+    Row ``b`` of ``out`` gets ``omega1`` in columns ``c_w1 .. c_w1 + 2``, ``omega_mean``
+    at ``c_wm``, ``f_mean`` at ``c_f`` and ``f_impulse`` at ``c_imp`` (-1: not written),
+    so that a caller with its own output array needs no temporaries.
+    """
     nb = z.shape[0]
     factors = z.shape[1] >= 22
     lagged = tau > 0.0
@@ -334,10 +352,6 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
     uk = np.ascontiguousarray(u[:nr]).copy()
     ix, iy, iz = inertia[0], inertia[1], inertia[2]
     cx, cy, cz = (iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz
-    omega1 = np.empty((nb, 3))
-    omega_mean = np.empty((nb, 3))
-    f_mean = np.empty((nb, 3))
-    f_imp = np.empty((nb, 3))
     fm = np.empty((nr, 6))
     # misalignments that are zero in every row add nothing: their terms are skipped
     mis = np.empty(8, dtype=np.int64)
@@ -418,13 +432,13 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
         wl = pm * lx + qm * ly + rm * lz
         ww = pm * pm + qm * qm + rm * rm
         md = mass * dt
-        f_mean[b, 0] = fm[fr, 0] / md + (ay * lz - az * ly) + pm * wl - lx * ww
-        f_mean[b, 1] = fm[fr, 1] / md + (az * lx - ax * lz) + qm * wl - ly * ww
-        f_mean[b, 2] = fm[fr, 2] / md + (ax * ly - ay * lx) + rm * wl - lz * ww
-        omega1[b, 0], omega1[b, 1], omega1[b, 2] = p1, q1, r1
-        omega_mean[b, 0], omega_mean[b, 1], omega_mean[b, 2] = pm, qm, rm
-        f_imp[b, 0], f_imp[b, 1], f_imp[b, 2] = fm[0, 0], fm[0, 1], fm[0, 2]
-    return omega1, omega_mean, f_mean, f_imp
+        out[b, c_f] = fm[fr, 0] / md + (ay * lz - az * ly) + pm * wl - lx * ww
+        out[b, c_f + 1] = fm[fr, 1] / md + (az * lx - ax * lz) + qm * wl - ly * ww
+        out[b, c_f + 2] = fm[fr, 2] / md + (ax * ly - ay * lx) + rm * wl - lz * ww
+        out[b, c_w1], out[b, c_w1 + 1], out[b, c_w1 + 2] = p1, q1, r1
+        out[b, c_wm], out[b, c_wm + 1], out[b, c_wm + 2] = pm, qm, rm
+        if c_imp >= 0:
+            out[b, c_imp], out[b, c_imp + 1], out[b, c_imp + 2] = fm[0, 0], fm[0, 1], fm[0, 2]
 
 
 @jit
@@ -462,13 +476,11 @@ def state_model(X: np.ndarray, embed: np.ndarray, embed0: np.ndarray, u: np.ndar
             if e != 0.0:
                 for b in range(nb):
                     z[b, j] += X[b, i] * e
-    w1, wm, fmean, _ = interval_model(z, u, dt, mass, inertia, r_iru, C0, C1, tau)
-    n = X.shape[1]
-    out = np.empty((X.shape[0], n + 6))
-    out[:, :3] = w1
-    out[:, 3:n] = X[:, 3:]
-    out[:, n:n + 3] = wm
-    out[:, n + 3:] = fmean
+    out = np.empty((nb, n + 6))
+    _interval_rows(z, u, dt, mass, inertia, r_iru, C0, C1, tau, out, 0, n, n + 3, -1)
+    for b in range(nb):
+        for i in range(3, n):
+            out[b, i] = X[b, i]
     return out
 
 
