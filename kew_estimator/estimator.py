@@ -1255,7 +1255,9 @@ def _sample_step(y, v, starts, ends, count, wn, l1, l2, out, ell, t0, t1, tau_la
                                                      inertia0, k_inertia, mass_initial)
     # change of each valve's thrust fraction across the interval as the IRU sees it
     # (lagged with the first-order lag), per second: the structural-deflection regressor
-    dflex = (ell - ell0 if tau_lag > 0.0 else out[3] - out[2]) / dt
+    dflex = np.empty(ell.size)
+    for i in range(ell.size):
+        dflex[i] = (ell[i] - ell0[i] if tau_lag > 0.0 else out[3, i] - out[2, i]) / dt
     res = _filter_step(x0, P, z, u, dt, m_mid, inertia, r_iru, C0, C1, tau_lag, embed, embed0,
                        scale, base, y0, y1, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg,
                        att, vel, pos, dflex)
@@ -1372,12 +1374,22 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
     for i in range(6):
         R[i, i] += extra[i]
     # seed modification 3: accelerometer-implied divert force vs the valve model
-    residual = mass * (z[3:] - hx[3:])
-    div_pred = ekf.vecmat(u[0, 4:], DIVERT_AXES) / dt
-    mismatch = np.sqrt(np.sum(residual * residual))
+    # (element by element, as the array expressions mass * (z[3:] - hx[3:]),
+    # vecmat(u[0, 4:], DIVERT_AXES) / dt, sqrt(sum(residual**2)) and
+    # u[0] > frac * f_ss * dt compute them)
+    residual = np.empty(3)
+    div_pred = ekf.vecmat(u[0, 4:], DIVERT_AXES)
+    ss = 0.0
+    for i in range(3):
+        residual[i] = mass * (z[3 + i] - hx[3 + i])
+        div_pred[i] = div_pred[i] / dt
+        ss += residual[i] * residual[i]
+    mismatch = np.sqrt(ss)
     frozen = cfg[_C_ADAPTIVE] > 0.0 and mismatch > cfg[_C_BOUND]
     # which thrusters produce thrust on this interval
-    thrusting = u[0] > cfg[_C_FRAC] * f_ss * dt
+    thrusting = np.empty(u.shape[1], dtype=np.bool_)
+    for i in range(u.shape[1]):
+        thrusting[i] = u[0, i] > cfg[_C_FRAC] * f_ss[i] * dt
     any_divert = thrusting[4] or thrusting[5] or thrusting[6] or thrusting[7]
     # seed modifications 1 and 2, and the thrust-level factors: estimated factors only
     # while their thruster fires (divert ones also held on a timing mismatch), decoupled
