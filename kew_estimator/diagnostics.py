@@ -119,6 +119,19 @@ def _fmt(v: float) -> str:
     return f'{v:.9g}'
 
 
+_SIGMA_KEYS: dict[tuple[str, ...], tuple[str, ...]] = {}
+
+
+def _sigma_keys(names: tuple[str, ...]) -> tuple[str, ...]:
+    """Return the ``sigma_<state>`` keys of a state list (kept for the next status)."""
+    keys = _SIGMA_KEYS.get(names)
+    if keys is None:
+        if len(_SIGMA_KEYS) > 64:
+            _SIGMA_KEYS.clear()
+        keys = _SIGMA_KEYS[names] = tuple(f'sigma_{n}' for n in names)
+    return keys
+
+
 def filter_status(est: Any, record: Any, extra: Optional[Mapping[str, Any]] = None, *,
                   nis_monitor: Optional[NisMonitor] = None,
                   valve_seen: Optional[bool] = None,
@@ -163,10 +176,11 @@ def filter_status(est: Any, record: Any, extra: Optional[Mapping[str, Any]] = No
             sig = np.sqrt(np.diagonal(P))
         values.append(('mode', str(record.mode)))
         values.append(('t', repr(float(record.t))))
-        for n, xi in zip(names, x.tolist()):
-            values.append((n, _fmt(xi)))
-        for n, si in zip(names, sig.tolist()):
-            values.append((f'sigma_{n}', _fmt(si)))
+        # every state and sigma in one format operation (the text of _fmt)
+        nums = x.tolist() + sig.tolist()
+        texts = ('%.9g\0' * len(nums) % tuple(nums)).split('\0')
+        values.extend(zip(names, texts))
+        values.extend(zip(_sigma_keys(names), texts[len(names):]))
         values.append(('nis', _fmt(float(record.nis))))
         values.append(('nis_dof', str(int(record.nis_dof))))
         if nis_monitor is not None:

@@ -1396,39 +1396,37 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
     # like the misalignments; considered factors never updated and never decoupled
     active = np.ones(n, dtype=np.bool_)
     inactive = np.zeros(n, dtype=np.bool_)
-    q = np.empty(n)
+    Q = np.zeros((n, n))
     for i in range(n):
         k = kind[i]
         if k == KIND_RATE:
-            q[i] = cfg[_C_RATE_Q] ** 2
+            qi = cfg[_C_RATE_Q] ** 2
         elif k == KIND_CG:
             on = any_divert or cfg[_C_FREEZE_CG] == 0.0
             active[i] = on and not frozen
-            q[i] = (cfg[_C_CG_Q] if on else cfg[_C_CG_Q_OFF]) ** 2
+            qi = (cfg[_C_CG_Q] if on else cfg[_C_CG_Q_OFF]) ** 2
         elif k == KIND_MIS:
             active[i] = (thrusting[3 + sdiv[i]] or cfg[_C_FREEZE_MIS] == 0.0) and not frozen
-            q[i] = cfg[_C_MIS_Q] ** 2
+            qi = cfg[_C_MIS_Q] ** 2
         elif k == KIND_FACTOR:
             v = svalve[i]
             active[i] = thrusting[v] and not (frozen and v >= 4)
-            q[i] = cfg[_C_K_Q] ** 2
+            qi = cfg[_C_K_Q] ** 2
         elif k == KIND_FLEX:
             active[i] = not frozen
-            q[i] = cfg[_C_FLEX_Q] ** 2
+            qi = cfg[_C_FLEX_Q] ** 2
         elif k == KIND_FLEX_CONSIDERED:
             active[i] = False
-            q[i] = 0.0
+            qi = 0.0
         else:
             active[i] = False
-            q[i] = cfg[_C_K_Q] ** 2
+            qi = cfg[_C_K_Q] ** 2
         inactive[i] = not active[i] and (k == KIND_CG or k == KIND_MIS or k == KIND_FACTOR)
-    Q = np.zeros((n, n))
-    for i in range(n):
-        Q[i, i] = q[i] * dt
+        Q[i, i] = qi * dt
     P0 = ekf.decouple(P, inactive)
     m = 3 if frozen or cfg[_C_RATE_ONLY] > 0.0 else 6
-    Hr = np.ascontiguousarray(H[:m])
-    Rr = np.ascontiguousarray(R[:m, :m])
+    Hr = H if m == 6 else np.ascontiguousarray(H[:m])
+    Rr = R if m == 6 else np.ascontiguousarray(R[:m, :m])
     y, S, nis, HP = ekf.innovation(z[:m], hx[:m], Hr, P0, Rr)
     S_full = np.full((6, 6), np.nan)
     S_full[:m, :m] = S

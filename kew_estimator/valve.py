@@ -152,26 +152,25 @@ def _lag_piece(a: float, b: float, u: float, c1: complex, c2: complex, l1: compl
 def _zero_crossings(tau_s: float, u: float, c1: complex, c2: complex, l1: complex,
                     l2: complex, underdamped: bool) -> np.ndarray:
     """Zero crossings of ``y = u + e(tau)`` inside ``(0, tau_s)``, sorted."""
-    none = np.empty(0)
     if u == 0.0:
         if underdamped:
             # e = 2|c1| exp(Re(l1) tau) cos(Im(l1) tau + arg c1): zeros are periodic.
             if abs(c1) == 0.0:
-                return none
+                return np.empty(0)
             return _periodic(cmath.phase(c1), l1.imag, tau_s)
         # overdamped: c1 e^{l1 t} = -c2 e^{l2 t} has at most one root
         if c1.real == 0.0:
-            return none
+            return np.empty(0)
         ratio = -c2.real / c1.real
         if ratio <= 0.0:
-            return none
+            return np.empty(0)
         tau = math.log(ratio) / (l1.real - l2.real)
         if 0.0 < tau < tau_s:
             return np.full(1, tau)
-        return none
+        return np.empty(0)
     # u == 1: |e| <= |c1| + |c2| for tau >= 0, so y > 0 unless that bound reaches 1
     if abs(c1) + abs(c2) < 1.0:
-        return none
+        return np.empty(0)
     # y is monotonic between the extrema of e, which are known in closed form: check
     # the sign at the ends and at every extremum, find the crossing where it changes
     ext = _extrema(tau_s, c1, c2, l1, l2, underdamped)
@@ -235,20 +234,19 @@ def _crossing(lo: float, hi: float, pos_lo: bool, u: float, c1: complex, c2: com
 def _extrema(tau_s: float, c1: complex, c2: complex, l1: complex, l2: complex,
              underdamped: bool) -> np.ndarray:
     """Return the times in ``(0, tau_s)`` where ``e'(tau) = 0``, sorted."""
-    none = np.empty(0)
     if underdamped:
         # e' = 2|c1 l1| exp(Re(l1) tau) cos(Im(l1) tau + arg(c1 l1))
         g = c1 * l1
         if abs(g) == 0.0:
-            return none
+            return np.empty(0)
         return _periodic(cmath.phase(g), l1.imag, tau_s)
     g1, g2 = (c1 * l1).real, (c2 * l2).real
     if g1 == 0.0 or -g2 / g1 <= 0.0:
-        return none
+        return np.empty(0)
     tau = math.log(-g2 / g1) / (l1.real - l2.real)
     if 0.0 < tau < tau_s:
         return np.full(1, tau)
-    return none
+    return np.empty(0)
 
 
 def segment_response(y0: float, v0: float, u: float, tau_s: float,
