@@ -297,8 +297,16 @@ class EventEncoder:
                 base[ii], ignored[ii] = self.variances_many(cols.var[ii], cols.known[ii])
             vi = np.flatnonzero(row == ROW_VALVE)
             if len(vi):
-                ref, pat = cols.ref, self._pattern
-                p = np.array([pat(ref[i]) for i in vi.tolist()], dtype=np.int64)
+                # commands tuples repeat, often as the same object: each object once
+                ref = cols.ref
+                refs = [ref[i] for i in vi.tolist()]
+                ids = np.fromiter(map(id, refs), np.int64, len(refs))
+                _, first, which = np.unique(ids, return_index=True, return_inverse=True)
+                pat = self._pattern
+                p = np.empty(len(first), dtype=np.int64)
+                for j in np.argsort(first).tolist():        # numbered as first met
+                    p[j] = pat(refs[first[j]])
+                p = p[which]
                 vi = vi[p >= 0]
                 kind[vi] = EV_VALVE
                 t[vi] = cols.t[vi]
