@@ -215,9 +215,9 @@ def main(argv: Any = None) -> int:
 
         def csv() -> None:
             o = outputs()
-            write = o.csv.write_rows
+            write = o.csv.write_numbers
             for c in cols:
-                write(c.t_list, c.stamp, c.modes, c.mid, c.nis_dof, c.tail)
+                write(c.numbers, c.modes)
             o.abort()
 
         o = outputs()
@@ -230,7 +230,7 @@ def main(argv: Any = None) -> int:
             seq = 0
             for c in cols:
                 framed.append(frame(c.t, c.x, c.sigma, c.P, c.innovation, c.s_sigma, seq))
-                seq += len(c.t_list) * o.framer.count
+                seq += len(c.t) * o.framer.count
 
         res['messages'] = best_of(args.repeat, messages) * per
         o.abort()

@@ -206,6 +206,23 @@ class RecordFramer:
         self._sel = np.array(src_idx, np.intp)
         self._runs = _runs(self._dst, self._sel)
         self.size = len(block)
+        # for frame_rows: the runs cut where their source changes array, as (start in
+        # the block, source, start in it, length), and the bytes no run covers. The
+        # sources: x, sigma, P, innovation, sigma of S (floats), stamp, records' fields
+        n = self.n
+        bounds = np.cumsum([0, 8 * n, 8 * n, 8 * n * n, 48, 48, 8, 20 * self.count])
+        self._pieces: list[tuple[int, int, int, int]] = []
+        for dst, at, size in self._runs:
+            while size > 0:
+                src = int(np.searchsorted(bounds, at, side='right')) - 1
+                take = min(size, int(bounds[src + 1]) - at)
+                self._pieces.append((dst, src, at - int(bounds[src]), take))
+                dst, at, size = dst + take, at + take, size - take
+        covered = np.zeros(len(block), np.bool_)
+        covered[self._dst] = True
+        edges = np.flatnonzero(np.diff(np.concatenate(([True], covered, [True])).astype(
+            np.int8)))
+        self._gaps = [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
 
     def _verify(self) -> bool:
         """Compare the template with rosbags on a record unlike the sentinel one."""
@@ -297,16 +314,9 @@ class RecordFramer:
         sec, nanosec, log_time = stamp_fields(t)
         if sec is None:
             return None
-        nf, count, n = self._nf, self.count, self.n
-        sb = np.empty((k, self._width), np.uint8)
-        f = sb[:, :8 * nf].view('<f8')
-        f[:, :n] = x
-        f[:, n:2 * n] = sigma
-        f[:, 2 * n:2 * n + n * n] = P
-        f[:, nf - 12:nf - 6] = innovation
-        f[:, nf - 6:nf] = s_sigma
-        sb[:, 8 * nf:8 * nf + 8].view('<u8')[:, 0] = \
-            (sec & 0xFFFFFFFF).astype(np.uint64) | (nanosec.astype(np.uint64) << np.uint64(32))
+        count = self.count
+        stamp = ((sec & 0xFFFFFFFF).astype(np.uint64)
+                 | (nanosec.astype(np.uint64) << np.uint64(32))).astype('<u8')
         hdr = np.empty((k, count), _MSG_FIELDS)
         first = np.asarray(sequence, dtype=np.int64)
         if first.ndim == 0:
@@ -314,11 +324,16 @@ class RecordFramer:
         hdr['seq'] = (first[:, None] + np.arange(count, dtype=np.int64)) & 0xFFFFFFFF
         hdr['log'] = log_time[:, None]
         hdr['pub'] = log_time[:, None]
-        sb[:, self._hdr:self._hdr + 20 * count] = hdr.view(np.uint8).reshape(k, 20 * count)
+        # the sources as bytes, in the order of _pieces' source numbers: the float arrays
+        # as given (each row's numbers contiguous, whatever the row stride), no staging
+        srcs = [np.asarray(a, dtype='<f8').view(np.uint8) for a in
+                (x, sigma, P, innovation, s_sigma)]
+        srcs += [stamp.reshape(k, 1).view(np.uint8), hdr.view(np.uint8).reshape(k, 20 * count)]
         out = np.empty((k, self.size), np.uint8)
-        out[:] = self._template
-        for dst, at, size in self._runs:
-            out[:, dst:dst + size] = sb[:, at:at + size]
+        for a, b in self._gaps:
+            out[:, a:b] = self._template[a:b]
+        for dst, src, at, size in self._pieces:
+            out[:, dst:dst + size] = srcs[src][:, at:at + size]
         return out, log_time
 
 

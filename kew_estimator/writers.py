@@ -220,18 +220,32 @@ class CsvWriter:
             The columns after ``nis_dof``.
         """
         k, w = len(modes), mid.shape[1]
-        if not k:
-            return
         M = np.empty((k, 3 + w + tail.shape[1]))
         M[:, 0] = t
         M[:, 1] = stamp
         M[:, 2:2 + w] = mid
         M[:, 2 + w] = nis_dof
         M[:, 3 + w:] = tail
+        self.write_numbers(M, modes)
+
+    def write_numbers(self, numbers: np.ndarray, modes: Sequence[str]) -> None:
+        """
+        Append ``k`` rows given as one array of their numbers.
+
+        Parameters
+        ----------
+        numbers : ndarray, shape (k, m)
+            Every column but ``mode``, in the header's order (``nis_dof`` integral).
+        modes : sequence of str
+            ``mode`` of each row.
+        """
+        k = len(modes)
+        if not k:
+            return
         known = self._modes
         codes = [known[m] if m in known else self._new_mode(m) for m in modes]
-        data = csv_lines(M, integer=2 + w, text_at=2, texts=self._mode_texts, codes=codes)
-        self._write(data)
+        self._write(csv_lines(numbers, integer=3 + 2 * self._n, text_at=2,
+                              texts=self._mode_texts, codes=codes))
         self.rows += k
 
     def _new_mode(self, mode: str) -> int:
@@ -315,7 +329,6 @@ class RecordBatch:
         row[lay.t:lay.t + 6] = scalars
         row[lay.nis_dof] = dof
         self.modes.append(record.mode)
-        self.nis_dof.append(dof)
         self.size += 1
         return True
 
@@ -340,7 +353,6 @@ class RecordBatch:
         self._rows[self.size:self.size + k] = rows[:k]
         modes = _MODE_NAMES
         self.modes.extend([modes[c] for c in rows[:k, lay.mode].astype(np.int64).tolist()])
-        self.nis_dof.extend(rows[:k, lay.nis_dof].astype(np.int64).tolist())
         self.size += k
         return k
 
@@ -353,10 +365,9 @@ class RecordBatch:
         SimpleNamespace
             ``t``, ``x``, ``sigma`` (square roots of the diagonals of ``P``, NaN where
             negative), ``P`` (row-major), ``innovation``, ``s_sigma`` and ``S_diagonal``
-            (of ``S``) as arrays with one row per record; ``t_list`` and ``stamp`` as
-            lists of float; ``modes``, ``nis_dof``; ``mid`` and ``tail``, the CSV's
-            numbers before and after ``nis_dof``. Views of the batch: valid until it
-            is cleared.
+            (of ``S``) as arrays with one row per record; ``modes``; ``numbers``, the
+            CSV's numbers (every column but ``mode``, :meth:`CsvWriter.write_numbers`).
+            Views of the batch, valid until it is cleared, but ``numbers``.
         """
         n, lay, cols = self.n, self.layout, self.layout.slices
         A = self._rows[:self.size]
@@ -365,23 +376,33 @@ class RecordBatch:
         with np.errstate(invalid='ignore'):
             sigma = np.sqrt(P[:, ::n + 1])
             s_sigma = np.sqrt(S_diag)
-        # inertia to divert_implied, one run of columns
-        kinematics = A[:, cols['inertia'].start:cols['divert_implied'].stop]
-        t = A[:, lay.t]
-        return SimpleNamespace(
-            t=t, t_list=t.tolist(), stamp=A[:, lay.stamp].tolist(), x=x, sigma=sigma,
-            P=P, innovation=innov, s_sigma=s_sigma, S_diagonal=S_diag, modes=self.modes,
-            nis_dof=self.nis_dof, mid=np.concatenate((x, sigma, A[:, lay.nis:lay.nis + 1]),
-                                                     axis=1),
-            tail=np.concatenate((innov, s_sigma, A[:, lay.mass:lay.mass + 1], kinematics,
-                                 A[:, lay.mismatch:lay.switch_bound + 1],
-                                 A[:, cols['thrust']]), axis=1))
+        # the CSV's numbers, copied once from the rows: t, stamp, x, sigma, nis, nis_dof,
+        # innovation, its sigma, mass, inertia to divert_implied (one run of columns),
+        # mismatch and switch_bound, thrust
+        kin = A[:, cols['inertia'].start:cols['divert_implied'].stop]
+        k, nk = len(A), kin.shape[1]
+        M = np.empty((k, 4 + 2 * n + 13 + nk + 2 + 8))
+        M[:, 0] = A[:, lay.t]
+        M[:, 1] = A[:, lay.stamp]
+        M[:, 2:2 + n] = x
+        M[:, 2 + n:2 + 2 * n] = sigma
+        M[:, 2 + 2 * n] = A[:, lay.nis]
+        M[:, 3 + 2 * n] = A[:, lay.nis_dof]
+        o = 4 + 2 * n
+        M[:, o:o + 6] = innov
+        M[:, o + 6:o + 12] = s_sigma
+        M[:, o + 12] = A[:, lay.mass]
+        M[:, o + 13:o + 13 + nk] = kin
+        M[:, o + 13 + nk:o + 15 + nk] = A[:, lay.mismatch:lay.switch_bound + 1]
+        M[:, o + 15 + nk:] = A[:, cols['thrust']]
+        return SimpleNamespace(t=A[:, lay.t], x=x, sigma=sigma, P=P, innovation=innov,
+                               s_sigma=s_sigma, S_diagonal=S_diag, modes=self.modes,
+                               numbers=M)
 
     def clear(self) -> None:
         """Forget every record."""
         self.size = 0
         self.modes: list[str] = []
-        self.nis_dof: list[int] = []
 
 
 # --- MCAP --------------------------------------------------------------------------------
@@ -610,8 +631,7 @@ class Outputs:
         if not batch.size:
             return
         cols = batch.columns()
-        self.csv.write_rows(cols.t_list, cols.stamp, cols.modes, cols.mid, cols.nis_dof,
-                            cols.tail)
+        self.csv.write_numbers(cols.numbers, cols.modes)
         pending, self._pending = self._pending, []
         self.write_messages(cols, pending)
         batch.clear()
@@ -655,7 +675,7 @@ class Outputs:
         mcap, framer, n = self.mcap, self.framer, self.n
         S = np.full((6, 6), np.nan)
         for i in range(start, end):
-            ti = cols.t_list[i]
+            ti = float(cols.t[i])
             S[np.diag_indices(6)] = cols.S_diagonal[i]
             rec = SimpleNamespace(t=ti, x=cols.x[i], P=cols.P[i].reshape(n, n),
                                   innovation=cols.innovation[i], S=S)
