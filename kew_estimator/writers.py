@@ -66,6 +66,26 @@ class OutputError(RuntimeError):
     """An output file could not be written; the message names it."""
 
 
+def _sync_file_range() -> Any:
+    """Return Linux's ``sync_file_range`` (through ctypes), or None where there is none."""
+    try:
+        import ctypes
+
+        fn = ctypes.CDLL(None, use_errno=True).sync_file_range
+        fn.argtypes = (ctypes.c_int, ctypes.c_int64, ctypes.c_int64, ctypes.c_uint)
+        fn.restype = ctypes.c_int
+        return fn
+    except (AttributeError, OSError, TypeError):
+        return None
+
+
+_SYNC_FILE_RANGE = _sync_file_range()
+#: SYNC_FILE_RANGE_WRITE: start writing the range out, without waiting for it
+_SYNC_WRITE = 2
+#: bytes handed to the system between two such starts
+WRITEBACK_STEP = 8 << 20
+
+
 class AtomicFile:
     """
     A file written under a temporary name and moved into place on :meth:`commit`.
@@ -87,6 +107,22 @@ class AtomicFile:
             self.fh: Any = os.fdopen(fd, 'wb', buffering=_BUFFER)
         else:
             self.fh = os.fdopen(fd, 'w', buffering=_BUFFER, newline='', encoding='utf-8')
+        self._synced = 0
+
+    def write_back(self) -> None:
+        """
+        Start writing out what the system holds of the file so far, without waiting.
+
+        Every :data:`WRITEBACK_STEP` bytes, so that the sync of :meth:`finish` finds
+        little left to wait for (Linux ``sync_file_range``; a no-op elsewhere).
+        """
+        if _SYNC_FILE_RANGE is None or self.fh.closed:
+            return
+        fd = self.fh.fileno()
+        end = os.lseek(fd, 0, os.SEEK_CUR)      # what the buffer has handed over
+        if end - self._synced >= WRITEBACK_STEP:
+            _SYNC_FILE_RANGE(fd, self._synced, end - self._synced, _SYNC_WRITE)
+            self._synced = end
 
     def finish(self) -> None:
         """Flush and sync the temporary file (before :meth:`replace`)."""
@@ -635,6 +671,8 @@ class Outputs:
         pending, self._pending = self._pending, []
         self.write_messages(cols, pending)
         batch.clear()
+        for f in self._files:
+            f.write_back()
 
     def write_messages(self, cols: SimpleNamespace,
                        between: Sequence[tuple[int, int, bytes]] = ()) -> None:

@@ -111,3 +111,31 @@ def test_summary_json_is_strict(tmp_path):
     o.commit({'a': float('nan'), 'b': np.float64(2.0), 'c': np.arange(2)})
     assert json.loads((tmp_path / 'summary.json').read_text()) == {'a': None, 'b': 2.0,
                                                                    'c': [0, 1]}
+
+
+def test_atomic_file_starts_writing_out_in_consecutive_ranges(tmp_path, monkeypatch):
+    """write_back hands each stretch of the file to the system once, in order."""
+    from kew_estimator import writers
+
+    calls = []
+    monkeypatch.setattr(writers, '_SYNC_FILE_RANGE',
+                        lambda fd, off, n, flags: calls.append((off, n, flags)) or 0)
+    monkeypatch.setattr(writers, 'WRITEBACK_STEP', 1000)
+    f = writers.AtomicFile(tmp_path / 'x.bin', binary=True)
+    data = bytes(range(256)) * 40
+    for k in range(0, len(data), 700):
+        f.fh.write(data[k:k + 700])
+        f.fh.flush()
+        f.write_back()
+    f.commit()
+    assert (tmp_path / 'x.bin').read_bytes() == data
+    assert calls and all(flags == writers._SYNC_WRITE for _, _, flags in calls)
+    assert [off for off, _, _ in calls] == [0] + [o + n for o, n, _ in calls[:-1]]
+    assert all(n >= 1000 for _, n, _ in calls) and sum(n for _, n, _ in calls) <= len(data)
+
+
+def test_sync_file_range_is_found_on_linux():
+    from kew_estimator import writers
+
+    if sys.platform.startswith('linux'):
+        assert writers._SYNC_FILE_RANGE is not None
