@@ -217,7 +217,7 @@ def main(argv: Any = None) -> int:
             o = outputs()
             write = o.csv.write_numbers
             for c in cols:
-                write(c.numbers, c.modes)
+                write(c.numbers, c.mode_codes, c.mode_texts)
             o.abort()
 
         o = outputs()

@@ -205,7 +205,8 @@ class CsvWriter:
         self.columns = csv_columns(state_names)
         self._n = len(state_names)
         self._modes: dict[str, int] = {}
-        self._mode_texts: list[bytes] = []
+        self._mode_names: list[str] = []
+        self._texts: tuple[tuple[str, ...], list[bytes]] = ((), [])
         self.rows = 0
         self._write((','.join(self.columns) + '\n').encode())
 
@@ -262,9 +263,12 @@ class CsvWriter:
         M[:, 2:2 + w] = mid
         M[:, 2 + w] = nis_dof
         M[:, 3 + w:] = tail
-        self.write_numbers(M, modes)
+        known = self._modes
+        codes = [known[m] if m in known else self._new_mode(m) for m in modes]
+        self.write_numbers(M, np.array(codes, dtype=np.int64), self._mode_names)
 
-    def write_numbers(self, numbers: np.ndarray, modes: Sequence[str]) -> None:
+    def write_numbers(self, numbers: np.ndarray, codes: np.ndarray,
+                      texts: Sequence[str]) -> None:
         """
         Append ``k`` rows given as one array of their numbers.
 
@@ -272,22 +276,25 @@ class CsvWriter:
         ----------
         numbers : ndarray, shape (k, m)
             Every column but ``mode``, in the header's order (``nis_dof`` integral).
-        modes : sequence of str
-            ``mode`` of each row.
+        codes : ndarray of int, shape (k,)
+            ``mode`` of each row, as an index into ``texts``.
+        texts : sequence of str
+            The modes.
         """
-        k = len(modes)
+        k = len(codes)
         if not k:
             return
-        known = self._modes
-        codes = [known[m] if m in known else self._new_mode(m) for m in modes]
+        key = tuple(texts)
+        if key != self._texts[0]:
+            self._texts = (key, [str(m).encode() for m in key])
         self._write(csv_lines(numbers, integer=3 + 2 * self._n, text_at=2,
-                              texts=self._mode_texts, codes=codes))
+                              texts=self._texts[1], codes=codes))
         self.rows += k
 
     def _new_mode(self, mode: str) -> int:
-        """Give a ``mode`` text its code."""
-        self._mode_texts.append(str(mode).encode())
-        self._modes[mode] = len(self._mode_texts) - 1
+        """Give a ``mode`` its code."""
+        self._mode_names.append(str(mode))
+        self._modes[mode] = len(self._mode_names) - 1
         return self._modes[mode]
 
 
@@ -314,6 +321,11 @@ class RecordBatch:
         self.capacity = capacity
         self.layout = RecordLayout(n)
         self._rows = np.empty((capacity, self.layout.width))
+        # each record's mode as an index into mode_texts (the compiled loop's codes
+        # first, then any other text a record carried)
+        self._codes = np.empty(capacity, np.int64)
+        self.mode_texts: list[str] = list(_MODE_NAMES)
+        self._code_of = {m: i for i, m in enumerate(_MODE_NAMES)}
         self.clear()
 
     @property
@@ -364,7 +376,12 @@ class RecordBatch:
         row[:lay.arrays] = np.frombuffer(blob, np.float64)
         row[lay.t:lay.t + 6] = scalars
         row[lay.nis_dof] = dof
-        self.modes.append(record.mode)
+        mode = str(record.mode)
+        code = self._code_of.get(mode)
+        if code is None:
+            code = self._code_of[mode] = len(self.mode_texts)
+            self.mode_texts.append(mode)
+        self._codes[self.size] = code
         self.size += 1
         return True
 
@@ -387,8 +404,7 @@ class RecordBatch:
         if k <= 0:
             return 0
         self._rows[self.size:self.size + k] = rows[:k]
-        modes = _MODE_NAMES
-        self.modes.extend([modes[c] for c in rows[:k, lay.mode].astype(np.int64).tolist()])
+        self._codes[self.size:self.size + k] = rows[:k, lay.mode]
         self.size += k
         return k
 
@@ -401,8 +417,9 @@ class RecordBatch:
         SimpleNamespace
             ``t``, ``x``, ``sigma`` (square roots of the diagonals of ``P``, NaN where
             negative), ``P`` (row-major), ``innovation``, ``s_sigma`` and ``S_diagonal``
-            (of ``S``) as arrays with one row per record; ``modes``; ``numbers``, the
-            CSV's numbers (every column but ``mode``, :meth:`CsvWriter.write_numbers`).
+            (of ``S``) as arrays with one row per record; ``mode_codes`` (indexes into
+            ``mode_texts``); ``numbers``, the CSV's numbers (every column but ``mode``,
+            :meth:`CsvWriter.write_numbers`).
             Views of the batch, valid until it is cleared, but ``numbers``.
         """
         n, lay, cols = self.n, self.layout, self.layout.slices
@@ -432,13 +449,13 @@ class RecordBatch:
         M[:, o + 13 + nk:o + 15 + nk] = A[:, lay.mismatch:lay.switch_bound + 1]
         M[:, o + 15 + nk:] = A[:, cols['thrust']]
         return SimpleNamespace(t=A[:, lay.t], x=x, sigma=sigma, P=P, innovation=innov,
-                               s_sigma=s_sigma, S_diagonal=S_diag, modes=self.modes,
-                               numbers=M)
+                               s_sigma=s_sigma, S_diagonal=S_diag,
+                               mode_codes=self._codes[:self.size],
+                               mode_texts=self.mode_texts, numbers=M)
 
     def clear(self) -> None:
         """Forget every record."""
         self.size = 0
-        self.modes: list[str] = []
 
 
 # --- MCAP --------------------------------------------------------------------------------
@@ -667,7 +684,7 @@ class Outputs:
         if not batch.size:
             return
         cols = batch.columns()
-        self.csv.write_numbers(cols.numbers, cols.modes)
+        self.csv.write_numbers(cols.numbers, cols.mode_codes, cols.mode_texts)
         pending, self._pending = self._pending, []
         self.write_messages(cols, pending)
         batch.clear()

@@ -383,7 +383,7 @@ def test_batched_outputs_equal_record_by_record(tmp_path, monkeypatch, chunk_siz
     recs = []
     for k in range(700):
         t = 1.7e9 + 0.01 * k + (0.9999999999 if k % 97 == 0 else 0.0)
-        recs.append(_full_record(rng, n, t, ('active', 'off', 'frozen')[k % 3]))
+        recs.append(_full_record(rng, n, t, ('active', 'off', 'frozen', 'warming')[k % 4]))
     recs[300].innovation = recs[300].innovation[:3]          # another layout: on its own
     fast = Outputs(tmp_path / 'fast', p, p.state_names)
     slow = Outputs(tmp_path / 'slow', p, p.state_names)
