@@ -24,8 +24,8 @@ from typing import Callable, TypeVar
 F = TypeVar('F', bound=Callable)
 
 #: the modules that define compiled kernels (each imports :func:`jit` from here)
-KERNEL_MODULES = ('_jit.py', 'bagio.py', 'csvtext.py', 'ekf.py', 'estimator.py', 'model.py',
-                  'valve.py')
+KERNEL_MODULES = ('_jit.py', 'bagio.py', 'csvtext.py', 'diagnostics.py', 'ekf.py',
+                  'estimator.py', 'model.py', 'valve.py')
 _HERE = Path(__file__).resolve().parent
 
 

@@ -24,6 +24,8 @@ from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
+from ._jit import jit
+
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 STATUS_NAME = 'kew_estimator: filter'
 HARDWARE_ID = 'kew_estimator'
@@ -100,19 +102,28 @@ class NisMonitor:
 
     def update_many(self, nis: Sequence[float], dof: Sequence[float]) -> None:
         """Fold in records' ``nis`` and ``nis_dof`` in order (as :meth:`update` each)."""
-        alpha, mean, count = self.alpha, self.mean, self.count
-        for v, d in zip(nis, dof):
-            if not d or not math.isfinite(v):
-                continue
-            v = v / int(d)
-            mean = v if count == 0 else mean + alpha * (v - mean)
-            count += 1
-        self.mean, self.count = mean, count
+        self.mean, self.count = _ewma(np.asarray(nis, dtype=np.float64),
+                                      np.asarray(dof, dtype=np.float64), self.alpha,
+                                      self.mean, self.count)
 
     @property
     def out_of_band(self) -> bool:
         """True when warmed up and the mean lies outside the band."""
         return self.count >= self.span and not (self.low <= self.mean <= self.high)
+
+
+@jit
+def _ewma(nis: np.ndarray, dof: np.ndarray, alpha: float, mean: float,
+          count: int) -> tuple[float, int]:
+    """:meth:`NisMonitor.update` of each ``nis[i] / dof[i]`` in turn; the new mean, count."""
+    for i in range(nis.size):
+        v, d = nis[i], dof[i]
+        if d == 0.0 or not np.isfinite(v):
+            continue
+        v = v / int(d)
+        mean = v if count == 0 else mean + alpha * (v - mean)
+        count += 1
+    return mean, count
 
 
 def _fmt(v: float) -> str:

@@ -377,7 +377,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                         if type(item) is np_ndarray:
                             lay = guard.estimator.layout
                             write_rows(item)
-                            nis_many(item[:, lay.nis].tolist(), item[:, lay.nis_dof].tolist())
+                            nis_many(item[:, lay.nis], item[:, lay.nis_dof])
                             last_rows, record = item, None
                             t_last = float(item[-1, lay.t])
                             if t_start is None:

@@ -139,3 +139,23 @@ def test_sync_file_range_is_found_on_linux():
 
     if sys.platform.startswith('linux'):
         assert writers._SYNC_FILE_RANGE is not None
+
+
+def test_nis_monitor_in_bulk_is_record_by_record():
+    """update_many over rows gives update's mean and count, skipped rows included."""
+    from types import SimpleNamespace
+
+    from kew_estimator.diagnostics import NisMonitor
+
+    rng = np.random.default_rng(3)
+    nis = rng.chisquare(3, 500)
+    dof = rng.choice([0.0, 3.0, 6.0], 500)
+    nis[::37] = np.nan
+    nis[5] = np.inf
+    one, many = NisMonitor(span=20), NisMonitor(span=20)
+    for v, d in zip(nis.tolist(), dof.tolist()):
+        one.update(SimpleNamespace(nis=v, nis_dof=int(d)))
+    for a, b in ((0, 1), (1, 250), (250, 500)):
+        many.update_many(nis[a:b], dof[a:b])
+    assert many.count == one.count and many.mean == one.mean and one.count > 300
+    assert not many.out_of_band
