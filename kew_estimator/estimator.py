@@ -999,14 +999,24 @@ def _reset_rates(x, P, rates, sigma):
 
 
 @jit
+def _put(dst, o, src):
+    """``dst[o:o + src.size] = src`` for 1-D arrays (a loop: cheaper than a slice here)."""
+    for i in range(src.size):
+        dst[o + i] = src[i]
+
+
+@jit
 def _carry(res, st, x, P, lag_prev, att, vel, pos):
     """Keep what :func:`_sample_step` returned as the filter's state (arrays in place)."""
-    x[:] = res[0]
-    P[:, :] = res[1]
-    lag_prev[:] = res[15]
-    att[:] = res[17]
-    vel[:] = res[18]
-    pos[:] = res[19]
+    _put(x, 0, res[0])
+    P1 = res[1]
+    for i in range(P.shape[0]):
+        for j in range(P.shape[1]):
+            P[i, j] = P1[i, j]
+    _put(lag_prev, 0, res[15])
+    _put(att, 0, res[17])
+    _put(vel, 0, res[18])
+    _put(pos, 0, res[19])
     st[_ST_MASS] = res[20]
     st[_ST_FINITE] = 1.0 if res[26] else 0.0
 
@@ -1095,20 +1105,20 @@ def _iru_step_res(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2,
         for j in range(n):
             row[o + i * n + j] = P1[i, j]
     o += n * n
-    row[o:o + 6] = res[23]
+    _put(row, o, res[23])
     o += 6
     S = res[3]
     for i in range(6):
         for j in range(6):
             row[o + 6 * i + j] = S[i, j]
     o += 36
-    row[o:o + 3] = res[21]
-    row[o + 3:o + 6] = res[17]
-    row[o + 6:o + 9] = res[18]
-    row[o + 9:o + 12] = res[19]
-    row[o + 12:o + 15] = res[14]
-    row[o + 15:o + 18] = res[24]
-    row[o + 18:o + 26] = res[22]
+    _put(row, o, res[21])
+    _put(row, o + 3, res[17])
+    _put(row, o + 6, res[18])
+    _put(row, o + 9, res[19])
+    _put(row, o + 12, res[14])
+    _put(row, o + 15, res[24])
+    _put(row, o + 18, res[22])
     o += 26
     row[o] = t1
     row[o + 1] = stamp
