@@ -1374,13 +1374,20 @@ def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, 
         x1, F = f0[:n], np.ascontiguousarray(J[:n])
         hx, H = f0[n:], np.ascontiguousarray(J[n:])
     else:
+        # (loops for x1[:nl] = f0[:nl], F = I with F[:nl, :nl] = J[:nl], H[:, :nl] = J[nl:])
         x1 = x0.copy()
-        x1[:nl] = f0[:nl]
-        F = np.eye(n)
-        F[:nl, :nl] = J[:nl]
-        hx = f0[nl:].copy()
+        F = np.zeros((n, n))
         H = np.zeros((6, n))
-        H[:, :nl] = J[nl:]
+        for i in range(nl):
+            x1[i] = f0[i]
+            for j in range(nl):
+                F[i, j] = J[i, j]
+        for i in range(nl, n):
+            F[i, i] = 1.0
+        for r in range(6):
+            for j in range(nl):
+                H[r, j] = J[nl + r, j]
+        hx = f0[nl:].copy()
         for i in range(nl, n):
             g = dflex[svalve[i]]
             H[sdiv[i], i] = g
