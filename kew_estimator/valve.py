@@ -98,26 +98,31 @@ def _e(tau: float, c1: complex, c2: complex, l1: complex, l2: complex) -> float:
 
 
 @jit
-def _prim(tau: float, c: complex, lam: complex, ex: complex) -> tuple[complex, complex]:
-    """Antiderivatives of ``c exp(lam tau)`` and ``tau c exp(lam tau)``; ``ex = exp(lam tau)``."""
+def _prim(tau: float, c: complex, inv: complex, ex: complex) -> tuple[complex, complex]:
+    """
+    Antiderivatives of ``c exp(lam tau)`` and ``tau c exp(lam tau)``.
+
+    ``inv = 1 / lam`` and ``ex = exp(lam tau)`` are given (shared by every piece of a
+    segment: products instead of the four complex divisions per call).
+    """
     ex = c * ex
-    return ex / lam, ex * (tau / lam - 1.0 / (lam * lam))
+    return ex * inv, ex * (tau * inv - inv * inv)
 
 
 @jit
-def _piece(a: float, b: float, u: float, c1: complex, c2: complex, l1: complex,
-           l2: complex, ea1: complex, eb1: complex, ea2: complex,
+def _piece(a: float, b: float, u: float, c1: complex, c2: complex, inv1: complex,
+           inv2: complex, ea1: complex, eb1: complex, ea2: complex,
            eb2: complex) -> tuple[float, float]:
     """
     Return the integrals of ``y`` and ``tau * y`` over ``[a, b]`` (no clamp).
 
-    ``ea1 .. eb2`` are ``exp(l1 a), exp(l1 b), exp(l2 a), exp(l2 b)`` (shared by the
-    pieces of a segment).
+    ``inv1, inv2`` are ``1 / l1, 1 / l2``; ``ea1 .. eb2`` are ``exp(l1 a), exp(l1 b),
+    exp(l2 a), exp(l2 b)`` (shared by the pieces of a segment).
     """
-    pa1, qa1 = _prim(a, c1, l1, ea1)
-    pb1, qb1 = _prim(b, c1, l1, eb1)
-    pa2, qa2 = _prim(a, c2, l2, ea2)
-    pb2, qb2 = _prim(b, c2, l2, eb2)
+    pa1, qa1 = _prim(a, c1, inv1, ea1)
+    pb1, qb1 = _prim(b, c1, inv1, eb1)
+    pa2, qa2 = _prim(a, c2, inv2, ea2)
+    pb2, qb2 = _prim(b, c2, inv2, eb2)
     i0 = u * (b - a) + (pb1 - pa1 + pb2 - pa2).real
     i1 = u * 0.5 * (b * b - a * a) + (qb1 - qa1 + qb2 - qa2).real
     return i0, i1
@@ -305,6 +310,7 @@ def _segment_lag(y0: float, v0: float, u: float, tau_s: float, wn: float, l1: co
         return u, 0.0, u * tau_s, 0.5 * u * tau_s * tau_s, ell
     underdamped = l1.imag != 0.0
     c1, c2 = _coeffs(e0, v0, l1, l2)
+    inv1, inv2 = 1.0 / l1, 1.0 / l2
     zc = _zero_crossings(tau_s, u, c1, c2, l1, l2, underdamped)
     # the pieces between crossings; exp(l tau) at each cut is computed once, for the
     # pieces on both sides of it
@@ -319,7 +325,7 @@ def _segment_lag(y0: float, v0: float, u: float, tau_s: float, wn: float, l1: co
         if b > a:
             mid = 0.5 * (a + b)
             if u + _e(mid, c1, c2, l1, l2) > 0.0:
-                p0, p1 = _piece(a, b, u, c1, c2, l1, l2, ea1, eb1, ea2, eb2)
+                p0, p1 = _piece(a, b, u, c1, c2, inv1, inv2, ea1, eb1, ea2, eb2)
                 i0 += p0
                 i1 += p1
                 if inv_tau > 0.0:
