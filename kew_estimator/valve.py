@@ -317,7 +317,7 @@ def _segment_lag(y0: float, v0: float, u: float, tau_s: float, wn: float, l1: co
     i0 = 0.0
     i1 = 0.0
     a = 0.0
-    ea1, ea2 = cmath.exp(l1 * a), cmath.exp(l2 * a)
+    ea1 = ea2 = complex(1.0, 0.0)          # exp(l 0)
     nz = len(zc)
     for j in range(nz + 1):
         b = zc[j] if j < nz else tau_s
