@@ -838,7 +838,7 @@ class InputBag:
                 stats.late += late
             if len(out):
                 yield out
-        out = EventColumns.of_events(buf.flush())
+        out = buf.flush_columns()
         if len(out):
             yield out
         stats.iru_rejected['stamp_outlier'] += buf.outliers['iru']
@@ -981,6 +981,22 @@ class _BatchReorder(ReorderBuffer):
         """Release everything held, as :meth:`ReorderBuffer.flush`."""
         self._objectify()
         return super().flush(final)
+
+    def flush_columns(self, final: bool = True) -> EventColumns:
+        """
+        :meth:`flush`, as columns: what is held as columns is released as it is.
+
+        The end of a bag (the last reorder window of it) then reaches the encoder as
+        arrays, as the rest does, rather than as event objects.
+        """
+        if self._held is None or self._heap or self._pending is not None:
+            return EventColumns.of_events(self.flush(final))
+        held = self._held[0]
+        self._held = None
+        if len(held):
+            self.last_released = float(held.t[-1])
+            self.released_count += len(held)
+        return held
 
     def push_columns(self, cols: EventColumns) -> tuple[EventColumns, int]:
         """

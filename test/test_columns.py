@@ -111,8 +111,9 @@ def _state(buf: ReorderBuffer) -> tuple:
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.sampled_from([0.05, 0.5, 5.0]),
        st.sampled_from([math.inf, 0.5, 10.0]), st.booleans(),
-       st.lists(st.integers(1, 400), min_size=1, max_size=8))
-def test_column_reorder_equals_pushing_events_one_at_a_time(seed, window, jump, faults, cuts):
+       st.lists(st.integers(1, 400), min_size=1, max_size=8), st.booleans())
+def test_column_reorder_equals_pushing_events_one_at_a_time(seed, window, jump, faults, cuts,
+                                                            as_cols):
     rng = np.random.default_rng(seed)
     n = 1500
     evs = random_events(rng, _stamps(rng, n, faults))
@@ -129,7 +130,8 @@ def test_column_reorder_equals_pushing_events_one_at_a_time(seed, window, jump, 
         got_late += late
         assert len(got) == len(want) and got_late == want_late
         assert _state(many) == _state(one)
-    got += many.flush()
+    # the end: as objects, or as the columns still held (what a bag's reader takes)
+    got += many.flush_columns().to_list() if as_cols else many.flush()
     want += one.flush()
     assert many.max_size >= one.max_size          # a run counts as held at once
     # equal events in the same order (NaN stamps compare by position)
