@@ -102,9 +102,11 @@ class NisMonitor:
 
     def update_many(self, nis: Sequence[float], dof: Sequence[float]) -> None:
         """Fold in records' ``nis`` and ``nis_dof`` in order (as :meth:`update` each)."""
-        self.mean, self.count = _ewma(np.asarray(nis, dtype=np.float64),
-                                      np.asarray(dof, dtype=np.float64), self.alpha,
-                                      self.mean, self.count)
+        # contiguous always: one compiled signature (a one-row column slice would be
+        # contiguous, a longer one strided, and a second signature loads mid-run)
+        self.mean, self.count = _ewma(np.ascontiguousarray(nis, dtype=np.float64),
+                                      np.ascontiguousarray(dof, dtype=np.float64),
+                                      float(self.alpha), float(self.mean), int(self.count))
 
     @property
     def out_of_band(self) -> bool:
