@@ -115,6 +115,14 @@ else:
 
 
 @jit
+def _text(out: np.ndarray, o: int, table: np.ndarray, n: int, c: int) -> int:
+    """Write text ``c`` of ``table`` (``n`` bytes) at ``out[o:]``; return the end."""
+    for b in range(n):
+        out[o + b] = table[c, b]
+    return o + n
+
+
+@jit
 def _lines(raw: np.ndarray, commas: np.ndarray, M: np.ndarray, finite: np.ndarray, at: int,
            dof: int, table: np.ndarray, lengths: np.ndarray, rows: np.ndarray,
            out: np.ndarray) -> int:
@@ -137,10 +145,7 @@ def _lines(raw: np.ndarray, commas: np.ndarray, M: np.ndarray, finite: np.ndarra
         j = 0
         while j < m:
             if j == at:
-                c = rows[i]
-                for b in range(lengths[c]):
-                    out[o] = table[c, b]
-                    o += 1
+                o = _text(out, o, table, lengths[rows[i]], rows[i])
                 out[o] = _COMMA
                 o += 1
             e = j + 1                       # fields j .. e - 1 in one run
@@ -173,11 +178,7 @@ def _lines(raw: np.ndarray, commas: np.ndarray, M: np.ndarray, finite: np.ndarra
             j = e
         if at == m:
             out[o] = _COMMA
-            o += 1
-            c = rows[i]
-            for b in range(lengths[c]):
-                out[o] = table[c, b]
-                o += 1
+            o = _text(out, o + 1, table, lengths[rows[i]], rows[i])
         out[o] = _NL
         o += 1
     return o

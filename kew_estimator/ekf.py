@@ -149,6 +149,19 @@ def vecmat(v: np.ndarray, M: np.ndarray) -> np.ndarray:
 
 
 @jit
+def _plus_product(v: np.ndarray, M: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Return ``v + M w``, the product summed as :func:`matmul` sums it (zeros of M skipped)."""
+    out = np.empty(v.size)
+    for i in range(v.size):
+        acc = 0.0
+        for p in range(w.size):
+            if M[i, p] != 0.0:
+                acc += M[i, p] * w[p]
+        out[i] = v[i] + acc
+    return out
+
+
+@jit
 def sandwich(A: np.ndarray, P: np.ndarray) -> np.ndarray:
     """
     Return the symmetric ``A @ P @ A.T`` for small 2-D arrays (P symmetric).
@@ -378,13 +391,7 @@ def joseph_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R:
     for c in range(na):
         for p in range(m):
             K[act[c], p] = X[p, c]
-    x_post = np.empty(n)
-    for i in range(n):
-        acc = 0.0
-        for p in range(m):
-            if K[i, p] != 0.0:
-                acc += K[i, p] * y[p]
-        x_post[i] = x[i] + acc
+    x_post = _plus_product(x, K, y)
     # A: the rows of I - K H of the states not held; AP: the same rows of (I - K H) P;
     # KR: of K R. nz: where a row of A is not zero
     A = np.zeros((na, n))
@@ -483,16 +490,7 @@ def predict(x1: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray,
                 if a != 0.0:
                     for j in range(n):
                         FP[r, j] += a * P[p, j]
-    if dx0 is None:
-        x = x1
-    else:
-        x = np.empty(n)
-        for i in range(n):
-            acc = 0.0
-            for p in range(n):
-                if F[i, p] != 0.0:
-                    acc += F[i, p] * dx0[p]
-            x[i] = x1[i] + acc
+    x = x1 if dx0 is None else _plus_product(x1, F, dx0)
     P1 = np.empty((n, n))
     for j in range(n):
         fj = F[j, j]
