@@ -204,7 +204,6 @@ class RecordFramer:
         self._template = np.frombuffer(block, np.uint8).copy()
         self._dst = np.array(dst_idx, np.intp)
         self._sel = np.array(src_idx, np.intp)
-        self._runs = _runs(self._dst, self._sel)
         self.size = len(block)
         # for frame_rows: the runs cut where their source changes array, as (start in
         # the block, source, start in it, length), and the bytes no run covers. The
@@ -212,7 +211,7 @@ class RecordFramer:
         n = self.n
         bounds = np.cumsum([0, 8 * n, 8 * n, 8 * n * n, 48, 48, 8, 20 * self.count])
         self._pieces: list[tuple[int, int, int, int]] = []
-        for dst, at, size in self._runs:
+        for dst, at, size in _runs(self._dst, self._sel):
             while size > 0:
                 src = int(np.searchsorted(bounds, at, side='right')) - 1
                 take = min(size, int(bounds[src + 1]) - at)

@@ -424,9 +424,9 @@ def joseph_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R:
         for i in range(j + 1):
             r = pos[i]
             if c < 0:
-                # a held j: its row of I - K H is e_j, and K's is zero
-                v = (AP[r, j] if r >= 0 else 0.0 + P[i, j]) * 1.0
-                v = (0.0 + v) + 0.0
+                # a held j: its row of I - K H is e_j and K's is zero, so the dense sums
+                # are 0.0 + AP[i, j] * 1.0 (+ 0.0): AP[i, j], with -0.0 made 0.0
+                v = 0.0 + (AP[r, j] if r >= 0 else 0.0 + P[i, j])
             else:
                 acc = 0.0
                 for e in range(cnt[c]):

@@ -1568,15 +1568,11 @@ def _kinematics(att: np.ndarray, vel: np.ndarray, pos: np.ndarray, w0: np.ndarra
     e0, e1, e2 = euler_321_rates_of(m0, m1, wx, wy, wz)
     att1 = np.empty(3)
     att1[0], att1[1], att1[2] = att[0] + dt * e0, att[1] + dt * e1, att[2] + dt * e2
-    T = inertial_to_body(m0, m1, m2)
+    fT = ekf.vecmat(f_imp, inertial_to_body(m0, m1, m2))
     vel1 = np.empty(3)
     pos1 = np.empty(3)
     for j in range(3):
-        acc = 0.0
-        for i in range(3):
-            if T[i, j] != 0.0:
-                acc += f_imp[i] * T[i, j]
-        dv = acc / mass
+        dv = fT[j] / mass
         if j == 2:
             dv += gravity * dt
         pos1[j] = pos[j] + (vel[j] + 0.5 * dv) * dt

@@ -33,6 +33,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._jit import jit
+from .ekf import vecmat
 
 #: ICD order of the eight divert misalignments.
 MISALIGNMENT_NAMES = ('dtheta1', 'dphi1', 'dpsi2', 'dphi2', 'dtheta3', 'dphi3', 'dpsi4',
@@ -491,9 +492,9 @@ def force_impulse(x: np.ndarray, embed: np.ndarray, embed0: np.ndarray, u: np.nd
     Force impulse over one interval at the filter state ``x``, N s.
 
     :func:`interval_model`'s ``f_impulse`` of the one row ``x @ embed + embed0`` (formed
-    as :func:`~kew_estimator.ekf.vecmat` forms it), with the same operations in the
-    same order, so the same numbers to the last bit; only the terms it needs (the
-    misalignments and thrust-level factors of the row, row 0 of ``u``) are formed.
+    by :func:`~kew_estimator.ekf.vecmat`), with the same operations in the same order,
+    so the same numbers to the last bit; only the terms it needs (the row's
+    misalignments and thrust-level factors, row 0 of ``u``) are formed.
 
     Parameters
     ----------
@@ -511,17 +512,8 @@ def force_impulse(x: np.ndarray, embed: np.ndarray, embed0: np.ndarray, u: np.nd
     ndarray, shape (3,)
         Body-axis force impulse, N s.
     """
-    nz = embed.shape[1]
-    factors = nz >= 22
-    z = np.zeros(nz)
-    for i in range(x.size):
-        a = x[i]
-        for j in range(6, nz):
-            e = embed[i, j]
-            if e != 0.0:
-                z[j] += a * e
-    for j in range(6, nz):
-        z[j] += embed0[j]
+    factors = embed.shape[1] >= 22
+    z = vecmat(x, embed) + embed0
     uk = np.empty(8)
     for i in range(8):
         uk[i] = u[0, i] * z[14 + i] if factors else u[0, i]

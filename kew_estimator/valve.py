@@ -103,7 +103,7 @@ def _prim(tau: float, c: complex, inv: complex, ex: complex) -> tuple[complex, c
     Antiderivatives of ``c exp(lam tau)`` and ``tau c exp(lam tau)``.
 
     ``inv = 1 / lam`` and ``ex = exp(lam tau)`` are given (shared by every piece of a
-    segment: products instead of the four complex divisions per call).
+    segment: products instead of the three complex divisions per call).
     """
     ex = c * ex
     return ex * inv, ex * (tau * inv - inv * inv)

@@ -204,8 +204,6 @@ class CsvWriter:
         self._text = isinstance(fh, io.TextIOBase)
         self.columns = csv_columns(state_names)
         self._n = len(state_names)
-        self._modes: dict[str, int] = {}
-        self._mode_names: list[str] = []
         self._texts: tuple[tuple[str, ...], list[bytes]] = ((), [])
         self.rows = 0
         self._write((','.join(self.columns) + '\n').encode())
@@ -263,9 +261,9 @@ class CsvWriter:
         M[:, 2:2 + w] = mid
         M[:, 2 + w] = nis_dof
         M[:, 3 + w:] = tail
-        known = self._modes
-        codes = [known[m] if m in known else self._new_mode(m) for m in modes]
-        self.write_numbers(M, np.array(codes, dtype=np.int64), self._mode_names)
+        texts = list(dict.fromkeys(str(m) for m in modes))
+        code = {m: i for i, m in enumerate(texts)}
+        self.write_numbers(M, np.array([code[str(m)] for m in modes], dtype=np.int64), texts)
 
     def write_numbers(self, numbers: np.ndarray, codes: np.ndarray,
                       texts: Sequence[str]) -> None:
@@ -290,12 +288,6 @@ class CsvWriter:
         self._write(csv_lines(numbers, integer=3 + 2 * self._n, text_at=2,
                               texts=self._texts[1], codes=codes))
         self.rows += k
-
-    def _new_mode(self, mode: str) -> int:
-        """Give a ``mode`` its code."""
-        self._mode_names.append(str(mode))
-        self._modes[mode] = len(self._mode_names) - 1
-        return self._modes[mode]
 
 
 class RecordBatch:
