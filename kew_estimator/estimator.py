@@ -526,6 +526,9 @@ class Estimator:
         #: where the compiled steps put each number of a record in its row
         self.layout = RecordLayout(self.n)
         self.row_width = self.layout.width
+        self._no_row = np.empty(0)       # the record row of a step that writes none
+        n = len(self.state_names)
+        self._hist_width = 3 * n + 3 * n * n    # see _iru_step's hist
         self._rows: Optional[np.ndarray] = None
         self._progress = np.zeros(2, dtype=np.int64)
         self.last_exception: Optional[BaseException] = None
@@ -730,44 +733,52 @@ class Estimator:
             self.stats.message_covariance_ignored += 1
         row = np.empty(self.row_width)
         bank = self.valves
-        if self.history is None:
-            used = _iru_step(t0, t1, ev.t, z, base, *bank.kernel_arrays(), bank.time,
-                             *self._step_args(), row, self._log)
-        else:
-            used, res = _iru_step_res(t0, t1, ev.t, z, base, *bank.kernel_arrays(),
-                                      bank.time, *self._step_args(), row, self._log)
-            self.history(t0, t1, res[9], res[10], res[11], res[0], res[1], res[8])
+        hist = self._no_row if self.history is None else np.empty(self._hist_width)
+        used = _iru_step(t0, t1, ev.t, z, base, *bank.kernel_arrays(), bank.time,
+                         *self._step_args(), row, self._log, True, hist)
+        if self.history is not None:
+            self._history(t0, t1, hist)
         self._drain()
         if not used:
             return None
         self._book(row[None])
         return self.last_record
 
-    def _step_args(self) -> tuple:
-        """Arguments of :func:`_iru_step` after the bank's, up to the record row."""
+    def _step_args(self, cfg: Optional[np.ndarray] = None) -> tuple:
+        """
+        Arguments of :func:`_iru_step` after the bank's, up to the record row.
+
+        ``cfg``, when given, is the filter configuration with the gate open or not
+        (a coasting step's).
+        """
         return (self._st, self.x, self.P, self.tau_lag, self._mdot, self.inertia0,
                 self.k_inertia, self.params.vehicle.mass_initial, self.r_iru, self.tm.C0,
                 self.tm.C1, self._embed, self._embed0, self._scale, self._lag_prev,
-                self.extra_var, self._kind, self._sdiv, self._svalve, self.f_ss, self._fcfg,
-                self._fcfg_nogate, self.attitude, self.velocity, self.position,
-                self._gate_reset, self.params.filter.initial_rate_sigma, self._counts)
+                self.extra_var, self._kind, self._sdiv, self._svalve, self.f_ss,
+                self._fcfg if cfg is None else cfg, self._fcfg_nogate if cfg is None else cfg,
+                self.attitude, self.velocity, self.position, self._gate_reset,
+                self.params.filter.initial_rate_sigma, self._counts)
 
     def _kernel(self, t0: float, t1: float, z: np.ndarray, base: np.ndarray,
-                cfg: np.ndarray) -> tuple:
+                cfg: np.ndarray) -> None:
         """Advance the valves and mass from ``t0`` to ``t1 > t0``; one filter step, no record."""
         bank = self.valves             # integrated to the filter's time t0
-        res = _sample_step(
-            *bank.kernel_arrays(), t0, t1, self.tau_lag, self.mass, self._mdot,
-            self.inertia0, self.k_inertia, self.params.vehicle.mass_initial,
-            self.x, self.P, z, self.r_iru, self.tm.C0, self.tm.C1, self._embed, self._embed0,
-            self._scale, base, self._lag_prev, self.extra_var, self._kind, self._sdiv,
-            self._svalve, self.f_ss, cfg, self.attitude, self.velocity, self.position)
-        bank.t = t1
-        _carry(res, self._st, self.x, self.P, self._lag_prev, self.attitude, self.velocity,
-               self.position)
+        hist = self._no_row if self.history is None else np.empty(self._hist_width)
+        _iru_step(t0, t1, t1, z, base, *bank.kernel_arrays(), bank.time, *self._step_args(cfg),
+                  self._no_row, self._log, False, hist)
         if self.history is not None:
-            self.history(t0, t1, res[9], res[10], res[11], res[0], res[1], res[8])
-        return res
+            self._history(t0, t1, hist)
+
+    def _history(self, t0: float, t1: float, hist: np.ndarray) -> None:
+        """Hand one transition, as :func:`_iru_step` wrote it into ``hist``, to the hook."""
+        n = self.x.size
+        nn = n * n
+        xs, x1 = hist[:n], hist[n:2 * n]
+        Ps = hist[2 * n:2 * n + nn].reshape(n, n)
+        F = hist[2 * n + nn:2 * n + 2 * nn].reshape(n, n)
+        P1 = hist[2 * n + 2 * nn:2 * n + 3 * nn].reshape(n, n)
+        held = hist[2 * n + 3 * nn:] != 0.0
+        self.history(t0, t1, xs, Ps, F, x1, P1, held)
 
     def _variances(self, ev: IruSample) -> tuple[np.ndarray, bool]:
         """Sensor variances of a sample and whether its own were implausible (ignored)."""
@@ -1006,19 +1017,12 @@ def _put(dst, o, src):
 
 
 @jit
-def _carry(res, st, x, P, lag_prev, att, vel, pos):
-    """Keep what :func:`_sample_step` returned as the filter's state (arrays in place)."""
-    _put(x, 0, res[0])
-    P1 = res[1]
-    for i in range(P.shape[0]):
-        for j in range(P.shape[1]):
-            P[i, j] = P1[i, j]
-    _put(lag_prev, 0, res[15])
-    _put(att, 0, res[17])
-    _put(vel, 0, res[18])
-    _put(pos, 0, res[19])
-    st[_ST_MASS] = res[20]
-    st[_ST_FINITE] = 1.0 if res[26] else 0.0
+def _put_matrix(dst, o, M):
+    """``dst[o:o + M.size] = M.ravel()`` for a 2-D ``M``, row by row."""
+    m = M.shape[1]
+    for i in range(M.shape[0]):
+        for j in range(m):
+            dst[o + i * m + j] = M[i, j]
 
 
 @jit
@@ -1035,51 +1039,93 @@ def _log_entry(st, log, t, code):
 def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out, ell, btime,
               st, x, P, tau_lag, mdot, inertia0, k_inertia, mass_initial, r_iru, C0, C1, embed,
               embed0, scale, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg, cfg_nogate, att,
-              vel, pos, gate_reset, rate_sigma, counts, row, log):
-    """:func:`_iru_step_res` without its step results (which cost a caller to box)."""
-    return _iru_step_res(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out,
-                         ell, btime, st, x, P, tau_lag, mdot, inertia0, k_inertia,
-                         mass_initial, r_iru, C0, C1, embed, embed0, scale, lag_prev, extra,
-                         kind, sdiv, svalve, f_ss, cfg, cfg_nogate, att, vel, pos, gate_reset,
-                         rate_sigma, counts, row, log)[0]
-
-
-@jit
-def _iru_step_res(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out, ell,
-                  btime, st, x, P, tau_lag, mdot, inertia0, k_inertia, mass_initial, r_iru, C0,
-                  C1, embed, embed0, scale, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg,
-                  cfg_nogate, att, vel, pos, gate_reset, rate_sigma, counts, row, log):
+              vel, pos, gate_reset, rate_sigma, counts, row, log, record, hist):
     """
-    One IRU interval ``[t0, t1]`` that the filter uses: the step and its bookkeeping.
+    One IRU interval ``[t0, t1]``, ``t1 > t0``: valves, mass, filter step, bookkeeping.
 
-    Runs :func:`_sample_step` with the gate open while the start-up or post-reset pause
-    lasts, keeps its result as the filter's state (``st``, ``x``, ``P`` and the record's
-    kinematics change in place), logs a change of the timing-mismatch declaration, and
-    either counts the sample ``gated`` (after ``gate_reset`` in a row: the rates restart
-    from the measurement, logged, and the gate stays open as long again) or writes the
-    record into ``row`` (:class:`~kew_estimator.events.RecordLayout`).
+    ``y .. ell`` are :meth:`ValveBank.kernel_arrays`, integrated in place from ``t0``
+    (the bank's time ``btime``, which is the filter's) to ``t1``; passed one by one,
+    since a tuple argument costs the dispatcher far more than its arrays do. The step
+    (:func:`_filter_step`, with the gate open while the start-up or post-reset pause
+    lasts) becomes the filter's state: ``st``, ``x``, ``P``, ``lag_prev`` and the
+    record's kinematics change in place. With ``record`` (an IRU sample the filter
+    uses) it then logs a change of the timing-mismatch declaration, and either counts
+    the sample ``gated`` (after ``gate_reset`` in a row: the rates restart from the
+    measurement, logged, and the gate stays open as long again) or writes the record
+    into ``row`` (:class:`~kew_estimator.events.RecordLayout`); without (a coasting
+    step, predict-only by its ``cfg``) it stops at the state.
+
+    The valve, mass and state keeping are written out here rather than called: every
+    compiled call costs a reference-count update of each array it takes, each way, and
+    with forty array arguments a call per level of this step cost more than some of
+    its arithmetic.
+
+    ``hist``, unless empty, receives what the :attr:`Estimator.history` hook is given
+    (:meth:`Estimator._history`): the updated start state and covariance, the
+    transition Jacobian, the state and covariance at ``t1``, and which states were
+    held, as numbers. The step's results are not returned: a tuple of arrays handed
+    back costs its caller a reference-count update per array.
 
     Returns
     -------
-    used : bool
+    bool
         Whether a record was written.
-    res : tuple
-        :func:`_sample_step`'s results.
     """
     pause = st[_ST_PAUSE]
     use = cfg_nogate if pause > 0.0 else cfg
-    res = _sample_step(y, v, starts, ends, count, wn, l1, l2, out, ell, t0, t1, tau_lag,
-                       st[_ST_MASS], mdot, inertia0, k_inertia, mass_initial, x, P, z, r_iru,
-                       C0, C1, embed, embed0, scale, base, lag_prev, extra, kind, sdiv, svalve,
-                       f_ss, use, att, vel, pos)
+    ell0 = ell.copy()
+    _advance_bank(y, v, t0, t1, starts, ends, count, wn, l1, l2, out, ell, tau_lag)
+    dt = t1 - t0
+    mass = st[_ST_MASS]
+    u, y0, y1, dm, m_mid, inertia = _interval_inputs(out, f_ss, tau_lag > 0.0, mass, mdot,
+                                                     inertia0, k_inertia, mass_initial)
+    # change of each valve's thrust fraction across the interval as the IRU sees it
+    # (lagged with the first-order lag), per second: the structural-deflection regressor
+    dflex = np.empty(ell.size)
+    for i in range(ell.size):
+        dflex[i] = (ell[i] - ell0[i] if tau_lag > 0.0 else out[3, i] - out[2, i]) / dt
+    step = _filter_step(x, P, z, u, dt, m_mid, inertia, r_iru, C0, C1, tau_lag, embed,
+                        embed0, scale, base, y0, y1, lag_prev, extra, kind, sdiv, svalve,
+                        f_ss, use, att, vel, pos, dflex)
+    mass1 = mass + dm
+    x1 = step[0]
+    P1 = step[1]
+    hx, active, residual, div_pred = step[2], step[7], step[13], step[14]
+    param_on = False
+    for i in range(kind.size):
+        if active[i] and (kind[i] == KIND_CG or kind[i] == KIND_MIS):
+            param_on = True
+    finite = np.isfinite(np.sum(x1) + np.sum(P1))
+    # the step's result is the filter's state
+    _put(x, 0, x1)
+    for i in range(P.shape[0]):
+        for j in range(P.shape[1]):
+            P[i, j] = P1[i, j]
+    _put(lag_prev, 0, step[15])
+    _put(att, 0, step[17])
+    _put(vel, 0, step[18])
+    _put(pos, 0, step[19])
+    st[_ST_MASS] = mass1
+    st[_ST_FINITE] = 1.0 if finite else 0.0
     btime[0] = t1
-    _carry(res, st, x, P, lag_prev, att, vel, pos)
     st[_ST_T] = t1
-    frozen = res[6]
+    if hist.size:
+        n = x.size
+        _put(hist, 0, step[9])
+        _put(hist, n, x1)
+        _put_matrix(hist, 2 * n, step[10])
+        _put_matrix(hist, 2 * n + n * n, step[11])
+        _put_matrix(hist, 2 * n + 2 * n * n, P1)
+        held = step[8]
+        for i in range(n):
+            hist[2 * n + 3 * n * n + i] = 1.0 if held[i] else 0.0
+    if not record:
+        return False
+    frozen = step[6]
     if frozen != (st[_ST_FROZEN] != 0.0):
         _log_entry(st, log, t1, _LOG_FREEZE if frozen else _LOG_RESUME)
         st[_ST_FROZEN] = 1.0 if frozen else 0.0
-    if res[16]:
+    if step[16]:
         # a gate that rejects everything for this long is not seeing outliers but a
         # filter that lost the vehicle: restart the rates from the measurement and let
         # the next samples through ungated to re-acquire
@@ -1090,14 +1136,16 @@ def _iru_step_res(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2,
             _reset_rates(x, P, z, rate_sigma)
             st[_ST_GATED_RUN] = 0.0
             st[_ST_PAUSE] = gate_reset
-        return False, res
+        return False
     st[_ST_GATED_RUN] = 0.0
     if pause > 0.0:
         st[_ST_PAUSE] = pause - 1.0
-    # the record row, in the order of events.RECORD_ARRAYS (RecordLayout reads it back)
+    # the record row, in the order of events.RECORD_ARRAYS (RecordLayout reads it back):
+    # the state, covariance, innovation z - h(x), its covariance S, the inertia at t1
+    # (inertia0 + k_inertia (mass1 - mass_initial)), attitude, velocity, position, the
+    # predicted and the accelerometer-implied divert force, each valve's mean thrust
+    # over the interval, then the scalars
     n = x.size
-    x1 = res[0]
-    P1 = res[1]
     for i in range(n):
         row[i] = x1[i]
     o = n
@@ -1105,39 +1153,43 @@ def _iru_step_res(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2,
         for j in range(n):
             row[o + i * n + j] = P1[i, j]
     o += n * n
-    _put(row, o, res[23])
+    for i in range(6):
+        row[o + i] = z[i] - hx[i]
     o += 6
-    S = res[3]
+    S = step[3]
     for i in range(6):
         for j in range(6):
             row[o + 6 * i + j] = S[i, j]
     o += 36
-    _put(row, o, res[21])
-    _put(row, o + 3, res[17])
-    _put(row, o + 6, res[18])
-    _put(row, o + 9, res[19])
-    _put(row, o + 12, res[14])
-    _put(row, o + 15, res[24])
-    _put(row, o + 18, res[22])
+    dmass = mass1 - mass_initial
+    for i in range(3):
+        row[o + i] = inertia0[i] + k_inertia[i] * dmass
+    _put(row, o + 3, step[17])
+    _put(row, o + 6, step[18])
+    _put(row, o + 9, step[19])
+    _put(row, o + 12, div_pred)
+    for i in range(3):
+        row[o + 15 + i] = div_pred[i] + residual[i]
+    for i in range(u.shape[1]):
+        row[o + 18 + i] = u[0, i] / dt
     o += 26
     row[o] = t1
     row[o + 1] = stamp
-    row[o + 2] = res[4]
-    row[o + 3] = res[20]
-    row[o + 4] = res[12]
+    row[o + 2] = step[4]
+    row[o + 3] = mass1
+    row[o + 4] = step[12]
     row[o + 5] = cfg[_C_BOUND]
     mode = _MODE_OFF
     if frozen:
         mode = _MODE_FROZEN
-    elif res[25]:
+    elif param_on:
         mode = _MODE_ACTIVE
     row[o + 6] = mode
-    row[o + 7] = res[5]
+    row[o + 7] = step[5]
     row[o + 8] = t1 - t0
-    active = res[7]
     for i in range(n):
         row[o + 9 + i] = 1.0 if active[i] else 0.0
-    return True, res
+    return True
 
 
 @jit
@@ -1173,6 +1225,7 @@ def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_
         ``WHY_*``.
     """
     nrows = 0
+    hist = np.empty(0)                 # no history hook on this path
     room = log.shape[0] - 2
     cap = rows.shape[0]
     nv = count.size
@@ -1238,7 +1291,7 @@ def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_
                          out, ell, btime, st, x, P, tau_lag, mdot, inertia0, k_inertia,
                          mass_initial, r_iru, C0, C1, embed, embed0, scale, lag_prev, extra,
                          kind, sdiv, svalve, f_ss, cfg, cfg_nogate, att, vel, pos,
-                         gate_reset, rate_sigma, counts, rows[nrows], log)
+                         gate_reset, rate_sigma, counts, rows[nrows], log, True, hist)
         k += 1
         if used:
             nrows += 1
@@ -1249,45 +1302,6 @@ def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_
     progress[0] = k
     progress[1] = nrows
     return k, nrows, WHY_DONE
-
-
-@jit
-def _sample_step(y, v, starts, ends, count, wn, l1, l2, out, ell, t0, t1, tau_lag, mass,
-                 mdot, inertia0, k_inertia, mass_initial, x0, P, z, r_iru, C0, C1, embed, embed0,
-                 scale, base, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg, att, vel, pos):
-    """
-    Run one IRU interval ``[t0, t1]``, ``t1 > t0``: valves, mass, filter step.
-
-    ``y .. ell`` are :meth:`ValveBank.kernel_arrays`, integrated in place from ``t0``
-    (the bank's time, which is the filter's) to ``t1``; passed one by one, since a tuple
-    argument costs the dispatcher far more than its arrays do.
-    Returns :func:`_filter_step`'s results, then the mass (kg) and inertia (kg m^2) at
-    ``t1``, the mean thrust of each valve over the interval (N), the innovation
-    ``z - h(x)``, the accelerometer-implied divert force (N), whether any c.g. or
-    misalignment state was active, and whether the new state and covariance are finite.
-    """
-    ell0 = ell.copy()
-    _advance_bank(y, v, t0, t1, starts, ends, count, wn, l1, l2, out, ell, tau_lag)
-    dt = t1 - t0
-    u, y0, y1, dm, m_mid, inertia = _interval_inputs(out, f_ss, tau_lag > 0.0, mass, mdot,
-                                                     inertia0, k_inertia, mass_initial)
-    # change of each valve's thrust fraction across the interval as the IRU sees it
-    # (lagged with the first-order lag), per second: the structural-deflection regressor
-    dflex = np.empty(ell.size)
-    for i in range(ell.size):
-        dflex[i] = (ell[i] - ell0[i] if tau_lag > 0.0 else out[3, i] - out[2, i]) / dt
-    res = _filter_step(x0, P, z, u, dt, m_mid, inertia, r_iru, C0, C1, tau_lag, embed, embed0,
-                       scale, base, y0, y1, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg,
-                       att, vel, pos, dflex)
-    mass1 = mass + dm
-    hx, active, residual, div_pred = res[2], res[7], res[13], res[14]
-    param_on = False
-    for i in range(kind.size):
-        if active[i] and (kind[i] == KIND_CG or kind[i] == KIND_MIS):
-            param_on = True
-    finite = np.isfinite(np.sum(res[0]) + np.sum(res[1]))
-    return res + (mass1, inertia0 + k_inertia * (mass1 - mass_initial), u[0] / dt, z - hx,
-                  div_pred + residual, param_on, finite)
 
 
 @jit
