@@ -21,7 +21,7 @@ section 4) over ``[t_k - T, t_k]`` with the first-order IRU lag modelled, or ove
 ``[t_k - T - delay, t_k - delay]`` with the pure delay.
 
 The seed's three modifications, each switchable in the ``filter`` parameters, all live
-in the compiled step :func:`_filter_step`:
+in the compiled step :func:`_iru_step`:
 
 1. a divert thruster's misalignments are updated only on intervals in which it
    produces thrust; otherwise (in particular at the end of each pulse) their
@@ -1045,9 +1045,32 @@ def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out
 
     ``y .. ell`` are :meth:`ValveBank.kernel_arrays`, integrated in place from ``t0``
     (the bank's time ``btime``, which is the filter's) to ``t1``; passed one by one,
-    since a tuple argument costs the dispatcher far more than its arrays do. The step
-    (:func:`_filter_step`, with the gate open while the start-up or post-reset pause
-    lasts) becomes the filter's state: ``st``, ``x``, ``P``, ``lag_prev`` and the
+    since a tuple argument costs the dispatcher far more than its arrays do.
+
+    The filter step is everything numeric of :meth:`Estimator._step` (see the module
+    docstring for the method): linearisation by central differences, the
+    accelerometer-implied divert force against the valve model (adaptive switching),
+    which states the update may change (seed modifications 1 and 2, thrust-level
+    factors), the decoupling of held states' cross-covariances before and after the
+    update (a block-diagonal part of a PSD matrix stays PSD), the NIS gate (open while
+    the start-up or post-reset pause lasts), the Joseph-form update of the start state,
+    the prediction to the interval end, and the attitude/velocity/position record.
+    ``kind``, ``sdiv`` and ``svalve`` describe each state (kind, divert number of a
+    misalignment, valve index of a factor); ``cfg`` holds the tuning (``_C_*``
+    indices); the central-difference half-steps are ``jacobian_step * max(|x|, scale)``.
+
+    A structural-deflection state ``s`` of valve ``j`` (per steady thrust; ``svalve``
+    holds the valve, ``sdiv`` the measurement row) adds ``s * dflex[j]`` to that row: a
+    tilt (rad, rows 0-2) follows the thrust fraction, so the mean rate over the interval
+    sees its change across the interval over ``dt`` (``dflex``, 1/s); an elastic
+    velocity (m/s, rows 3-5) likewise shows in the mean specific force. Both are linear
+    and outside the rigid-body model, so they enter the prediction and ``H`` directly;
+    an estimated tilt is held (not decoupled) on a timing mismatch. Considered ones
+    (``KIND_FLEX_CONSIDERED``) are never updated, only carried with their correlations
+    (a Schmidt consider filter), so that the gain discounts what a deflection of their
+    size would do to the measurements at the valve's edges.
+
+    The step becomes the filter's state: ``st``, ``x``, ``P``, ``lag_prev`` and the
     record's kinematics change in place. With ``record`` (an IRU sample the filter
     uses) it then logs a change of the timing-mismatch declaration, and either counts
     the sample ``gated`` (after ``gate_reset`` in a row: the rates restart from the
@@ -1055,10 +1078,10 @@ def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out
     into ``row`` (:class:`~kew_estimator.events.RecordLayout`); without (a coasting
     step, predict-only by its ``cfg``) it stops at the state.
 
-    The valve, mass and state keeping are written out here rather than called: every
-    compiled call costs a reference-count update of each array it takes, each way, and
-    with forty array arguments a call per level of this step cost more than some of
-    its arithmetic.
+    Valves, mass, filter step and bookkeeping are one function rather than a call per
+    level: every compiled call costs a reference-count update of each array it takes,
+    each way, and with thirty to forty array arguments per level that cost more than
+    some of the arithmetic.
 
     ``hist``, unless empty, receives what the :attr:`Estimator.history` hook is given
     (:meth:`Estimator._history`): the updated start state and covariance, the
@@ -1084,13 +1107,121 @@ def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out
     dflex = np.empty(ell.size)
     for i in range(ell.size):
         dflex[i] = (ell[i] - ell0[i] if tau_lag > 0.0 else out[3, i] - out[2, i]) / dt
-    step = _filter_step(x, P, z, u, dt, m_mid, inertia, r_iru, C0, C1, tau_lag, embed,
-                        embed0, scale, base, y0, y1, lag_prev, extra, kind, sdiv, svalve,
-                        f_ss, use, att, vel, pos, dflex)
+    n = x.size
+    # the structural-deflection states come last and are linear: central differences
+    # over the others only
+    nl = n
+    while nl > 0 and (kind[nl - 1] == KIND_FLEX or kind[nl - 1] == KIND_FLEX_CONSIDERED):
+        nl -= 1
+    steps = np.empty(nl)
+    for i in range(nl):
+        steps[i] = use[_C_JSTEP] * max(abs(x[i]), scale[i])
+    f0, J = _linearize_kernel(np.ascontiguousarray(x[:nl]), steps,
+                              np.ascontiguousarray(embed[:nl]), embed0, u, dt, m_mid, inertia,
+                              r_iru, C0, C1, tau_lag)
+    if nl == n:
+        xp, F = f0[:n], np.ascontiguousarray(J[:n])
+        hx, H = f0[n:], np.ascontiguousarray(J[n:])
+    else:
+        # (loops for xp[:nl] = f0[:nl], F = I with F[:nl, :nl] = J[:nl], H[:, :nl] = J[nl:])
+        xp = x.copy()
+        F = np.zeros((n, n))
+        H = np.zeros((6, n))
+        for i in range(nl):
+            xp[i] = f0[i]
+            for j in range(nl):
+                F[i, j] = J[i, j]
+        for i in range(nl, n):
+            F[i, i] = 1.0
+        for r in range(6):
+            for j in range(nl):
+                H[r, j] = J[nl + r, j]
+        hx = f0[nl:].copy()
+        for i in range(nl, n):
+            g = dflex[svalve[i]]
+            H[sdiv[i], i] = g
+            hx[sdiv[i]] += x[i] * g
+    R_known, lag = _known_noise(base, use[_C_RATE_Q] ** 2 * dt / 3.0, y0, y1, C0, inertia,
+                                m_mid, dt, r_iru, use[_C_TAU], use[_C_LAG], use[_C_SIGMA_T],
+                                lag_prev)
+    R = R_known.copy()
+    for i in range(6):
+        R[i, i] += extra[i]
+    # seed modification 3: accelerometer-implied divert force vs the valve model
+    # (element by element, as the array expressions m_mid * (z[3:] - hx[3:]),
+    # vecmat(u[0, 4:], DIVERT_AXES) / dt, sqrt(sum(residual**2)) and
+    # u[0] > frac * f_ss * dt compute them)
+    residual = np.empty(3)
+    div_pred = ekf.vecmat(u[0, 4:], DIVERT_AXES)
+    ss = 0.0
+    for i in range(3):
+        residual[i] = m_mid * (z[3 + i] - hx[3 + i])
+        div_pred[i] = div_pred[i] / dt
+        ss += residual[i] * residual[i]
+    mismatch = np.sqrt(ss)
+    frozen = use[_C_ADAPTIVE] > 0.0 and mismatch > use[_C_BOUND]
+    # which thrusters produce thrust on this interval
+    thrusting = np.empty(u.shape[1], dtype=np.bool_)
+    for i in range(u.shape[1]):
+        thrusting[i] = u[0, i] > use[_C_FRAC] * f_ss[i] * dt
+    any_divert = thrusting[4] or thrusting[5] or thrusting[6] or thrusting[7]
+    # seed modifications 1 and 2, and the thrust-level factors: estimated factors only
+    # while their thruster fires (divert ones also held on a timing mismatch), decoupled
+    # like the misalignments; considered factors never updated and never decoupled
+    active = np.ones(n, dtype=np.bool_)
+    inactive = np.zeros(n, dtype=np.bool_)
+    Q = np.zeros((n, n))
+    for i in range(n):
+        k = kind[i]
+        if k == KIND_RATE:
+            qi = use[_C_RATE_Q] ** 2
+        elif k == KIND_CG:
+            on = any_divert or use[_C_FREEZE_CG] == 0.0
+            active[i] = on and not frozen
+            qi = (use[_C_CG_Q] if on else use[_C_CG_Q_OFF]) ** 2
+        elif k == KIND_MIS:
+            active[i] = (thrusting[3 + sdiv[i]] or use[_C_FREEZE_MIS] == 0.0) and not frozen
+            qi = use[_C_MIS_Q] ** 2
+        elif k == KIND_FACTOR:
+            sv = svalve[i]
+            active[i] = thrusting[sv] and not (frozen and sv >= 4)
+            qi = use[_C_K_Q] ** 2
+        elif k == KIND_FLEX:
+            active[i] = not frozen
+            qi = use[_C_FLEX_Q] ** 2
+        elif k == KIND_FLEX_CONSIDERED:
+            active[i] = False
+            qi = 0.0
+        else:
+            active[i] = False
+            qi = use[_C_K_Q] ** 2
+        inactive[i] = not active[i] and (k == KIND_CG or k == KIND_MIS or k == KIND_FACTOR)
+        Q[i, i] = qi * dt
+    P0 = ekf.decouple(P, inactive)
+    m = 3 if frozen or use[_C_RATE_ONLY] > 0.0 else 6
+    Hr = H if m == 6 else np.ascontiguousarray(H[:m])
+    Rr = R if m == 6 else np.ascontiguousarray(R[:m, :m])
+    innov, S, nis, HP = ekf.innovation(z[:m], hx[:m], Hr, P0, Rr)
+    S_full = np.full((6, 6), np.nan)
+    S_full[:m, :m] = S
+    gated = use[_C_GATE] != 0.0 and nis > use[_C_GATE]
+    if gated:
+        x0p, P0p = x.copy(), P0
+        x1, P1 = ekf.predict(xp, F, P0, Q, None)
+    else:
+        if use[_C_ADAPT_ALPHA] > 0.0:
+            _adapt_extra(extra, innov, S, R_known, m, use[_C_ADAPT_ALPHA])
+        held = np.ones(n, dtype=np.bool_)
+        for i in range(n):
+            held[i] = not active[i]
+        x0p, P0p, _ = ekf.joseph_update(x, P0, innov, Hr, Rr, S, held, HP)
+        P0p = ekf.decouple(P0p, inactive)
+        x1, P1 = ekf.predict(xp, F, P0p, Q, x0p - x)
+    # the record's attitude, velocity and position (not estimated)
+    f_imp = force_impulse(x1, embed, embed0, u, C0, C1)
+    att1, vel1, pos1 = _kinematics(att, vel, pos, x0p[:3], x1[:3], f_imp, m_mid, dt,
+                                   use[_C_GRAVITY])
     mass1 = mass + dm
-    x1 = step[0]
-    P1 = step[1]
-    hx, active, residual, div_pred = step[2], step[7], step[13], step[14]
     param_on = False
     for i in range(kind.size):
         if active[i] and (kind[i] == KIND_CG or kind[i] == KIND_MIS):
@@ -1101,31 +1232,30 @@ def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out
     for i in range(P.shape[0]):
         for j in range(P.shape[1]):
             P[i, j] = P1[i, j]
-    _put(lag_prev, 0, step[15])
-    _put(att, 0, step[17])
-    _put(vel, 0, step[18])
-    _put(pos, 0, step[19])
+    _put(lag_prev, 0, lag)
+    _put(att, 0, att1)
+    _put(vel, 0, vel1)
+    _put(pos, 0, pos1)
     st[_ST_MASS] = mass1
     st[_ST_FINITE] = 1.0 if finite else 0.0
     btime[0] = t1
     st[_ST_T] = t1
     if hist.size:
         n = x.size
-        _put(hist, 0, step[9])
+        _put(hist, 0, x0p)
         _put(hist, n, x1)
-        _put_matrix(hist, 2 * n, step[10])
-        _put_matrix(hist, 2 * n + n * n, step[11])
+        _put_matrix(hist, 2 * n, P0p)
+        _put_matrix(hist, 2 * n + n * n, F)
         _put_matrix(hist, 2 * n + 2 * n * n, P1)
-        held = step[8]
+        held = inactive
         for i in range(n):
             hist[2 * n + 3 * n * n + i] = 1.0 if held[i] else 0.0
     if not record:
         return False
-    frozen = step[6]
     if frozen != (st[_ST_FROZEN] != 0.0):
         _log_entry(st, log, t1, _LOG_FREEZE if frozen else _LOG_RESUME)
         st[_ST_FROZEN] = 1.0 if frozen else 0.0
-    if step[16]:
+    if gated:
         # a gate that rejects everything for this long is not seeing outliers but a
         # filter that lost the vehicle: restart the rates from the measurement and let
         # the next samples through ungated to re-acquire
@@ -1156,17 +1286,16 @@ def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out
     for i in range(6):
         row[o + i] = z[i] - hx[i]
     o += 6
-    S = step[3]
     for i in range(6):
         for j in range(6):
-            row[o + 6 * i + j] = S[i, j]
+            row[o + 6 * i + j] = S_full[i, j]
     o += 36
     dmass = mass1 - mass_initial
     for i in range(3):
         row[o + i] = inertia0[i] + k_inertia[i] * dmass
-    _put(row, o + 3, step[17])
-    _put(row, o + 6, step[18])
-    _put(row, o + 9, step[19])
+    _put(row, o + 3, att1)
+    _put(row, o + 6, vel1)
+    _put(row, o + 9, pos1)
     _put(row, o + 12, div_pred)
     for i in range(3):
         row[o + 15 + i] = div_pred[i] + residual[i]
@@ -1175,9 +1304,9 @@ def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out
     o += 26
     row[o] = t1
     row[o + 1] = stamp
-    row[o + 2] = step[4]
+    row[o + 2] = nis
     row[o + 3] = mass1
-    row[o + 4] = step[12]
+    row[o + 4] = mismatch
     row[o + 5] = cfg[_C_BOUND]
     mode = _MODE_OFF
     if frozen:
@@ -1185,7 +1314,7 @@ def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out
     elif param_on:
         mode = _MODE_ACTIVE
     row[o + 6] = mode
-    row[o + 7] = step[5]
+    row[o + 7] = m
     row[o + 8] = t1 - t0
     for i in range(n):
         row[o + 9 + i] = 1.0 if active[i] else 0.0
@@ -1333,161 +1462,13 @@ def _interval_inputs(out: np.ndarray, f_ss: np.ndarray, lagged: bool, mass: floa
     return u, y0, y1, dm, m_mid, inertia
 
 
-# indices into the filter configuration vector handed to _filter_step
+# indices into the filter configuration vector handed to _iru_step
 (_C_RATE_Q, _C_CG_Q, _C_CG_Q_OFF, _C_MIS_Q, _C_K_Q, _C_TAU, _C_LAG, _C_SIGMA_T, _C_FRAC,
  _C_BOUND, _C_GATE, _C_ADAPTIVE, _C_FREEZE_CG, _C_FREEZE_MIS, _C_ADAPT_ALPHA,
  _C_GRAVITY, _C_RATE_ONLY, _C_JSTEP, _C_FLEX_Q) = range(19)
-#: state kinds handed to _filter_step
+#: state kinds handed to _iru_step
 KIND_RATE, KIND_CG, KIND_MIS, KIND_FACTOR, KIND_CONSIDERED, KIND_FLEX, \
     KIND_FLEX_CONSIDERED = range(7)
-
-
-@jit
-def _filter_step(x0, P, z, u, dt, mass, inertia, r_iru, C0, C1, tau_lag, embed, embed0, scale,
-                 base, y0, y1, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg, att, vel, pos,
-                 dflex):
-    """
-    One filter step over an IRU interval: the seed's modifications, update, predict.
-
-    Everything numeric of :meth:`Estimator._step` in one compiled call (see the module
-    docstring for the method): linearisation by central differences, the
-    accelerometer-implied divert force against the valve model (adaptive switching),
-    which states the update may change (seed modifications 1 and 2, thrust-level
-    factors), the decoupling of held states' cross-covariances before and after the
-    update (a block-diagonal part of a PSD matrix stays PSD), the NIS gate, the
-    Joseph-form update of the start state, the prediction to the interval end, and the
-    attitude/velocity/position record. ``kind``, ``sdiv`` and ``svalve`` describe each
-    state (kind, divert number of a misalignment, valve index of a factor); ``cfg``
-    holds the tuning (``_C_*`` indices); the central-difference half-steps are
-    ``jacobian_step * max(|x0|, scale)``.
-
-    A structural-deflection state ``s`` of valve ``j`` (per steady thrust; ``svalve``
-    holds the valve, ``sdiv`` the measurement row) adds ``s * dflex[j]`` to that row: a
-    tilt (rad, rows 0-2) follows the thrust fraction, so the mean rate over the interval
-    sees its change across the interval over ``dt`` (``dflex``, 1/s); an elastic
-    velocity (m/s, rows 3-5) likewise shows in the mean specific force. Both are linear
-    and outside the rigid-body model, so they enter the prediction and ``H`` directly;
-    an estimated tilt is held (not decoupled) on a timing mismatch. Considered ones
-    (``KIND_FLEX_CONSIDERED``) are never updated, only carried with their correlations
-    (a Schmidt consider filter), so that the gain discounts what a deflection of their
-    size would do to the measurements at the valve's edges.
-    """
-    n = x0.size
-    # the structural-deflection states come last and are linear: central differences
-    # over the others only
-    nl = n
-    while nl > 0 and (kind[nl - 1] == KIND_FLEX or kind[nl - 1] == KIND_FLEX_CONSIDERED):
-        nl -= 1
-    steps = np.empty(nl)
-    for i in range(nl):
-        steps[i] = cfg[_C_JSTEP] * max(abs(x0[i]), scale[i])
-    f0, J = _linearize_kernel(np.ascontiguousarray(x0[:nl]), steps,
-                              np.ascontiguousarray(embed[:nl]), embed0, u, dt, mass, inertia,
-                              r_iru, C0, C1, tau_lag)
-    if nl == n:
-        x1, F = f0[:n], np.ascontiguousarray(J[:n])
-        hx, H = f0[n:], np.ascontiguousarray(J[n:])
-    else:
-        # (loops for x1[:nl] = f0[:nl], F = I with F[:nl, :nl] = J[:nl], H[:, :nl] = J[nl:])
-        x1 = x0.copy()
-        F = np.zeros((n, n))
-        H = np.zeros((6, n))
-        for i in range(nl):
-            x1[i] = f0[i]
-            for j in range(nl):
-                F[i, j] = J[i, j]
-        for i in range(nl, n):
-            F[i, i] = 1.0
-        for r in range(6):
-            for j in range(nl):
-                H[r, j] = J[nl + r, j]
-        hx = f0[nl:].copy()
-        for i in range(nl, n):
-            g = dflex[svalve[i]]
-            H[sdiv[i], i] = g
-            hx[sdiv[i]] += x0[i] * g
-    R_known, lag = _known_noise(base, cfg[_C_RATE_Q] ** 2 * dt / 3.0, y0, y1, C0, inertia,
-                                mass, dt, r_iru, cfg[_C_TAU], cfg[_C_LAG], cfg[_C_SIGMA_T],
-                                lag_prev)
-    R = R_known.copy()
-    for i in range(6):
-        R[i, i] += extra[i]
-    # seed modification 3: accelerometer-implied divert force vs the valve model
-    # (element by element, as the array expressions mass * (z[3:] - hx[3:]),
-    # vecmat(u[0, 4:], DIVERT_AXES) / dt, sqrt(sum(residual**2)) and
-    # u[0] > frac * f_ss * dt compute them)
-    residual = np.empty(3)
-    div_pred = ekf.vecmat(u[0, 4:], DIVERT_AXES)
-    ss = 0.0
-    for i in range(3):
-        residual[i] = mass * (z[3 + i] - hx[3 + i])
-        div_pred[i] = div_pred[i] / dt
-        ss += residual[i] * residual[i]
-    mismatch = np.sqrt(ss)
-    frozen = cfg[_C_ADAPTIVE] > 0.0 and mismatch > cfg[_C_BOUND]
-    # which thrusters produce thrust on this interval
-    thrusting = np.empty(u.shape[1], dtype=np.bool_)
-    for i in range(u.shape[1]):
-        thrusting[i] = u[0, i] > cfg[_C_FRAC] * f_ss[i] * dt
-    any_divert = thrusting[4] or thrusting[5] or thrusting[6] or thrusting[7]
-    # seed modifications 1 and 2, and the thrust-level factors: estimated factors only
-    # while their thruster fires (divert ones also held on a timing mismatch), decoupled
-    # like the misalignments; considered factors never updated and never decoupled
-    active = np.ones(n, dtype=np.bool_)
-    inactive = np.zeros(n, dtype=np.bool_)
-    Q = np.zeros((n, n))
-    for i in range(n):
-        k = kind[i]
-        if k == KIND_RATE:
-            qi = cfg[_C_RATE_Q] ** 2
-        elif k == KIND_CG:
-            on = any_divert or cfg[_C_FREEZE_CG] == 0.0
-            active[i] = on and not frozen
-            qi = (cfg[_C_CG_Q] if on else cfg[_C_CG_Q_OFF]) ** 2
-        elif k == KIND_MIS:
-            active[i] = (thrusting[3 + sdiv[i]] or cfg[_C_FREEZE_MIS] == 0.0) and not frozen
-            qi = cfg[_C_MIS_Q] ** 2
-        elif k == KIND_FACTOR:
-            v = svalve[i]
-            active[i] = thrusting[v] and not (frozen and v >= 4)
-            qi = cfg[_C_K_Q] ** 2
-        elif k == KIND_FLEX:
-            active[i] = not frozen
-            qi = cfg[_C_FLEX_Q] ** 2
-        elif k == KIND_FLEX_CONSIDERED:
-            active[i] = False
-            qi = 0.0
-        else:
-            active[i] = False
-            qi = cfg[_C_K_Q] ** 2
-        inactive[i] = not active[i] and (k == KIND_CG or k == KIND_MIS or k == KIND_FACTOR)
-        Q[i, i] = qi * dt
-    P0 = ekf.decouple(P, inactive)
-    m = 3 if frozen or cfg[_C_RATE_ONLY] > 0.0 else 6
-    Hr = H if m == 6 else np.ascontiguousarray(H[:m])
-    Rr = R if m == 6 else np.ascontiguousarray(R[:m, :m])
-    y, S, nis, HP = ekf.innovation(z[:m], hx[:m], Hr, P0, Rr)
-    S_full = np.full((6, 6), np.nan)
-    S_full[:m, :m] = S
-    gated = cfg[_C_GATE] != 0.0 and nis > cfg[_C_GATE]
-    if gated:
-        x0p, P0p = x0.copy(), P0
-        x, P1 = ekf.predict(x1, F, P0, Q, None)
-    else:
-        if cfg[_C_ADAPT_ALPHA] > 0.0:
-            _adapt_extra(extra, y, S, R_known, m, cfg[_C_ADAPT_ALPHA])
-        held = np.ones(n, dtype=np.bool_)
-        for i in range(n):
-            held[i] = not active[i]
-        x0p, P0p, _ = ekf.joseph_update(x0, P0, y, Hr, Rr, S, held, HP)
-        P0p = ekf.decouple(P0p, inactive)
-        x, P1 = ekf.predict(x1, F, P0p, Q, x0p - x0)
-    # the record's attitude, velocity and position (not estimated)
-    f_imp = force_impulse(x, embed, embed0, u, C0, C1)
-    att1, vel1, pos1 = _kinematics(att, vel, pos, x0p[:3], x[:3], f_imp, mass, dt,
-                                   cfg[_C_GRAVITY])
-    return (x, P1, hx, S_full, nis, m, frozen, active, inactive, x0p, P0p, F, mismatch,
-            residual, div_pred, lag, gated, att1, vel1, pos1)
 
 
 @jit
