@@ -990,7 +990,10 @@ def _valve_entries(idx, val, j0, t, starts, ends, count, command, on, off, btime
             return j
         if late and t + vmin[i] < bt:
             counts[_N_V_LATE] += 1
-        _set_command(starts, ends, count, command, on, off, i, t, is_open)
+        # most entries repeat the valve's command, which changes nothing: no call (each
+        # costs a reference-count update per array, each way)
+        if is_open != command[i]:
+            _set_command(starts, ends, count, command, on, off, i, t, is_open)
     return -1
 
 
