@@ -1099,6 +1099,7 @@ def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out
     """
     pause = st[_ST_PAUSE]
     use = cfg_nogate if pause > 0.0 else cfg
+    # -- valves and mass over the interval
     ell0 = ell.copy()
     _advance_bank(y, v, t0, t1, starts, ends, count, wn, l1, l2, out, ell, tau_lag)
     dt = t1 - t0
@@ -1110,6 +1111,7 @@ def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out
     dflex = np.empty(ell.size)
     for i in range(ell.size):
         dflex[i] = (ell[i] - ell0[i] if tau_lag > 0.0 else out[3, i] - out[2, i]) / dt
+    # -- linearisation
     n = x.size
     # the structural-deflection states come last and are linear: central differences
     # over the others only
@@ -1230,7 +1232,7 @@ def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out
         if active[i] and (kind[i] == KIND_CG or kind[i] == KIND_MIS):
             param_on = True
     finite = np.isfinite(np.sum(x1) + np.sum(P1))
-    # the step's result is the filter's state
+    # -- the step's result is the filter's state
     _put(x, 0, x1)
     for i in range(P.shape[0]):
         for j in range(P.shape[1]):
@@ -1250,11 +1252,11 @@ def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out
         _put_matrix(hist, 2 * n, P0p)
         _put_matrix(hist, 2 * n + n * n, F)
         _put_matrix(hist, 2 * n + 2 * n * n, P1)
-        held = inactive
         for i in range(n):
-            hist[2 * n + 3 * n * n + i] = 1.0 if held[i] else 0.0
+            hist[2 * n + 3 * n * n + i] = 1.0 if inactive[i] else 0.0
     if not record:
         return False
+    # -- bookkeeping of a sample the filter uses
     if frozen != (st[_ST_FROZEN] != 0.0):
         _log_entry(st, log, t1, _LOG_FREEZE if frozen else _LOG_RESUME)
         st[_ST_FROZEN] = 1.0 if frozen else 0.0
