@@ -526,7 +526,7 @@ class Estimator:
         #: where the compiled steps put each number of a record in its row
         self.layout = RecordLayout(self.n)
         self.row_width = self.layout.width
-        self._no_row = np.empty(0)       # the record row of a step that writes none
+        self._empty = np.empty(0)        # the row or history buffer of a step that writes none
         n = len(self.state_names)
         self._hist_width = 3 * n + 3 * n * n    # see _iru_step's hist
         self._rows: Optional[np.ndarray] = None
@@ -733,7 +733,7 @@ class Estimator:
             self.stats.message_covariance_ignored += 1
         row = np.empty(self.row_width)
         bank = self.valves
-        hist = self._no_row if self.history is None else np.empty(self._hist_width)
+        hist = self._empty if self.history is None else np.empty(self._hist_width)
         used = _iru_step(t0, t1, ev.t, z, base, *bank.kernel_arrays(), bank.time,
                          *self._step_args(), row, self._log, True, hist)
         if self.history is not None:
@@ -763,9 +763,9 @@ class Estimator:
                 cfg: np.ndarray) -> None:
         """Advance the valves and mass from ``t0`` to ``t1 > t0``; one filter step, no record."""
         bank = self.valves             # integrated to the filter's time t0
-        hist = self._no_row if self.history is None else np.empty(self._hist_width)
+        hist = self._empty if self.history is None else np.empty(self._hist_width)
         _iru_step(t0, t1, t1, z, base, *bank.kernel_arrays(), bank.time, *self._step_args(cfg),
-                  self._no_row, self._log, False, hist)
+                  self._empty, self._log, False, hist)
         if self.history is not None:
             self._history(t0, t1, hist)
 
@@ -1246,7 +1246,6 @@ def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out
     btime[0] = t1
     st[_ST_T] = t1
     if hist.size:
-        n = x.size
         _put(hist, 0, x0p)
         _put(hist, n, x1)
         _put_matrix(hist, 2 * n, P0p)
@@ -1280,20 +1279,14 @@ def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out
     # (inertia0 + k_inertia (mass1 - mass_initial)), attitude, velocity, position, the
     # predicted and the accelerometer-implied divert force, each valve's mean thrust
     # over the interval, then the scalars
-    n = x.size
-    for i in range(n):
-        row[i] = x1[i]
+    _put(row, 0, x1)
     o = n
-    for i in range(n):
-        for j in range(n):
-            row[o + i * n + j] = P1[i, j]
+    _put_matrix(row, o, P1)
     o += n * n
     for i in range(6):
         row[o + i] = z[i] - hx[i]
     o += 6
-    for i in range(6):
-        for j in range(6):
-            row[o + 6 * i + j] = S_full[i, j]
+    _put_matrix(row, o, S_full)
     o += 36
     dmass = mass1 - mass_initial
     for i in range(3):
