@@ -349,11 +349,13 @@ def _interval_rows(z: np.ndarray, u: np.ndarray, dt: float, mass: float,
     lagged = tau > 0.0
     nr = 3 if lagged else 2
     base = np.empty((nr, 6))
-    dmat = np.empty((nr, 8, 6))
+    # per misalignment, its coefficients of the nr * 6 forces and moments, row-major
+    dmat = np.empty((8, nr * 6))
     uk = np.ascontiguousarray(u[:nr]).copy()
     ix, iy, iz = inertia[0], inertia[1], inertia[2]
     cx, cy, cz = (iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz
     fm = np.empty((nr, 6))
+    fm_flat = fm.reshape(nr * 6)
     # misalignments that are zero in every row add nothing: their terms are skipped
     mis = np.empty(8, dtype=np.int64)
     nm = 0
@@ -383,7 +385,7 @@ def _interval_rows(z: np.ndarray, u: np.ndarray, dt: float, mass: float,
                     for i in range(8):
                         acc += uk[r, i] * C0[i, k]
                     base[r, k] = acc
-            dmat[:, :, :] = 0.0
+            dmat[:, :] = 0.0
             for r in range(nr):
                 for i in range(4):
                     d = uk[r, 4 + i]
@@ -391,14 +393,17 @@ def _interval_rows(z: np.ndarray, u: np.ndarray, dt: float, mass: float,
                         for c in range(nm):
                             m = mis[c]
                             for k in range(6):
-                                dmat[r, m, k] += d * C1[i, m * 6 + k]
+                                dmat[m, r * 6 + k] += d * C1[i, m * 6 + k]
+        # each of the nr * 6 sums in the same order as a loop over c per sum, but the
+        # sums side by side: contiguous, independent, vectorised
         for r in range(nr):
             for k in range(6):
-                acc = base[r, k]
-                for c in range(nm):
-                    m = mis[c]
-                    acc += z[b, 6 + m] * dmat[r, m, k]
-                fm[r, k] = acc
+                fm[r, k] = base[r, k]
+        for c in range(nm):
+            m = mis[c]
+            zm = z[b, 6 + m]
+            for j in range(nr * 6):
+                fm_flat[j] += zm * dmat[m, j]
         gx, gy, gz = z[b, 3], z[b, 4], z[b, 5]
         # moments about the true c.g.: M = M0 + F x cg, for both integrals
         mx0 = fm[0, 3] + fm[0, 1] * gz - fm[0, 2] * gy
