@@ -354,6 +354,10 @@ def _interval_rows(z: np.ndarray, u: np.ndarray, dt: float, mass: float,
     uk = np.ascontiguousarray(u[:nr]).copy()
     ix, iy, iz = inertia[0], inertia[1], inertia[2]
     cx, cy, cz = (iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz
+    # the rows' divisors, as reciprocals (a division costs several multiplications)
+    rx, ry, rz, rdt = 1.0 / ix, 1.0 / iy, 1.0 / iz, 1.0 / dt
+    rxdt, rydt, rzdt, rmd = 1.0 / (ix * dt), 1.0 / (iy * dt), 1.0 / (iz * dt), 1.0 / (mass * dt)
+    third, sixth = 1.0 / 3.0, 1.0 / 6.0
     fm = np.empty((nr, 6))
     fm_flat = fm.reshape(nr * 6)
     # misalignments that are zero in every row add nothing: their terms are skipped
@@ -414,33 +418,32 @@ def _interval_rows(z: np.ndarray, u: np.ndarray, dt: float, mass: float,
         mz1 = fm[1, 5] + fm[1, 0] * gy - fm[1, 1] * gx
         p0, q0, r0 = z[b, 0], z[b, 1], z[b, 2]
         g0x, g0y, g0z = cx * q0 * r0, cy * r0 * p0, cz * p0 * q0
-        pa, qa, ra = p0 + mx0 / ix, q0 + my0 / iy, r0 + mz0 / iz
+        pa, qa, ra = p0 + mx0 * rx, q0 + my0 * ry, r0 + mz0 * rz
         g1x, g1y, g1z = cx * qa * ra, cy * ra * pa, cz * pa * qa
         p1 = pa + 0.5 * dt * (g0x + g1x)
         q1 = qa + 0.5 * dt * (g0y + g1y)
         r1 = ra + 0.5 * dt * (g0z + g1z)
-        pm = p0 + mx1 / (ix * dt) + dt * (g0x / 3.0 + g1x / 6.0)
-        qm = q0 + my1 / (iy * dt) + dt * (g0y / 3.0 + g1y / 6.0)
-        rm = r0 + mz1 / (iz * dt) + dt * (g0z / 3.0 + g1z / 6.0)
+        pm = p0 + mx1 * rxdt + dt * (g0x * third + g1x * sixth)
+        qm = q0 + my1 * rydt + dt * (g0y * third + g1y * sixth)
+        rm = r0 + mz1 * rzdt + dt * (g0z * third + g1z * sixth)
         # specific force at the IRU: F/m + w' x l + w x (w x l), l = r_iru - cg
         lx, ly, lz = r_iru[0] - gx, r_iru[1] - gy, r_iru[2] - gz
-        ax, ay, az = (p1 - p0) / dt, (q1 - q0) / dt, (r1 - r0) / dt
+        ax, ay, az = (p1 - p0) * rdt, (q1 - q0) * rdt, (r1 - r0) * rdt
         fr = 0
         if lagged:
             # the lagged angular acceleration and gyro mean, from the lagged moments
             fr = 2
-            ax = (fm[2, 3] + fm[2, 1] * gz - fm[2, 2] * gy) / (ix * dt) + 0.5 * (g0x + g1x)
-            ay = (fm[2, 4] + fm[2, 2] * gx - fm[2, 0] * gz) / (iy * dt) + 0.5 * (g0y + g1y)
-            az = (fm[2, 5] + fm[2, 0] * gy - fm[2, 1] * gx) / (iz * dt) + 0.5 * (g0z + g1z)
+            ax = (fm[2, 3] + fm[2, 1] * gz - fm[2, 2] * gy) * rxdt + 0.5 * (g0x + g1x)
+            ay = (fm[2, 4] + fm[2, 2] * gx - fm[2, 0] * gz) * rydt + 0.5 * (g0y + g1y)
+            az = (fm[2, 5] + fm[2, 0] * gy - fm[2, 1] * gx) * rzdt + 0.5 * (g0z + g1z)
             pm -= tau * ax
             qm -= tau * ay
             rm -= tau * az
         wl = pm * lx + qm * ly + rm * lz
         ww = pm * pm + qm * qm + rm * rm
-        md = mass * dt
-        out[b, c_f] = fm[fr, 0] / md + (ay * lz - az * ly) + pm * wl - lx * ww
-        out[b, c_f + 1] = fm[fr, 1] / md + (az * lx - ax * lz) + qm * wl - ly * ww
-        out[b, c_f + 2] = fm[fr, 2] / md + (ax * ly - ay * lx) + rm * wl - lz * ww
+        out[b, c_f] = fm[fr, 0] * rmd + (ay * lz - az * ly) + pm * wl - lx * ww
+        out[b, c_f + 1] = fm[fr, 1] * rmd + (az * lx - ax * lz) + qm * wl - ly * ww
+        out[b, c_f + 2] = fm[fr, 2] * rmd + (ax * ly - ay * lx) + rm * wl - lz * ww
         out[b, c_w1], out[b, c_w1 + 1], out[b, c_w1 + 2] = p1, q1, r1
         out[b, c_wm], out[b, c_wm + 1], out[b, c_wm + 2] = pm, qm, rm
         if c_imp >= 0:
