@@ -7,10 +7,11 @@ event: an IRU sample yields one :class:`~kew_estimator.events.Record`, a valve c
 updates the valve model. The bag reducer hands whole runs of events to
 :meth:`Estimator.run_events`, a compiled loop over the ordinary events (valve commands,
 IRU samples one period after the last) that returns before any other, which then goes
-through :meth:`Estimator.process`. Both paths run the same compiled functions for a
-used IRU interval (:func:`_iru_step`: the filter step and its bookkeeping) and for a
-valve command's entries (:func:`_valve_entries`); they differ only in how they decide
-that an event is ordinary. ``test_batch_loop.py`` checks that they give the same
+through :meth:`Estimator.process`. Both paths run the same compiled code for an IRU
+interval (the step of :func:`_run_events`: the filter step and its bookkeeping, which
+the per-event path enters for one interval) and for a valve command's entries
+(:func:`_valve_entries`); they differ only in how they decide that an event is
+ordinary. ``test_batch_loop.py`` checks that they give the same
 records, bit for bit, on fuzzed flights.
 
 State: ``[p, q, r, x_cg, y_cg, (z_cg), misalignments of the configured divert
@@ -21,7 +22,7 @@ section 4) over ``[t_k - T, t_k]`` with the first-order IRU lag modelled, or ove
 ``[t_k - T - delay, t_k - delay]`` with the pure delay.
 
 The seed's three modifications, each switchable in the ``filter`` parameters, all live
-in the compiled step :func:`_iru_step`:
+in the compiled step (of :func:`_run_events`):
 
 1. a divert thruster's misalignments are updated only on intervals in which it
    produces thrust; otherwise (in particular at the end of each pulse) their
@@ -526,9 +527,16 @@ class Estimator:
         #: where the compiled steps put each number of a record in its row
         self.layout = RecordLayout(self.n)
         self.row_width = self.layout.width
-        self._empty = np.empty(0)        # the row or history buffer of a step that writes none
+        self._empty = np.empty(0)        # the history buffer of a step that writes none
+        self._no_rows = np.empty((0, self.row_width))
+        #: no events, of the types EventEncoder gives: a direct step's (_direct_step)
+        self._no_events = EventArrays(
+            [], np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 6)), np.zeros((0, 6)),
+            np.zeros(0, dtype=np.bool_), np.zeros(0, dtype=np.int64),
+            (np.full((1, EventEncoder.MAX_ENTRIES), -1, dtype=np.int64),
+             np.zeros((1, EventEncoder.MAX_ENTRIES)), np.zeros(1, dtype=np.int64)))
         n = len(self.state_names)
-        self._hist_width = 3 * n + 3 * n * n    # see _iru_step's hist
+        self._hist_width = 3 * n + 3 * n * n    # see _run_events's hist
         self._rows: Optional[np.ndarray] = None
         self._progress = np.zeros(2, dtype=np.int64)
         self.last_exception: Optional[BaseException] = None
@@ -731,22 +739,39 @@ class Estimator:
         base, ignored = self._variances(ev)
         if ignored:
             self.stats.message_covariance_ignored += 1
-        row = np.empty(self.row_width)
-        bank = self.valves
-        hist = self._empty if self.history is None else np.empty(self._hist_width)
-        used = _iru_step(t0, t1, ev.t, z, base, *bank.kernel_arrays(), bank.time,
-                         *self._step_args(), row, self._log, True, hist)
-        if self.history is not None:
-            self._history(t0, t1, hist)
+        rows = np.empty((1, self.row_width))
+        used = self._direct_step(t0, t1, ev.t, z, base, None, rows, True)
         self._drain()
         if not used:
             return None
-        self._book(row[None])
+        self._book(rows)
         return self.last_record
+
+    def _direct_step(self, t0: float, t1: float, stamp: float, z: np.ndarray,
+                     base: np.ndarray, cfg: Optional[np.ndarray], rows: np.ndarray,
+                     record: bool) -> bool:
+        """
+        Step over ``[t0, t1]`` in :func:`_run_events` (``direct``); whether it wrote a record.
+
+        ``cfg``, when given, is the filter configuration of a coasting step; ``rows`` has
+        room for the one record (none without ``record``).
+        """
+        bank = self.valves
+        hist = self._empty if self.history is None else np.empty(self._hist_width)
+        ev = self._no_events
+        _, nrows, _ = _run_events(
+            ev.kind, ev.t, ev.z, ev.base, ev.ignored, ev.pattern, ev.pidx, ev.pval, ev.pcnt,
+            0, 1, math.inf, math.inf, self.params.iru.sample_period, self.time_offset,
+            self._vmin, self._min_delay, *bank.command_arrays()[:3], *bank.kernel_arrays(),
+            bank.time, *self._step_args(cfg), rows, self._log, self._progress, True,
+            float(t0), float(t1), float(stamp), z, base, record, hist)
+        if self.history is not None:
+            self._history(t0, t1, hist)
+        return nrows > 0
 
     def _step_args(self, cfg: Optional[np.ndarray] = None) -> tuple:
         """
-        Arguments of :func:`_iru_step` after the bank's, up to the record row.
+        Arguments of :func:`_run_events` after the bank's, up to the records.
 
         ``cfg``, when given, is the filter configuration with the gate open or not
         (a coasting step's).
@@ -762,15 +787,11 @@ class Estimator:
     def _kernel(self, t0: float, t1: float, z: np.ndarray, base: np.ndarray,
                 cfg: np.ndarray) -> None:
         """Advance the valves and mass from ``t0`` to ``t1 > t0``; one filter step, no record."""
-        bank = self.valves             # integrated to the filter's time t0
-        hist = self._empty if self.history is None else np.empty(self._hist_width)
-        _iru_step(t0, t1, t1, z, base, *bank.kernel_arrays(), bank.time, *self._step_args(cfg),
-                  self._empty, self._log, False, hist)
-        if self.history is not None:
-            self._history(t0, t1, hist)
+        # the bank is integrated to the filter's time t0
+        self._direct_step(t0, t1, t1, z, base, cfg, self._no_rows, False)
 
     def _history(self, t0: float, t1: float, hist: np.ndarray) -> None:
-        """Hand one transition, as :func:`_iru_step` wrote it into ``hist``, to the hook."""
+        """Hand one transition, as :func:`_run_events` wrote it into ``hist``, to the hook."""
         n = self.x.size
         nn = n * n
         xs, x1 = hist[:n], hist[n:2 * n]
@@ -880,7 +901,7 @@ class Estimator:
                 arrays.pidx, arrays.pval, arrays.pcnt, k, len(arrays), stop_t, max_coast, T,
                 self.time_offset, self._vmin, self._min_delay, *bank.command_arrays()[:3],
                 *bank.kernel_arrays(), bank.time, *self._step_args(), self._rows, self._log,
-                progress)
+                progress, False, 0.0, 0.0, 0.0, self._empty, self._empty, True, self._empty)
         except Exception as exc:  # noqa: BLE001 - handed to the caller with the event
             # what was done before the failing event stands
             k, nrows, why = int(progress[0]), int(progress[1]), WHY_ERROR
@@ -1039,12 +1060,39 @@ def _log_entry(st, log, t, code):
 
 
 @jit
-def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out, ell, btime,
-              st, x, P, tau_lag, mdot, inertia0, k_inertia, mass_initial, r_iru, C0, C1, embed,
-              embed0, scale, lag_prev, extra, kind, sdiv, svalve, f_ss, cfg, cfg_nogate, att,
-              vel, pos, gate_reset, rate_sigma, counts, row, log, record, hist):
+def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_t, max_coast, T,
+                time_offset, vmin, min_delay, command, on, off, y, v, starts, ends, count, wn,
+                l1, l2, out, ell, btime, st, x, P, tau_lag, mdot, inertia0, k_inertia,
+                mass_initial, r_iru, C0, C1, embed, embed0, scale, lag_prev, extra, kind, sdiv,
+                svalve, f_ss, cfg, cfg_nogate, att, vel, pos, gate_reset, rate_sigma, counts,
+                rows, log, progress, direct, d_t0, d_t1, d_stamp, d_z, d_base, record, hist):
     """
-    One IRU interval ``[t0, t1]``, ``t1 > t0``: valves, mass, filter step, bookkeeping.
+    Feed the events ``k .. k_end - 1`` of :class:`EventArrays` in order, as far as they go.
+
+    The ordinary case of :meth:`Estimator.process` (and of the guard around it),
+    compiled: valve commands with known room for their pulses (through
+    :func:`_valve_entries`, as the per-event path), and IRU samples that follow the last
+    one used by about a sample period; rejections that need no decision (non-finite,
+    duplicate, overlapping) are counted as it counts them. It returns before any other
+    event (``WHY_EVENT``: the first sample, one out of stamp order, a gap to coast over,
+    a forward clock jump, a message it cannot take), which the caller then feeds
+    through the per-event path; after the first record at or past ``stop_t``
+    (``WHY_STOP``); after a step that left the state non-finite (``WHY_NON_FINITE``);
+    when ``rows`` or the log are full. ``progress`` holds the next event and the rows
+    written so far, kept current for a caller that meets an exception. With the events,
+    ``record`` is True and ``hist``, ``d_z`` and ``d_base`` are empty.
+
+    With ``direct`` it takes no event but steps once, over the IRU interval
+    ``[d_t0, d_t1]`` with measurement ``d_z``, sensor variances ``d_base`` and stamp
+    ``d_stamp``, as the caller decided (``k_end = k + 1``; ``rows`` holds the one
+    record): the per-event path's step (:meth:`Estimator._step`), and its coasting
+    steps (without ``record``). So both paths run this one function for every IRU
+    interval, and the loop runs the step in its own body: a compiled call costs a
+    reference-count update of each array it takes, each way, and the step takes
+    forty, which cost as much as some of its arithmetic.
+
+    The step of ``[t0, t1]``, ``t1 > t0``, is the valves, the mass, the filter step and
+    the bookkeeping.
 
     ``y .. ell`` are :meth:`ValveBank.kernel_arrays`, integrated in place from ``t0``
     (the bank's time ``btime``, which is the filter's) to ``t1``; passed one by one,
@@ -1078,269 +1126,14 @@ def _iru_step(t0, t1, stamp, z, base, y, v, starts, ends, count, wn, l1, l2, out
     uses) it then logs a change of the timing-mismatch declaration, and either counts
     the sample ``gated`` (after ``gate_reset`` in a row: the rates restart from the
     measurement, logged, and the gate stays open as long again) or writes the record
-    into ``row`` (:class:`~kew_estimator.events.RecordLayout`); without (a coasting
-    step, predict-only by its ``cfg``) it stops at the state.
-
-    Valves, mass, filter step and bookkeeping are one function rather than a call per
-    level: every compiled call costs a reference-count update of each array it takes,
-    each way, and with thirty to forty array arguments per level that cost more than
-    some of the arithmetic.
+    into ``rows[nrows]`` (:class:`~kew_estimator.events.RecordLayout`); without (a
+    coasting step, predict-only by its ``cfg``) it stops at the state.
 
     ``hist``, unless empty, receives what the :attr:`Estimator.history` hook is given
     (:meth:`Estimator._history`): the updated start state and covariance, the
     transition Jacobian, the state and covariance at ``t1``, and which states were
     held, as numbers. The step's results are not returned: a tuple of arrays handed
     back costs its caller a reference-count update per array.
-
-    Returns
-    -------
-    bool
-        Whether a record was written.
-    """
-    pause = st[_ST_PAUSE]
-    use = cfg_nogate if pause > 0.0 else cfg
-    # -- valves and mass over the interval
-    ell0 = ell.copy()
-    _advance_bank(y, v, t0, t1, starts, ends, count, wn, l1, l2, out, ell, tau_lag)
-    dt = t1 - t0
-    mass = st[_ST_MASS]
-    u, y0, y1, dm, m_mid, inertia = _interval_inputs(out, f_ss, tau_lag > 0.0, mass, mdot,
-                                                     inertia0, k_inertia, mass_initial)
-    # change of each valve's thrust fraction across the interval as the IRU sees it
-    # (lagged with the first-order lag), per second: the structural-deflection regressor
-    dflex = np.empty(ell.size)
-    for i in range(ell.size):
-        dflex[i] = (ell[i] - ell0[i] if tau_lag > 0.0 else out[3, i] - out[2, i]) / dt
-    # -- linearisation
-    n = x.size
-    # the structural-deflection states come last and are linear: central differences
-    # over the others only
-    nl = n
-    while nl > 0 and (kind[nl - 1] == KIND_FLEX or kind[nl - 1] == KIND_FLEX_CONSIDERED):
-        nl -= 1
-    steps = np.empty(nl)
-    for i in range(nl):
-        steps[i] = use[_C_JSTEP] * max(abs(x[i]), scale[i])
-    f0, J = _linearize_kernel(np.ascontiguousarray(x[:nl]), steps,
-                              np.ascontiguousarray(embed[:nl]), embed0, u, dt, m_mid, inertia,
-                              r_iru, C0, C1, tau_lag)
-    if nl == n:
-        xp, F = f0[:n], np.ascontiguousarray(J[:n])
-        hx, H = f0[n:], np.ascontiguousarray(J[n:])
-    else:
-        # (loops for xp[:nl] = f0[:nl], F = I with F[:nl, :nl] = J[:nl], H[:, :nl] = J[nl:])
-        xp = x.copy()
-        F = np.zeros((n, n))
-        H = np.zeros((6, n))
-        for i in range(nl):
-            xp[i] = f0[i]
-            for j in range(nl):
-                F[i, j] = J[i, j]
-        for i in range(nl, n):
-            F[i, i] = 1.0
-        for r in range(6):
-            for j in range(nl):
-                H[r, j] = J[nl + r, j]
-        hx = f0[nl:].copy()
-        for i in range(nl, n):
-            g = dflex[svalve[i]]
-            H[sdiv[i], i] = g
-            hx[sdiv[i]] += x[i] * g
-    R_known, lag = _known_noise(base, use[_C_RATE_Q] ** 2 * dt / 3.0, y0, y1, C0, inertia,
-                                m_mid, dt, r_iru, use[_C_TAU], use[_C_LAG], use[_C_SIGMA_T],
-                                lag_prev)
-    R = R_known.copy()
-    for i in range(6):
-        R[i, i] += extra[i]
-    # seed modification 3: accelerometer-implied divert force vs the valve model
-    # (element by element, as the array expressions m_mid * (z[3:] - hx[3:]),
-    # vecmat(u[0, 4:], DIVERT_AXES) / dt, sqrt(sum(residual**2)) and
-    # u[0] > frac * f_ss * dt compute them)
-    residual = np.empty(3)
-    div_pred = ekf.vecmat(u[0, 4:], DIVERT_AXES)
-    ss = 0.0
-    for i in range(3):
-        residual[i] = m_mid * (z[3 + i] - hx[3 + i])
-        div_pred[i] = div_pred[i] / dt
-        ss += residual[i] * residual[i]
-    mismatch = np.sqrt(ss)
-    frozen = use[_C_ADAPTIVE] > 0.0 and mismatch > use[_C_BOUND]
-    # which thrusters produce thrust on this interval
-    thrusting = np.empty(u.shape[1], dtype=np.bool_)
-    for i in range(u.shape[1]):
-        thrusting[i] = u[0, i] > use[_C_FRAC] * f_ss[i] * dt
-    any_divert = thrusting[4] or thrusting[5] or thrusting[6] or thrusting[7]
-    # seed modifications 1 and 2, and the thrust-level factors: estimated factors only
-    # while their thruster fires (divert ones also held on a timing mismatch), decoupled
-    # like the misalignments; considered factors never updated and never decoupled
-    active = np.ones(n, dtype=np.bool_)
-    inactive = np.zeros(n, dtype=np.bool_)
-    Q = np.zeros((n, n))
-    for i in range(n):
-        k = kind[i]
-        if k == KIND_RATE:
-            qi = use[_C_RATE_Q] ** 2
-        elif k == KIND_CG:
-            on = any_divert or use[_C_FREEZE_CG] == 0.0
-            active[i] = on and not frozen
-            qi = (use[_C_CG_Q] if on else use[_C_CG_Q_OFF]) ** 2
-        elif k == KIND_MIS:
-            active[i] = (thrusting[3 + sdiv[i]] or use[_C_FREEZE_MIS] == 0.0) and not frozen
-            qi = use[_C_MIS_Q] ** 2
-        elif k == KIND_FACTOR:
-            sv = svalve[i]
-            active[i] = thrusting[sv] and not (frozen and sv >= 4)
-            qi = use[_C_K_Q] ** 2
-        elif k == KIND_FLEX:
-            active[i] = not frozen
-            qi = use[_C_FLEX_Q] ** 2
-        elif k == KIND_FLEX_CONSIDERED:
-            active[i] = False
-            qi = 0.0
-        else:
-            active[i] = False
-            qi = use[_C_K_Q] ** 2
-        inactive[i] = not active[i] and (k == KIND_CG or k == KIND_MIS or k == KIND_FACTOR)
-        Q[i, i] = qi * dt
-    P0 = ekf.decouple(P, inactive)
-    m = 3 if frozen or use[_C_RATE_ONLY] > 0.0 else 6
-    Hr = H if m == 6 else np.ascontiguousarray(H[:m])
-    Rr = R if m == 6 else np.ascontiguousarray(R[:m, :m])
-    innov, S, nis, HP = ekf.innovation(z[:m], hx[:m], Hr, P0, Rr)
-    S_full = np.full((6, 6), np.nan)
-    S_full[:m, :m] = S
-    gated = use[_C_GATE] != 0.0 and nis > use[_C_GATE]
-    if gated:
-        x0p, P0p = x.copy(), P0
-        x1, P1 = ekf.predict(xp, F, P0, Q, None)
-    else:
-        if use[_C_ADAPT_ALPHA] > 0.0:
-            _adapt_extra(extra, innov, S, R_known, m, use[_C_ADAPT_ALPHA])
-        held = np.ones(n, dtype=np.bool_)
-        for i in range(n):
-            held[i] = not active[i]
-        x0p, P0p, _ = ekf.joseph_update(x, P0, innov, Hr, Rr, S, held, HP)
-        P0p = ekf.decouple(P0p, inactive)
-        x1, P1 = ekf.predict(xp, F, P0p, Q, x0p - x)
-    # the record's attitude, velocity and position (not estimated)
-    f_imp = force_impulse(x1, embed, embed0, u, C0, C1)
-    att1, vel1, pos1 = _kinematics(att, vel, pos, x0p[:3], x1[:3], f_imp, m_mid, dt,
-                                   use[_C_GRAVITY])
-    mass1 = mass + dm
-    param_on = False
-    for i in range(kind.size):
-        if active[i] and (kind[i] == KIND_CG or kind[i] == KIND_MIS):
-            param_on = True
-    finite = np.isfinite(np.sum(x1) + np.sum(P1))
-    # -- the step's result is the filter's state
-    _put(x, 0, x1)
-    for i in range(P.shape[0]):
-        for j in range(P.shape[1]):
-            P[i, j] = P1[i, j]
-    _put(lag_prev, 0, lag)
-    _put(att, 0, att1)
-    _put(vel, 0, vel1)
-    _put(pos, 0, pos1)
-    st[_ST_MASS] = mass1
-    st[_ST_FINITE] = 1.0 if finite else 0.0
-    btime[0] = t1
-    st[_ST_T] = t1
-    if hist.size:
-        _put(hist, 0, x0p)
-        _put(hist, n, x1)
-        _put_matrix(hist, 2 * n, P0p)
-        _put_matrix(hist, 2 * n + n * n, F)
-        _put_matrix(hist, 2 * n + 2 * n * n, P1)
-        for i in range(n):
-            hist[2 * n + 3 * n * n + i] = 1.0 if inactive[i] else 0.0
-    if not record:
-        return False
-    # -- bookkeeping of a sample the filter uses
-    if frozen != (st[_ST_FROZEN] != 0.0):
-        _log_entry(st, log, t1, _LOG_FREEZE if frozen else _LOG_RESUME)
-        st[_ST_FROZEN] = 1.0 if frozen else 0.0
-    if gated:
-        # a gate that rejects everything for this long is not seeing outliers but a
-        # filter that lost the vehicle: restart the rates from the measurement and let
-        # the next samples through ungated to re-acquire
-        counts[_N_GATED] += 1
-        st[_ST_GATED_RUN] += 1.0
-        if st[_ST_GATED_RUN] >= gate_reset:
-            _log_entry(st, log, t1, _LOG_GATED_RUN)
-            _reset_rates(x, P, z, rate_sigma)
-            st[_ST_GATED_RUN] = 0.0
-            st[_ST_PAUSE] = gate_reset
-        return False
-    st[_ST_GATED_RUN] = 0.0
-    if pause > 0.0:
-        st[_ST_PAUSE] = pause - 1.0
-    # the record row, in the order of events.RECORD_ARRAYS (RecordLayout reads it back):
-    # the state, covariance, innovation z - h(x), its covariance S, the inertia at t1
-    # (inertia0 + k_inertia (mass1 - mass_initial)), attitude, velocity, position, the
-    # predicted and the accelerometer-implied divert force, each valve's mean thrust
-    # over the interval, then the scalars
-    _put(row, 0, x1)
-    o = n
-    _put_matrix(row, o, P1)
-    o += n * n
-    for i in range(6):
-        row[o + i] = z[i] - hx[i]
-    o += 6
-    _put_matrix(row, o, S_full)
-    o += 36
-    dmass = mass1 - mass_initial
-    for i in range(3):
-        row[o + i] = inertia0[i] + k_inertia[i] * dmass
-    _put(row, o + 3, att1)
-    _put(row, o + 6, vel1)
-    _put(row, o + 9, pos1)
-    _put(row, o + 12, div_pred)
-    for i in range(3):
-        row[o + 15 + i] = div_pred[i] + residual[i]
-    for i in range(u.shape[1]):
-        row[o + 18 + i] = u[0, i] / dt
-    o += 26
-    row[o] = t1
-    row[o + 1] = stamp
-    row[o + 2] = nis
-    row[o + 3] = mass1
-    row[o + 4] = mismatch
-    row[o + 5] = cfg[_C_BOUND]
-    mode = _MODE_OFF
-    if frozen:
-        mode = _MODE_FROZEN
-    elif param_on:
-        mode = _MODE_ACTIVE
-    row[o + 6] = mode
-    row[o + 7] = m
-    row[o + 8] = t1 - t0
-    for i in range(n):
-        row[o + 9 + i] = 1.0 if active[i] else 0.0
-    return True
-
-
-@jit
-def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_t, max_coast, T,
-                time_offset, vmin, min_delay, command, on, off, y, v, starts, ends, count, wn,
-                l1, l2, out, ell, btime, st, x, P, tau_lag, mdot, inertia0, k_inertia,
-                mass_initial, r_iru, C0, C1, embed, embed0, scale, lag_prev, extra, kind, sdiv,
-                svalve, f_ss, cfg, cfg_nogate, att, vel, pos, gate_reset, rate_sigma, counts,
-                rows, log, progress):
-    """
-    Feed the events ``k .. k_end - 1`` of :class:`EventArrays` in order, as far as they go.
-
-    The ordinary case of :meth:`Estimator.process` (and of the guard around it),
-    compiled: valve commands with known room for their pulses, and IRU samples that
-    follow the last one used by about a sample period, through :func:`_valve_entries`
-    and :func:`_iru_step`, the very functions the per-event path calls; rejections that
-    need no decision (non-finite, duplicate, overlapping) are counted as it counts
-    them. It returns before any other event (``WHY_EVENT``: the first sample, one out
-    of stamp order, a gap to coast over, a forward clock jump, a message it cannot
-    take), which the caller then feeds through the per-event path; after the first
-    record at or past ``stop_t`` (``WHY_STOP``); after a step that left the state
-    non-finite (``WHY_NON_FINITE``); when ``rows`` or the log are full. ``progress``
-    holds the next event and the rows written so far, kept current for a caller that
-    meets an exception.
 
     Returns
     -------
@@ -1352,79 +1145,301 @@ def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_
         ``WHY_*``.
     """
     nrows = 0
-    hist = np.empty(0)                 # no history hook on this path
     room = log.shape[0] - 2
     cap = rows.shape[0]
     nv = count.size
     while k < k_end:
         progress[0] = k
         progress[1] = nrows
-        kind_k = ek[k]
-        t = et[k]
-        if kind_k == EV_VALVE:
-            counts[_N_VALVE_MESSAGES] += 1
-            if not np.isfinite(t):
-                counts[_N_V_NON_FINITE] += 1
+        if direct:
+            t0, t1, stamp, z, base = d_t0, d_t1, d_stamp, d_z, d_base
+        else:
+            kind_k = ek[k]
+            t = et[k]
+            if kind_k == EV_VALVE:
+                counts[_N_VALVE_MESSAGES] += 1
+                if not np.isfinite(t):
+                    counts[_N_V_NON_FINITE] += 1
+                    k += 1
+                    continue
+                p = epat[k]
+                m = pcnt[p]
+                for i in range(nv):
+                    if count[i] + m > starts.shape[1]:
+                        counts[_N_VALVE_MESSAGES] -= 1
+                        return k, nrows, WHY_EVENT
+                _valve_entries(pidx[p, :m], pval[p, :m], 0, t, starts, ends, count, command, on,
+                               off, btime, vmin, min_delay, counts)
                 k += 1
                 continue
-            p = epat[k]
-            m = pcnt[p]
-            for i in range(nv):
-                if count[i] + m > starts.shape[1]:
-                    counts[_N_VALVE_MESSAGES] -= 1
-                    return k, nrows, WHY_EVENT
-            _valve_entries(pidx[p, :m], pval[p, :m], 0, t, starts, ends, count, command, on,
-                           off, btime, vmin, min_delay, counts)
-            k += 1
-            continue
-        if kind_k != EV_IRU:
-            return k, nrows, WHY_EVENT
-        last = st[_ST_LAST]
-        if last == last and t - last > max_coast:
-            return k, nrows, WHY_EVENT
-        z = ez[k]
-        finite = np.isfinite(t)
+            if kind_k != EV_IRU:
+                return k, nrows, WHY_EVENT
+            last = st[_ST_LAST]
+            if last == last and t - last > max_coast:
+                return k, nrows, WHY_EVENT
+            z = ez[k]
+            finite = np.isfinite(t)
+            for i in range(6):
+                if not np.isfinite(z[i]):
+                    finite = False
+            if not finite:
+                counts[_N_NON_FINITE] += 1
+                k += 1
+                continue
+            if last != last or t < last:
+                return k, nrows, WHY_EVENT
+            if t == last:
+                counts[_N_DUPLICATE] += 1
+                k += 1
+                continue
+            tf = st[_ST_T]
+            t_end = t - time_offset
+            if tf != tf:
+                return k, nrows, WHY_EVENT
+            if t_end <= tf + 0.5 * T:
+                counts[_N_OUT_OF_ORDER] += 1
+                k += 1
+                continue
+            if max(t_end - T, tf) - tf >= 1e-3 * T:
+                return k, nrows, WHY_EVENT
+            if nrows == cap:
+                return k, nrows, WHY_FULL
+            if st[_ST_NLOG] > room:
+                return k, nrows, WHY_LOG
+            st[_ST_LAST] = t
+            if eign[k]:
+                counts[_N_COV_IGNORED] += 1
+            t0, t1, stamp, base = tf, t_end, t, ebase[k]
+        # == one IRU interval [t0, t1], t1 > t0: valves, mass, filter step, bookkeeping
+        pause = st[_ST_PAUSE]
+        use = cfg_nogate if pause > 0.0 else cfg
+        # -- valves and mass over the interval
+        ell0 = ell.copy()
+        _advance_bank(y, v, t0, t1, starts, ends, count, wn, l1, l2, out, ell, tau_lag)
+        dt = t1 - t0
+        mass = st[_ST_MASS]
+        u, y0, y1, dm, m_mid, inertia = _interval_inputs(out, f_ss, tau_lag > 0.0, mass, mdot,
+                                                         inertia0, k_inertia, mass_initial)
+        # change of each valve's thrust fraction across the interval as the IRU sees it
+        # (lagged with the first-order lag), per second: the structural-deflection regressor
+        dflex = np.empty(ell.size)
+        for i in range(ell.size):
+            dflex[i] = (ell[i] - ell0[i] if tau_lag > 0.0 else out[3, i] - out[2, i]) / dt
+        # -- linearisation
+        n = x.size
+        # the structural-deflection states come last and are linear: central differences
+        # over the others only
+        nl = n
+        while nl > 0 and (kind[nl - 1] == KIND_FLEX or kind[nl - 1] == KIND_FLEX_CONSIDERED):
+            nl -= 1
+        steps = np.empty(nl)
+        for i in range(nl):
+            steps[i] = use[_C_JSTEP] * max(abs(x[i]), scale[i])
+        f0, J = _linearize_kernel(np.ascontiguousarray(x[:nl]), steps,
+                                  np.ascontiguousarray(embed[:nl]), embed0, u, dt, m_mid, inertia,
+                                  r_iru, C0, C1, tau_lag)
+        if nl == n:
+            xp, F = f0[:n], np.ascontiguousarray(J[:n])
+            hx, H = f0[n:], np.ascontiguousarray(J[n:])
+        else:
+            # (loops for xp[:nl] = f0[:nl], F = I with F[:nl, :nl] = J[:nl], H[:, :nl] = J[nl:])
+            xp = x.copy()
+            F = np.zeros((n, n))
+            H = np.zeros((6, n))
+            for i in range(nl):
+                xp[i] = f0[i]
+                for j in range(nl):
+                    F[i, j] = J[i, j]
+            for i in range(nl, n):
+                F[i, i] = 1.0
+            for r in range(6):
+                for j in range(nl):
+                    H[r, j] = J[nl + r, j]
+            hx = f0[nl:].copy()
+            for i in range(nl, n):
+                g = dflex[svalve[i]]
+                H[sdiv[i], i] = g
+                hx[sdiv[i]] += x[i] * g
+        R_known, lag = _known_noise(base, use[_C_RATE_Q] ** 2 * dt / 3.0, y0, y1, C0, inertia,
+                                    m_mid, dt, r_iru, use[_C_TAU], use[_C_LAG], use[_C_SIGMA_T],
+                                    lag_prev)
+        R = R_known.copy()
         for i in range(6):
-            if not np.isfinite(z[i]):
-                finite = False
-        if not finite:
-            counts[_N_NON_FINITE] += 1
-            k += 1
-            continue
-        if last != last or t < last:
-            return k, nrows, WHY_EVENT
-        if t == last:
-            counts[_N_DUPLICATE] += 1
-            k += 1
-            continue
-        tf = st[_ST_T]
-        t_end = t - time_offset
-        if tf != tf:
-            return k, nrows, WHY_EVENT
-        if t_end <= tf + 0.5 * T:
-            counts[_N_OUT_OF_ORDER] += 1
-            k += 1
-            continue
-        if max(t_end - T, tf) - tf >= 1e-3 * T:
-            return k, nrows, WHY_EVENT
-        if nrows == cap:
-            return k, nrows, WHY_FULL
-        if st[_ST_NLOG] > room:
-            return k, nrows, WHY_LOG
-        st[_ST_LAST] = t
-        if eign[k]:
-            counts[_N_COV_IGNORED] += 1
-        used = _iru_step(tf, t_end, t, z, ebase[k], y, v, starts, ends, count, wn, l1, l2,
-                         out, ell, btime, st, x, P, tau_lag, mdot, inertia0, k_inertia,
-                         mass_initial, r_iru, C0, C1, embed, embed0, scale, lag_prev, extra,
-                         kind, sdiv, svalve, f_ss, cfg, cfg_nogate, att, vel, pos,
-                         gate_reset, rate_sigma, counts, rows[nrows], log, True, hist)
+            R[i, i] += extra[i]
+        # seed modification 3: accelerometer-implied divert force vs the valve model
+        # (element by element, as the array expressions m_mid * (z[3:] - hx[3:]),
+        # vecmat(u[0, 4:], DIVERT_AXES) / dt, sqrt(sum(residual**2)) and
+        # u[0] > frac * f_ss * dt compute them)
+        residual = np.empty(3)
+        div_pred = ekf.vecmat(u[0, 4:], DIVERT_AXES)
+        ss = 0.0
+        for i in range(3):
+            residual[i] = m_mid * (z[3 + i] - hx[3 + i])
+            div_pred[i] = div_pred[i] / dt
+            ss += residual[i] * residual[i]
+        mismatch = np.sqrt(ss)
+        frozen = use[_C_ADAPTIVE] > 0.0 and mismatch > use[_C_BOUND]
+        # which thrusters produce thrust on this interval
+        thrusting = np.empty(u.shape[1], dtype=np.bool_)
+        for i in range(u.shape[1]):
+            thrusting[i] = u[0, i] > use[_C_FRAC] * f_ss[i] * dt
+        any_divert = thrusting[4] or thrusting[5] or thrusting[6] or thrusting[7]
+        # seed modifications 1 and 2, and the thrust-level factors: estimated factors only
+        # while their thruster fires (divert ones also held on a timing mismatch), decoupled
+        # like the misalignments; considered factors never updated and never decoupled
+        active = np.ones(n, dtype=np.bool_)
+        inactive = np.zeros(n, dtype=np.bool_)
+        Q = np.zeros((n, n))
+        for i in range(n):
+            kd = kind[i]
+            if kd == KIND_RATE:
+                qi = use[_C_RATE_Q] ** 2
+            elif kd == KIND_CG:
+                cg_on = any_divert or use[_C_FREEZE_CG] == 0.0
+                active[i] = cg_on and not frozen
+                qi = (use[_C_CG_Q] if cg_on else use[_C_CG_Q_OFF]) ** 2
+            elif kd == KIND_MIS:
+                active[i] = (thrusting[3 + sdiv[i]] or use[_C_FREEZE_MIS] == 0.0) and not frozen
+                qi = use[_C_MIS_Q] ** 2
+            elif kd == KIND_FACTOR:
+                sv = svalve[i]
+                active[i] = thrusting[sv] and not (frozen and sv >= 4)
+                qi = use[_C_K_Q] ** 2
+            elif kd == KIND_FLEX:
+                active[i] = not frozen
+                qi = use[_C_FLEX_Q] ** 2
+            elif kd == KIND_FLEX_CONSIDERED:
+                active[i] = False
+                qi = 0.0
+            else:
+                active[i] = False
+                qi = use[_C_K_Q] ** 2
+            inactive[i] = not active[i] and (kd == KIND_CG or kd == KIND_MIS or kd == KIND_FACTOR)
+            Q[i, i] = qi * dt
+        P0 = ekf.decouple(P, inactive)
+        m = 3 if frozen or use[_C_RATE_ONLY] > 0.0 else 6
+        Hr = H if m == 6 else np.ascontiguousarray(H[:m])
+        Rr = R if m == 6 else np.ascontiguousarray(R[:m, :m])
+        innov, S, nis, HP = ekf.innovation(z[:m], hx[:m], Hr, P0, Rr)
+        S_full = np.full((6, 6), np.nan)
+        S_full[:m, :m] = S
+        gated = use[_C_GATE] != 0.0 and nis > use[_C_GATE]
+        if gated:
+            x0p, P0p = x.copy(), P0
+            x1, P1 = ekf.predict(xp, F, P0, Q, None)
+        else:
+            if use[_C_ADAPT_ALPHA] > 0.0:
+                _adapt_extra(extra, innov, S, R_known, m, use[_C_ADAPT_ALPHA])
+            held = np.ones(n, dtype=np.bool_)
+            for i in range(n):
+                held[i] = not active[i]
+            x0p, P0p, _ = ekf.joseph_update(x, P0, innov, Hr, Rr, S, held, HP)
+            P0p = ekf.decouple(P0p, inactive)
+            x1, P1 = ekf.predict(xp, F, P0p, Q, x0p - x)
+        # the record's attitude, velocity and position (not estimated)
+        f_imp = force_impulse(x1, embed, embed0, u, C0, C1)
+        att1, vel1, pos1 = _kinematics(att, vel, pos, x0p[:3], x1[:3], f_imp, m_mid, dt,
+                                       use[_C_GRAVITY])
+        mass1 = mass + dm
+        param_on = False
+        for i in range(kind.size):
+            if active[i] and (kind[i] == KIND_CG or kind[i] == KIND_MIS):
+                param_on = True
+        finite = np.isfinite(np.sum(x1) + np.sum(P1))
+        # -- the step's result is the filter's state
+        _put(x, 0, x1)
+        for i in range(P.shape[0]):
+            for j in range(P.shape[1]):
+                P[i, j] = P1[i, j]
+        _put(lag_prev, 0, lag)
+        _put(att, 0, att1)
+        _put(vel, 0, vel1)
+        _put(pos, 0, pos1)
+        st[_ST_MASS] = mass1
+        st[_ST_FINITE] = 1.0 if finite else 0.0
+        btime[0] = t1
+        st[_ST_T] = t1
+        if hist.size:
+            _put(hist, 0, x0p)
+            _put(hist, n, x1)
+            _put_matrix(hist, 2 * n, P0p)
+            _put_matrix(hist, 2 * n + n * n, F)
+            _put_matrix(hist, 2 * n + 2 * n * n, P1)
+            for i in range(n):
+                hist[2 * n + 3 * n * n + i] = 1.0 if inactive[i] else 0.0
+        used = record and not gated
+        if record:
+            # -- bookkeeping of a sample the filter uses
+            if frozen != (st[_ST_FROZEN] != 0.0):
+                _log_entry(st, log, t1, _LOG_FREEZE if frozen else _LOG_RESUME)
+                st[_ST_FROZEN] = 1.0 if frozen else 0.0
+            if gated:
+                # a gate that rejects everything for this long is not seeing outliers but a
+                # filter that lost the vehicle: restart the rates from the measurement and let
+                # the next samples through ungated to re-acquire
+                counts[_N_GATED] += 1
+                st[_ST_GATED_RUN] += 1.0
+                if st[_ST_GATED_RUN] >= gate_reset:
+                    _log_entry(st, log, t1, _LOG_GATED_RUN)
+                    _reset_rates(x, P, z, rate_sigma)
+                    st[_ST_GATED_RUN] = 0.0
+                    st[_ST_PAUSE] = gate_reset
+            else:
+                st[_ST_GATED_RUN] = 0.0
+                if pause > 0.0:
+                    st[_ST_PAUSE] = pause - 1.0
+        if used:
+            row = rows[nrows]
+            # the record row, in the order of events.RECORD_ARRAYS (RecordLayout reads it back):
+            # the state, covariance, innovation z - h(x), its covariance S, the inertia at t1
+            # (inertia0 + k_inertia (mass1 - mass_initial)), attitude, velocity, position, the
+            # predicted and the accelerometer-implied divert force, each valve's mean thrust
+            # over the interval, then the scalars
+            _put(row, 0, x1)
+            o = n
+            _put_matrix(row, o, P1)
+            o += n * n
+            for i in range(6):
+                row[o + i] = z[i] - hx[i]
+            o += 6
+            _put_matrix(row, o, S_full)
+            o += 36
+            dmass = mass1 - mass_initial
+            for i in range(3):
+                row[o + i] = inertia0[i] + k_inertia[i] * dmass
+            _put(row, o + 3, att1)
+            _put(row, o + 6, vel1)
+            _put(row, o + 9, pos1)
+            _put(row, o + 12, div_pred)
+            for i in range(3):
+                row[o + 15 + i] = div_pred[i] + residual[i]
+            for i in range(u.shape[1]):
+                row[o + 18 + i] = u[0, i] / dt
+            o += 26
+            row[o] = t1
+            row[o + 1] = stamp
+            row[o + 2] = nis
+            row[o + 3] = mass1
+            row[o + 4] = mismatch
+            row[o + 5] = cfg[_C_BOUND]
+            mode = _MODE_OFF
+            if frozen:
+                mode = _MODE_FROZEN
+            elif param_on:
+                mode = _MODE_ACTIVE
+            row[o + 6] = mode
+            row[o + 7] = m
+            row[o + 8] = t1 - t0
+            for i in range(n):
+                row[o + 9 + i] = 1.0 if active[i] else 0.0
         k += 1
         if used:
             nrows += 1
+        if direct:
+            break
         if st[_ST_FINITE] == 0.0:
             return k, nrows, WHY_NON_FINITE
-        if used and t_end >= stop_t:
+        if used and t1 >= stop_t:
             return k, nrows, WHY_STOP
     progress[0] = k
     progress[1] = nrows
@@ -1460,11 +1475,11 @@ def _interval_inputs(out: np.ndarray, f_ss: np.ndarray, lagged: bool, mass: floa
     return u, y0, y1, dm, m_mid, inertia
 
 
-# indices into the filter configuration vector handed to _iru_step
+# indices into the filter configuration vector handed to _run_events
 (_C_RATE_Q, _C_CG_Q, _C_CG_Q_OFF, _C_MIS_Q, _C_K_Q, _C_TAU, _C_LAG, _C_SIGMA_T, _C_FRAC,
  _C_BOUND, _C_GATE, _C_ADAPTIVE, _C_FREEZE_CG, _C_FREEZE_MIS, _C_ADAPT_ALPHA,
  _C_GRAVITY, _C_RATE_ONLY, _C_JSTEP, _C_FLEX_Q) = range(19)
-#: state kinds handed to _iru_step
+#: state kinds handed to _run_events
 KIND_RATE, KIND_CG, KIND_MIS, KIND_FACTOR, KIND_CONSIDERED, KIND_FLEX, \
     KIND_FLEX_CONSIDERED = range(7)
 
