@@ -67,10 +67,11 @@ _VALVE_INDEX = {name: i for i, name in enumerate(VALVE_NAMES)}
 
 #: the estimator's scalar state, as the compiled steps keep it (``Estimator._st``): filter
 #: time, last stamp used (NaN: none yet), mass, finite flag, mismatch declared, gated run,
-#: gate pause, log entries pending
+#: gate pause, log entries pending, then the estimate time of the records written since
+#: the last drain, per mode (``_ST_MODE_TIME + mode code``)
 (_ST_T, _ST_LAST, _ST_MASS, _ST_FINITE, _ST_FROZEN, _ST_GATED_RUN, _ST_PAUSE,
- _ST_NLOG) = range(8)
-_ST_SIZE = 8
+ _ST_NLOG, _ST_MODE_TIME) = range(9)
+_ST_SIZE = _ST_MODE_TIME + 3
 #: counters the compiled steps increment (``Estimator._counts``), and their names in
 #: ``EstimatorStats`` (rejected IRU samples, then dropped valve entries)
 (_N_NON_FINITE, _N_DUPLICATE, _N_OUT_OF_ORDER, _N_GATED, _N_V_UNKNOWN, _N_V_NON_FINITE,
@@ -541,7 +542,8 @@ class Estimator:
         self._progress = np.zeros(2, dtype=np.int64)
         self.last_exception: Optional[BaseException] = None
         self.stats = EstimatorStats()
-        self.last_record: Optional[Record] = None
+        self._last_row: Optional[np.ndarray] = None
+        self._last_record: Optional[Record] = None
         #: Optional callable receiving every transition of the filter, for a fixed-
         #: interval smoother: ``history(t0, t1, xs, Ps, F, x1, P1, held)`` with the
         #: start state and covariance given the data up to this step (after its update,
@@ -587,7 +589,6 @@ class Estimator:
         self.attitude = np.array(p.initial.attitude, dtype=float)
         self.velocity = np.zeros(3)
         self.position = np.zeros(3)
-        self._mode = 'off'
         self._lag_prev = np.zeros(6)
         # no gating until the filter has seen some samples: the prior is arbitrary
         self._gate_pause = max(1, int(self.params.filter.gate_reset_count))
@@ -914,38 +915,48 @@ class Estimator:
 
     # ------------------------------------------------------------- bookkeeping
     def _drain(self) -> None:
-        """Move the compiled steps' counters and log into :attr:`stats`."""
-        counts, stats = self._counts, self.stats
-        if counts.any():
+        """Move the compiled steps' counters, mode times and log into :attr:`stats`."""
+        counts, stats, st = self._counts, self.stats, self._st
+        c = counts.tolist()
+        if any(c):
             for i, group, reason in _COUNT_NAMES:
-                if counts[i]:
-                    getattr(stats, group)[reason] += int(counts[i])
-            stats.valve_messages += int(counts[_N_VALVE_MESSAGES])
-            stats.message_covariance_ignored += int(counts[_N_COV_IGNORED])
+                if c[i]:
+                    getattr(stats, group)[reason] += c[i]
+            stats.valve_messages += c[_N_VALVE_MESSAGES]
+            stats.message_covariance_ignored += c[_N_COV_IGNORED]
             counts[:] = 0
-        nlog = int(self._st[_ST_NLOG])
+        spent = st[_ST_MODE_TIME:].tolist()
+        if any(spent):
+            for mode, secs in zip(MODES, spent):
+                if secs:
+                    stats.mode_time[mode] += secs
+            st[_ST_MODE_TIME:] = 0.0
+        nlog = int(st[_ST_NLOG])
         if nlog:
             for t, code in self._log[:nlog].tolist():
                 if code == _LOG_GATED_RUN:
                     stats.resets.append((t, 'gated_run'))
                 else:
                     stats.switches.append((t, 'freeze' if code == _LOG_FREEZE else 'resume'))
-            self._st[_ST_NLOG] = 0
+            st[_ST_NLOG] = 0
 
     def _book(self, rows: np.ndarray) -> None:
-        """Count the records ``rows`` (processed, time per mode) and keep the last."""
-        stats, lay = self.stats, self.layout
-        stats.processed += len(rows)
-        if len(rows) == 1:          # the per-event path: no array reductions for one
-            stats.mode_time[MODES[int(rows[0, lay.mode])]] += float(rows[0, lay.dt])
-        else:
-            codes = rows[:, lay.mode].astype(np.int64)
-            per = np.bincount(codes, weights=rows[:, lay.dt], minlength=len(MODES))
-            for c in np.flatnonzero(np.bincount(codes, minlength=len(MODES))).tolist():
-                stats.mode_time[MODES[c]] += float(per[c])
-        rec = lay.record(rows[-1])
-        self._mode = rec.mode
-        self.last_record = rec
+        """Count the records ``rows`` and keep the last (as a row, made a record on demand)."""
+        self.stats.processed += len(rows)
+        self._last_row = rows[-1].copy()
+        self._last_record = None
+
+    @property
+    def last_record(self) -> Optional[Record]:
+        """The record of the last IRU sample used; None before the first."""
+        if self._last_record is None and self._last_row is not None:
+            self._last_record = self.layout.record(self._last_row)
+        return self._last_record
+
+    @last_record.setter
+    def last_record(self, record: Optional[Record]) -> None:
+        self._last_record = record
+        self._last_row = None
 
 
 def valve_entries(commands: Iterable[tuple[str, float]]) -> tuple[np.ndarray, np.ndarray]:
@@ -1430,6 +1441,7 @@ def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_
             row[o + 6] = mode
             row[o + 7] = m
             row[o + 8] = t1 - t0
+            st[_ST_MODE_TIME + int(mode)] += t1 - t0
             for i in range(n):
                 row[o + 9 + i] = 1.0 if active[i] else 0.0
         k += 1
