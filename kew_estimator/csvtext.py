@@ -28,7 +28,8 @@ _INF = np.frombuffer(b'-inf', np.uint8).copy()
 
 
 def csv_lines(values: np.ndarray, *, integer: int = -1, text_at: int = -1,
-              texts: Sequence[bytes] = (), codes: Optional[Sequence[int]] = None) -> bytes:
+              texts: Sequence[bytes] = (), codes: Optional[Sequence[int]] = None,
+              as_array: bool = False) -> Any:
     """
     Format the rows of a float array as comma-separated lines.
 
@@ -46,10 +47,13 @@ def csv_lines(values: np.ndarray, *, integer: int = -1, text_at: int = -1,
         The texts that field takes (ASCII, without commas or newlines).
     codes : sequence of int, length k
         Which of ``texts`` each row has.
+    as_array : bool
+        Return the text as a uint8 array (a view of the buffer it was written in, for a
+        binary file's ``write``) rather than copied into ``bytes``.
 
     Returns
     -------
-    bytes
+    bytes or ndarray of uint8
         One line per row, each ending with a newline: every number as the shortest
         decimal text that reads back as the same double, or ``nan``, ``inf``, ``-inf``.
     """
@@ -58,7 +62,7 @@ def csv_lines(values: np.ndarray, *, integer: int = -1, text_at: int = -1,
         raise ValueError('csv_lines: values must be 2-D with at least one column')
     k, m = M.shape
     if k == 0:
-        return b''
+        return np.zeros(0, np.uint8) if as_array else b''
     if not -1 <= integer < m:
         raise ValueError(f'csv_lines: no integer column {integer}')
     if text_at >= 0:
@@ -85,7 +89,7 @@ def csv_lines(values: np.ndarray, *, integer: int = -1, text_at: int = -1,
     out = np.empty(raw.size + k * (width + 2), np.uint8)
     size = _lines(raw, commas, M, finite, int(text_at), int(integer), table, lengths, rows,
                   out)
-    return out[:size].tobytes()
+    return out[:size] if as_array else out[:size].tobytes()
 
 
 if ENABLED:

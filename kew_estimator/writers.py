@@ -208,8 +208,11 @@ class CsvWriter:
         self.rows = 0
         self._write((','.join(self.columns) + '\n').encode())
 
-    def _write(self, data: bytes) -> None:
-        self.fh.write(data.decode() if self._text else data)
+    def _write(self, data: bytes | np.ndarray) -> None:
+        if self._text:
+            self.fh.write(bytes(data).decode())
+        else:
+            self.fh.write(data)
 
     def write(self, record: Any, sigma: Optional[np.ndarray] = None,
               s_sigma: Optional[np.ndarray] = None) -> None:
@@ -286,7 +289,7 @@ class CsvWriter:
         if key != self._texts[0]:
             self._texts = (key, [str(m).encode() for m in key])
         self._write(csv_lines(numbers, integer=3 + 2 * self._n, text_at=2,
-                              texts=self._texts[1], codes=codes))
+                              texts=self._texts[1], codes=codes, as_array=True))
         self.rows += k
 
 
