@@ -82,8 +82,9 @@ def _sync_file_range() -> Any:
 _SYNC_FILE_RANGE = _sync_file_range()
 #: SYNC_FILE_RANGE_WRITE: start writing the range out, without waiting for it
 _SYNC_WRITE = 2
-#: bytes handed to the system between two such starts
-WRITEBACK_STEP = 8 << 20
+#: bytes handed to the system between two such starts (a 30-s flight writes ~8 MB: with
+#: 8-MB steps its final sync waited for all of it)
+WRITEBACK_STEP = 1 << 20
 
 
 class AtomicFile:
