@@ -110,6 +110,7 @@ class McapWriter:
         self._start_time = 0
         self._end_time = 0
         self._chunk_count = 0
+        self._layouts: dict[tuple, tuple[np.ndarray, list[tuple[int, list[int]]]]] = {}
         # the chunk in progress is assembled in one buffer that is kept from chunk to
         # chunk (fresh megabyte buffers cost a page fault every 4 kB)
         self._buf = bytearray(chunk_size + (1 << 16))
@@ -311,19 +312,37 @@ class McapWriter:
             self._chunk_end = hi
         self._message_count += k * len(layout)
         self._chunk_messages += k * len(layout)
-        base = self._size + size * np.arange(k, dtype=np.int64)
-        starts: dict[int, list[int]] = {}
-        for cid, start, _ in layout:
-            starts.setdefault(cid, []).append(start)
-        for cid, offs in starts.items():
-            self._counts[cid] += k * len(offs)
-            pairs = np.empty((k, len(offs), 2), np.int64)
-            pairs[:, :, 0] = log_times[:, None]
-            pairs[:, :, 1] = base[:, None] + np.asarray(offs, np.int64)
-            pieces = self._index.get(cid)
+        starts, groups = self._layout_index(layout)
+        # (log time, offset) of every record of every block, record-major: one record's
+        # entries over the blocks are one contiguous run
+        pairs = np.empty((len(starts), k, 2), np.int64)
+        pairs[:, :, 0] = log_times
+        pairs[:, :, 1] = starts[:, None] + (self._size + size * np.arange(k, dtype=np.int64))
+        index = self._index
+        for cid, cols in groups:
+            self._counts[cid] += k * len(cols)
+            if len(cols) == 1:
+                piece = pairs[cols[0]].reshape(-1)
+            else:               # a channel with several records per block: block-major
+                piece = pairs[cols].transpose(1, 0, 2).reshape(-1)
+            pieces = index.get(cid)
             if pieces is None:
-                pieces = self._index[cid] = []
-            pieces.append(pairs.ravel())
+                pieces = index[cid] = []
+            pieces.append(piece)
+
+    def _layout_index(self, layout: Sequence[tuple[int, int, int]]
+                      ) -> tuple[np.ndarray, list[tuple[int, list[int]]]]:
+        """Return a block layout's record starts and its records per channel (kept)."""
+        key = tuple(layout)
+        got = self._layouts.get(key)
+        if got is None:
+            groups: dict[int, list[int]] = {}
+            for j, (cid, _, _) in enumerate(key):
+                groups.setdefault(cid, []).append(j)
+            got = (np.array([start for _, start, _ in key], dtype=np.int64),
+                   list(groups.items()))
+            self._layouts[key] = got
+        return got
 
     def finish(self) -> None:
         """Close the last chunk, write the summary section and the footer."""
