@@ -1159,6 +1159,30 @@ def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_
     room = log.shape[0] - 2
     cap = rows.shape[0]
     nv = count.size
+    n = x.size
+    # the structural-deflection states come last and are linear: central differences
+    # over the others only
+    nl = n
+    while nl > 0 and (kind[nl - 1] == KIND_FLEX or kind[nl - 1] == KIND_FLEX_CONSIDERED):
+        nl -= 1
+    # the step's working arrays, made once per call: each is written in full by every
+    # step before it is read (F, H and Q: their entries outside what a step writes stay
+    # zero), and none outlives the step
+    ell0 = np.empty(ell.size)
+    dflex = np.empty(ell.size)
+    steps = np.empty(nl)
+    xp_buf = np.empty(n)
+    F_buf = np.zeros((n, n))
+    H_buf = np.zeros((6, n))
+    hx_buf = np.empty(6)
+    R = np.empty((6, 6))
+    residual = np.empty(3)
+    thrusting = np.empty(nv, dtype=np.bool_)
+    active = np.empty(n, dtype=np.bool_)
+    inactive = np.empty(n, dtype=np.bool_)
+    held = np.empty(n, dtype=np.bool_)
+    Q = np.zeros((n, n))
+    S_full = np.empty((6, 6))
     while k < k_end:
         progress[0] = k
         progress[1] = nrows
@@ -1225,7 +1249,8 @@ def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_
         pause = st[_ST_PAUSE]
         use = cfg_nogate if pause > 0.0 else cfg
         # -- valves and mass over the interval
-        ell0 = ell.copy()
+        for i in range(ell.size):
+            ell0[i] = ell[i]
         _advance_bank(y, v, t0, t1, starts, ends, count, wn, l1, l2, out, ell, tau_lag)
         dt = t1 - t0
         mass = st[_ST_MASS]
@@ -1233,17 +1258,9 @@ def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_
                                                          inertia0, k_inertia, mass_initial)
         # change of each valve's thrust fraction across the interval as the IRU sees it
         # (lagged with the first-order lag), per second: the structural-deflection regressor
-        dflex = np.empty(ell.size)
         for i in range(ell.size):
             dflex[i] = (ell[i] - ell0[i] if tau_lag > 0.0 else out[3, i] - out[2, i]) / dt
         # -- linearisation
-        n = x.size
-        # the structural-deflection states come last and are linear: central differences
-        # over the others only
-        nl = n
-        while nl > 0 and (kind[nl - 1] == KIND_FLEX or kind[nl - 1] == KIND_FLEX_CONSIDERED):
-            nl -= 1
-        steps = np.empty(nl)
         for i in range(nl):
             steps[i] = use[_C_JSTEP] * max(abs(x[i]), scale[i])
         f0, J = _linearize_kernel(np.ascontiguousarray(x[:nl]), steps,
@@ -1253,20 +1270,20 @@ def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_
             xp, F = f0[:n], np.ascontiguousarray(J[:n])
             hx, H = f0[n:], np.ascontiguousarray(J[n:])
         else:
-            # (loops for xp[:nl] = f0[:nl], F = I with F[:nl, :nl] = J[:nl], H[:, :nl] = J[nl:])
-            xp = x.copy()
-            F = np.zeros((n, n))
-            H = np.zeros((6, n))
+            # (loops for xp = x with xp[:nl] = f0[:nl], F = I with F[:nl, :nl] = J[:nl],
+            # H[:, :nl] = J[nl:], hx = f0[nl:])
+            xp, F, H, hx = xp_buf, F_buf, H_buf, hx_buf
+            for i in range(n):
+                xp[i] = f0[i] if i < nl else x[i]
             for i in range(nl):
-                xp[i] = f0[i]
                 for j in range(nl):
                     F[i, j] = J[i, j]
             for i in range(nl, n):
                 F[i, i] = 1.0
             for r in range(6):
+                hx[r] = f0[nl + r]
                 for j in range(nl):
                     H[r, j] = J[nl + r, j]
-            hx = f0[nl:].copy()
             for i in range(nl, n):
                 g = dflex[svalve[i]]
                 H[sdiv[i], i] = g
@@ -1274,14 +1291,14 @@ def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_
         R_known, lag = _known_noise(base, use[_C_RATE_Q] ** 2 * dt / 3.0, y0, y1, C0, inertia,
                                     m_mid, dt, r_iru, use[_C_TAU], use[_C_LAG], use[_C_SIGMA_T],
                                     lag_prev)
-        R = R_known.copy()
         for i in range(6):
+            for j in range(6):
+                R[i, j] = R_known[i, j]
             R[i, i] += extra[i]
         # seed modification 3: accelerometer-implied divert force vs the valve model
         # (element by element, as the array expressions m_mid * (z[3:] - hx[3:]),
         # vecmat(u[0, 4:], DIVERT_AXES) / dt, sqrt(sum(residual**2)) and
         # u[0] > frac * f_ss * dt compute them)
-        residual = np.empty(3)
         div_pred = ekf.vecmat(u[0, 4:], DIVERT_AXES)
         ss = 0.0
         for i in range(3):
@@ -1291,19 +1308,16 @@ def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_
         mismatch = np.sqrt(ss)
         frozen = use[_C_ADAPTIVE] > 0.0 and mismatch > use[_C_BOUND]
         # which thrusters produce thrust on this interval
-        thrusting = np.empty(u.shape[1], dtype=np.bool_)
-        for i in range(u.shape[1]):
+        for i in range(nv):
             thrusting[i] = u[0, i] > use[_C_FRAC] * f_ss[i] * dt
         any_divert = thrusting[4] or thrusting[5] or thrusting[6] or thrusting[7]
         # seed modifications 1 and 2, and the thrust-level factors: estimated factors only
         # while their thruster fires (divert ones also held on a timing mismatch), decoupled
         # like the misalignments; considered factors never updated and never decoupled
-        active = np.ones(n, dtype=np.bool_)
-        inactive = np.zeros(n, dtype=np.bool_)
-        Q = np.zeros((n, n))
         for i in range(n):
             kd = kind[i]
             if kd == KIND_RATE:
+                active[i] = True
                 qi = use[_C_RATE_Q] ** 2
             elif kd == KIND_CG:
                 cg_on = any_divert or use[_C_FREEZE_CG] == 0.0
@@ -1332,7 +1346,7 @@ def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_
         Hr = H if m == 6 else np.ascontiguousarray(H[:m])
         Rr = R if m == 6 else np.ascontiguousarray(R[:m, :m])
         innov, S, nis, HP = ekf.innovation(z[:m], hx[:m], Hr, P0, Rr)
-        S_full = np.full((6, 6), np.nan)
+        S_full[:, :] = np.nan
         S_full[:m, :m] = S
         gated = use[_C_GATE] != 0.0 and nis > use[_C_GATE]
         if gated:
@@ -1341,7 +1355,6 @@ def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_
         else:
             if use[_C_ADAPT_ALPHA] > 0.0:
                 _adapt_extra(extra, innov, S, R_known, m, use[_C_ADAPT_ALPHA])
-            held = np.ones(n, dtype=np.bool_)
             for i in range(n):
                 held[i] = not active[i]
             x0p, P0p, _ = ekf.joseph_update(x, P0, innov, Hr, Rr, S, held, HP)
