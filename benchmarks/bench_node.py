@@ -37,6 +37,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from kew_estimator.config import load_params
+
 REPO = Path(__file__).resolve().parents[1]
 P99_LIMIT_MS = 2.0
 
@@ -190,8 +192,9 @@ def run_case(rate_hz: float, seconds: float, all_topics: bool = True) -> dict[st
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     with tempfile.TemporaryDirectory() as tmp:
         params = _params(Path(tmp) / 'p.yaml', 1.0 / rate_hz)
-        delay = yaml.safe_load(params.read_text())['kew_estimator']['ros__parameters'][
-            'iru']['delay']
+        # header stamp minus estimate time: iru.delay with the pure-delay model, 0 with
+        # the first-order lag (the reference's), where the estimate keeps the stamp
+        delay = load_params(params).estimate_time_offset
         log = open(Path(tmp) / 'node.log', 'wb')
         proc = subprocess.Popen([sys.executable, '-m', 'kew_estimator.cli', 'node',
                                  '--ros-args', '--params-file', str(params)],
