@@ -7,7 +7,9 @@ Sub-commands import their module lazily so that ``reduce`` never pays for rclpy 
 """
 from __future__ import annotations
 
+import atexit
 import importlib
+import os
 import sys
 from typing import Optional, Sequence
 
@@ -20,6 +22,8 @@ COMMANDS = {
     'report': ('kew_estimator.report', 'write the post-flight HTML report of a reduction'),
     'monitor': ('kew_estimator.monitor', 'serve the live monitor page for the test conductor'),
 }
+#: sub-commands whose process ends without the interpreter's teardown (:func:`_exit_now`)
+QUICK_EXIT = ('reduce',)
 
 
 def split_ros_args(argv: Optional[Sequence[str]]) -> tuple[list[str], list[str]]:
@@ -74,7 +78,30 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f'kew-estimator: unknown command {name!r}\n\n{_usage()}', file=sys.stderr)
         return 2
     module = importlib.import_module(COMMANDS[name][0])
-    return int(module.main(rest) or 0)
+    status = int(module.main(rest) or 0)
+    if argv is None and name in QUICK_EXIT:
+        _exit_now(status)
+    return status
+
+
+def _exit_now(status: int) -> None:
+    """
+    End the process with ``status`` once the standard streams and exit handlers are done.
+
+    The interpreter's own teardown, freeing every object of numba, llvmlite, numpy and
+    the message libraries, takes ~0.2 s after a reduction: a fifth of a short flight's
+    whole run, and the most variable part of it. By the time ``reduce`` returns, its
+    outputs are committed (or removed) and every file it wrote is closed, so nothing
+    is left for that teardown to do but free memory, which the end of the process does
+    at once. Only for the program itself (``main()`` without arguments), never for a
+    caller in the same process.
+    """
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    finally:
+        atexit._run_exitfuncs()
+        os._exit(status)
 
 
 if __name__ == '__main__':
