@@ -168,6 +168,40 @@ def test_mcap_writer_writes_the_mcap_librarys_bytes(chunk_size, compression):
     assert new == ref
 
 
+@pytest.mark.parametrize('chunk_size', [1 << 20, 900, 150])
+def test_mcap_writer_framed_batches_write_the_mcap_librarys_bytes(chunk_size):
+    """add_framed_many, with a channel that has two records per block, as one by one."""
+    rng = np.random.default_rng(7)
+    ref, new = io.BytesIO(), io.BytesIO()
+    a = Writer(ref, chunk_size=chunk_size, compression=CompressionType.NONE)
+    b = McapWriter(new, chunk_size=chunk_size, compression='none')
+    for w in (a, b):
+        w.start(profile='ros2', library='test')
+        assert w.register_schema('a/msg/A', 'ros2msg', b'float64 x') == 1
+        for i in range(3):
+            assert w.register_channel(f'/t{i}', 'cdr', 1, {}) == i + 1
+    sizes = [(1, 24), (3, 40), (1, 8), (2, 0)]      # channel 1 twice in every block
+    seq, t = 0, 10**18
+    for _ in range(8):
+        blocks, log_times = [], []
+        for _ in range(int(rng.integers(1, 12))):
+            t += int(rng.integers(0, 10**7))
+            block, layout = b'', []
+            for cid, size in sizes:
+                data = rng.bytes(size)
+                a.add_message(cid, t, data, t, seq)
+                rec = frame_message(cid, seq, t, t, data)
+                layout.append((cid, len(block), len(block) + len(rec)))
+                block += rec
+                seq += 1
+            blocks.append(np.frombuffer(block, np.uint8))
+            log_times.append(t)
+        b.add_framed_many(np.stack(blocks), layout, np.array(log_times, dtype=np.int64))
+    a.finish()
+    b.finish()
+    assert new.getvalue() == ref.getvalue()
+
+
 def test_mcap_writer_without_messages():
     ref, new = _write_both([('schema', 'a/msg/A', 'ros2msg', b'x'),
                             ('channel', '/a', 'cdr', 1, {})], 1 << 20, 'zstd')
@@ -287,6 +321,8 @@ def test_csv_lines_read_back_as_the_same_doubles(vals, rows, data):
     texts = [b'active', b'off', b'x']
     codes = data.draw(st.lists(st.integers(0, 2), min_size=rows, max_size=rows))
     out = csv_lines(M, integer=integer, text_at=at, texts=texts, codes=codes)
+    view = csv_lines(M, integer=integer, text_at=at, texts=texts, codes=codes, as_array=True)
+    assert view.dtype == np.uint8 and view.tobytes() == out
     lines = out.decode('ascii').split('\n')
     assert lines[-1] == '' and len(lines) == rows + 1
     for i, (line, row) in enumerate(zip(lines, M.tolist())):

@@ -173,3 +173,18 @@ def test_cli_entry_point(tmp_path):
                            str(tmp_path / 'o')], capture_output=True, text=True)
     assert proc.returncode == 2
     assert proc.stderr.startswith('kew-estimator reduce: ') and 'nope.yaml' in proc.stderr
+
+
+def test_cli_exits_with_its_outputs_written_and_its_summary_printed(tmp_path):
+    # the program ends without the interpreter's teardown (cli._exit_now): what it
+    # printed and wrote must all be there
+    bag = make_bag(tmp_path, seconds=0.5)
+    out = tmp_path / 'o'
+    proc = subprocess.run([sys.executable, '-m', 'kew_estimator.cli', 'reduce', str(bag),
+                           '--params', str(params_file(tmp_path)), '--out', str(out),
+                           '--no-progress'], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert ' samples processed, ' in proc.stdout and proc.stdout.endswith('\n')
+    check_outputs(out)
+    assert sorted(p.name for p in out.iterdir()) == ['estimates.csv', 'estimates.mcap',
+                                                     'summary.json']
