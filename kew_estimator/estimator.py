@@ -530,14 +530,9 @@ class Estimator:
         self.row_width = self.layout.width
         self._empty = np.empty(0)        # the history buffer of a step that writes none
         self._no_rows = np.empty((0, self.row_width))
-        #: no events, of the types EventEncoder gives: a direct step's (_direct_step)
-        self._no_events = EventArrays(
-            [], np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 6)), np.zeros((0, 6)),
-            np.zeros(0, dtype=np.bool_), np.zeros(0, dtype=np.int64),
-            (np.full((1, EventEncoder.MAX_ENTRIES), -1, dtype=np.int64),
-             np.zeros((1, EventEncoder.MAX_ENTRIES)), np.zeros(1, dtype=np.int64)))
-        n = len(self.state_names)
-        self._hist_width = 3 * n + 3 * n * n    # see _run_events's hist
+        #: no events, as the encoder gives them (its types): a direct step's (_direct_step)
+        self._no_events = EventEncoder(self).encode([])
+        self._hist_width = 3 * self.n + 3 * self.n ** 2    # see _run_events's hist
         self._rows: Optional[np.ndarray] = None
         self._progress = np.zeros(2, dtype=np.int64)
         self.last_exception: Optional[BaseException] = None
@@ -732,7 +727,9 @@ class Estimator:
         while self.t < t1 - 1e-12:
             tb = min(self.t + T, t1)
             # the filter step with a gate that rejects everything: its predict-only branch
-            self._kernel(self.t, tb, np.zeros(6), self._base_var, self._fcfg_predict)
+            # (the valves and mass advance with it; the bank is at the filter's time)
+            self._direct_step(self.t, tb, tb, np.zeros(6), self._base_var, self._fcfg_predict,
+                              self._no_rows, False)
             self.t = tb
 
     def _step(self, t0: float, t1: float, z: np.ndarray, ev: IruSample) -> Optional[Record]:
@@ -784,12 +781,6 @@ class Estimator:
                 self._fcfg if cfg is None else cfg, self._fcfg_nogate if cfg is None else cfg,
                 self.attitude, self.velocity, self.position, self._gate_reset,
                 self.params.filter.initial_rate_sigma, self._counts)
-
-    def _kernel(self, t0: float, t1: float, z: np.ndarray, base: np.ndarray,
-                cfg: np.ndarray) -> None:
-        """Advance the valves and mass from ``t0`` to ``t1 > t0``; one filter step, no record."""
-        # the bank is integrated to the filter's time t0
-        self._direct_step(t0, t1, t1, z, base, cfg, self._no_rows, False)
 
     def _history(self, t0: float, t1: float, hist: np.ndarray) -> None:
         """Hand one transition, as :func:`_run_events` wrote it into ``hist``, to the hook."""
