@@ -11,12 +11,13 @@ package_name = 'kew_estimator'
 # installed as a data file, not a console script: a console script named `node` would
 # land on PATH with a pip install and shadow Node.js. Under colcon the prefix is the
 # package's install folder; under pip it is the environment's, off PATH either way.
-console_scripts = ['kew-estimator = kew_estimator.cli:main']
+console_scripts = ['kew-estimator = kew_estimator.apps.cli:main']
 
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name, f'{package_name}.sim', 'msg_adapters'],
+    packages=[package_name] + [f'{package_name}.{sub}' for sub in
+                                ('core', 'io', 'ros', 'apps', 'sim')] + ['msg_adapters'],
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('lib/' + package_name, ['scripts/node']),

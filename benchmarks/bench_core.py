@@ -28,11 +28,11 @@ from filterpy.kalman import ExtendedKalmanFilter
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
 from test_accuracy import sim_events  # noqa: E402
 
-from kew_estimator._jit import py  # noqa: E402
-from kew_estimator.config import load_params  # noqa: E402
-from kew_estimator.estimator import _interval_inputs, _known_noise, Estimator  # noqa: E402
-from kew_estimator.events import IruSample  # noqa: E402
-from kew_estimator.model import state_model  # noqa: E402
+from kew_estimator.core._jit import py  # noqa: E402
+from kew_estimator.core.params import load_params  # noqa: E402
+from kew_estimator.core.estimator import _interval_inputs, _known_noise, Estimator  # noqa: E402
+from kew_estimator.core.events import IruSample  # noqa: E402
+from kew_estimator.core.model import state_model  # noqa: E402
 from kew_estimator.sim.flight import SimOptions, simulate  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

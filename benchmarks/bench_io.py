@@ -38,13 +38,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from kew_estimator import estimator as core, reduce  # noqa: E402
-from kew_estimator.bagio import InputBag  # noqa: E402
-from kew_estimator.config import load_params  # noqa: E402
-from kew_estimator.diagnostics import filter_status, NisMonitor  # noqa: E402
-from kew_estimator.ordering import CoreGuard  # noqa: E402
+from kew_estimator.io.bagio import InputBag  # noqa: E402
+from kew_estimator.core.params import load_params  # noqa: E402
+from kew_estimator.core.diagnostics import filter_status, NisMonitor  # noqa: E402
+from kew_estimator.core.ordering import CoreGuard  # noqa: E402
 from kew_estimator.sim.bagwriter import write_bag  # noqa: E402
 from kew_estimator.sim.flight import SimOptions, simulate  # noqa: E402
-from kew_estimator.writers import BATCH_ROWS, Outputs, RecordBatch  # noqa: E402
+from kew_estimator.io.writers import BATCH_ROWS, Outputs, RecordBatch  # noqa: E402
 
 PARAMS_FILE = ROOT / 'config' / 'reference.yaml'
 BUDGET_US = 25.0

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from kew_estimator.config import load_params
+from kew_estimator.core.params import load_params
 
 REPO = Path(__file__).resolve().parents[1]
 P99_LIMIT_MS = 2.0
@@ -196,7 +196,7 @@ def run_case(rate_hz: float, seconds: float, all_topics: bool = True) -> dict[st
         # the first-order lag (the reference's), where the estimate keeps the stamp
         delay = load_params(params).estimate_time_offset
         log = open(Path(tmp) / 'node.log', 'wb')
-        proc = subprocess.Popen([sys.executable, '-m', 'kew_estimator.cli', 'node',
+        proc = subprocess.Popen([sys.executable, '-m', 'kew_estimator.apps.cli', 'node',
                                  '--ros-args', '--params-file', str(params)],
                                 env=env, stdout=log, stderr=subprocess.STDOUT)
         bench = Bench(domain, all_topics)

@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from kew_estimator.config import load_params
+from kew_estimator.core.params import load_params
 from kew_estimator.sim.bagwriter import write_bag
 from kew_estimator.sim.flight import SimOptions, simulate
 

@@ -16,7 +16,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from kew_estimator.reduce import main as reduce_main
+from kew_estimator.apps.reduce import main as reduce_main
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ('x_cg', 'y_cg', 'dtheta1', 'dphi1')

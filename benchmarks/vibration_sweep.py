@@ -33,8 +33,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
 from test_accuracy import sim_events  # noqa: E402
 
-from kew_estimator.config import load_params  # noqa: E402
-from kew_estimator.estimator import Estimator  # noqa: E402
+from kew_estimator.core.params import load_params  # noqa: E402
+from kew_estimator.core.estimator import Estimator  # noqa: E402
 from kew_estimator.sim.flight import SimOptions, simulate  # noqa: E402
 from kew_estimator.sim.iru import default_vibration  # noqa: E402
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any, Optional, Sequence
 
-from kew_estimator.events import IruSample, ValveCommand
+from kew_estimator.core.events import IruSample, ValveCommand
 
 from .stamps import NS_PER_S
 

@@ -41,7 +41,7 @@ from typing import Any, Iterable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from kew_estimator.config import IN_PLANE, ROLL_PLANE
+from kew_estimator.core.params import IN_PLANE, ROLL_PLANE
 
 from .stamps import sec_to_sec_nanosec
 
@@ -104,7 +104,7 @@ class EstimateMessages:
 
     Parameters
     ----------
-    params : kew_estimator.config.Params
+    params : kew_estimator.core.params.Params
         Determines the state layout and the estimated thrusters.
     types : Mapping
         Type name to class (rosbags ``typestore.types`` or :func:`import_types`).
@@ -166,7 +166,7 @@ class EstimateMessages:
 
         Parameters
         ----------
-        record : kew_estimator.events.Record
+        record : kew_estimator.core.events.Record
             The estimator's output for one IRU sample.
 
         Returns
@@ -217,9 +217,9 @@ def record_to_messages(record: Any, params: Any, types: Mapping[str, type]
 
     Parameters
     ----------
-    record : kew_estimator.events.Record
+    record : kew_estimator.core.events.Record
         The estimator's output.
-    params : kew_estimator.config.Params
+    params : kew_estimator.core.params.Params
         The parameters the estimator ran with.
     types : Mapping
         Type name to class.
@@ -241,7 +241,7 @@ def diagnostics_to_msg(statuses: Iterable[Any], t: float, types: Mapping[str, ty
     statuses : iterable
         Objects with ``level`` (0 OK, 1 WARN, 2 ERROR, 3 STALE), ``name``, ``message``,
         ``hardware_id`` and ``values`` (sequence of (key, value) strings), such as
-        :class:`kew_estimator.diagnostics.Status`.
+        :class:`kew_estimator.core.diagnostics.Status`.
     t : float
         Stamp, s.
     types : Mapping

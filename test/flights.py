@@ -11,10 +11,10 @@ from typing import Optional
 
 import numpy as np
 
-from kew_estimator.config import G0, Params, VALVE_NAMES
-from kew_estimator.events import IruSample, ValveCommand
-from kew_estimator.model import Geometry, interval_model, IntervalInputs, thrust_matrices
-from kew_estimator.valve import Valve, ValveDynamics
+from kew_estimator.core.params import G0, Params, VALVE_NAMES
+from kew_estimator.core.events import IruSample, ValveCommand
+from kew_estimator.core.model import Geometry, interval_model, IntervalInputs, thrust_matrices
+from kew_estimator.core.valve import Valve, ValveDynamics
 
 TRUTH = {'x_cg': 0.005, 'y_cg': 0.003, 'dtheta1': 0.01, 'dphi1': 0.01}
 

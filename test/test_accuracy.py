@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kew_estimator.config import load_params
-from kew_estimator.estimator import Estimator
-from kew_estimator.events import IruSample, ValveCommand
-from kew_estimator.reduce import main as reduce_main
+from kew_estimator.core.params import load_params
+from kew_estimator.core.estimator import Estimator
+from kew_estimator.core.events import IruSample, ValveCommand
+from kew_estimator.apps.reduce import main as reduce_main
 from kew_estimator.sim.flight import SimOptions, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,8 +96,8 @@ def test_rate_only_mode_recovers_divert_torques(tmp_path):
     """The seed's gyro-only alternative: divert-induced torques within 5 % of truth."""
     import yaml
 
-    from kew_estimator.config import params_from_mapping
-    from kew_estimator.model import forces_moments, Geometry
+    from kew_estimator.core.params import params_from_mapping
+    from kew_estimator.core.model import forces_moments, Geometry
 
     doc = yaml.safe_load(CONFIG.read_text())['kew_estimator']['ros__parameters']
     doc['estimate'] = dict(doc['estimate'], mode='rate_only')

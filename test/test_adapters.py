@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from kew_estimator.bagio import decode_imu_cdr, decode_joint_state_cdr
-from kew_estimator.config import params_from_mapping
-from kew_estimator.diagnostics import Status
-from kew_estimator.events import IruSample, ValveCommand
+from kew_estimator.io.bagio import decode_imu_cdr, decode_joint_state_cdr
+from kew_estimator.core.params import params_from_mapping
+from kew_estimator.core.diagnostics import Status
+from kew_estimator.core.events import IruSample, ValveCommand
 from msg_adapters import (AdapterError, command_to_joint_state, diagnostics_to_msg,
                           EstimateMessages, imu_to_event, joint_state_to_event,
                           record_to_messages, sample_to_imu, sec_to_stamp, stamp_to_sec)

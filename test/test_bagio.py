@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from kew_estimator.bagio import BagError, BagTruncated, InputBag
-from kew_estimator.events import IruSample, ValveCommand
-from kew_estimator.writers import write_input_bag
+from kew_estimator.io.bagio import BagError, BagTruncated, InputBag
+from kew_estimator.core.events import IruSample, ValveCommand
+from kew_estimator.io.writers import write_input_bag
 from msg_adapters import command_to_joint_state, sample_to_imu
 
 TS2 = get_typestore(Stores.ROS2_JAZZY)

@@ -18,14 +18,15 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from rosbags.typesys import Stores, get_typestore
 
-from kew_estimator import bagio, columns
-from kew_estimator.bagio import _BatchReorder, _McapIndexedSource, decode_imu_cdr, \
+from kew_estimator.io import bagio
+from kew_estimator.core import columns
+from kew_estimator.io.bagio import _BatchReorder, _McapIndexedSource, decode_imu_cdr, \
     decode_joint_state_cdr, InputBag
-from kew_estimator.cdrbatch import imu_columns, joint_state_columns
-from kew_estimator.columns import EventColumns
-from kew_estimator.events import IruSample, ValveCommand
-from kew_estimator.ordering import ReorderBuffer
-from kew_estimator.writers import write_input_bag
+from kew_estimator.io.cdrbatch import imu_columns, joint_state_columns
+from kew_estimator.core.columns import EventColumns
+from kew_estimator.core.events import IruSample, ValveCommand
+from kew_estimator.core.ordering import ReorderBuffer
+from kew_estimator.io.writers import write_input_bag
 from msg_adapters import AdapterError, command_to_joint_state, imu_to_event, iru_event, \
     joint_state_to_event, sample_to_imu, valve_event
 
@@ -426,7 +427,7 @@ def test_big_endian_and_odd_messages_in_an_indexed_bag(tmp_path, monkeypatch):
 
 
 def test_overlapping_chunks_and_foreign_schemas_go_through_anyreader(tmp_path):
-    from kew_estimator.mcapwriter import McapWriter
+    from kew_estimator.io.mcapwriter import McapWriter
 
     ts_ns = [int((T0 + 0.01 * k) * 1e9) for k in range(400)]
     path = tmp_path / 'x.mcap'

@@ -20,10 +20,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from kew_estimator.config import VALVE_NAMES
-from kew_estimator.estimator import Estimator, EventEncoder
-from kew_estimator.events import IruSample, Record, ValveCommand
-from kew_estimator.ordering import clock_jump_threshold, CoreGuard, ReorderBuffer
+from kew_estimator.core.params import VALVE_NAMES
+from kew_estimator.core.estimator import Estimator, EventEncoder
+from kew_estimator.core.events import IruSample, Record, ValveCommand
+from kew_estimator.core.ordering import clock_jump_threshold, CoreGuard, ReorderBuffer
 from msg_adapters import AdapterError, imu_to_event, joint_state_to_event
 
 sys.path.insert(0, os.path.dirname(__file__))

@@ -19,12 +19,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from kew_estimator.bagio import _BatchReorder
-from kew_estimator.columns import EventColumns, interleave, iru_columns, ROW_IRU, \
+from kew_estimator.io.bagio import _BatchReorder
+from kew_estimator.core.columns import EventColumns, interleave, iru_columns, ROW_IRU, \
     ROW_OBJECT, ROW_VALVE, valve_columns
-from kew_estimator.estimator import Estimator, EventEncoder
-from kew_estimator.events import IruSample, ValveCommand
-from kew_estimator.ordering import ReorderBuffer
+from kew_estimator.core.estimator import Estimator, EventEncoder
+from kew_estimator.core.events import IruSample, ValveCommand
+from kew_estimator.core.ordering import ReorderBuffer
 
 sys.path.insert(0, os.path.dirname(__file__))
 from test_bagio_fast import _stamps, spans  # noqa: E402

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from kew_estimator.config import load_params, ParamError, yaml_load
+from kew_estimator.core.params import load_params, ParamError, yaml_load
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,7 +32,7 @@ def test_reference_file_states_every_filter_default():
     """config/reference.yaml shows the whole filter section, at the code's defaults."""
     from dataclasses import fields
 
-    from kew_estimator.config import FilterParams
+    from kew_estimator.core.params import FilterParams
 
     doc = yaml_load((ROOT / 'config' / 'reference.yaml').read_bytes())
     shown = doc['kew_estimator']['ros__parameters']['filter']

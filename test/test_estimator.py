@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from flights import self_flight, TRUTH
-from kew_estimator import ekf
-from kew_estimator.config import load_params
-from kew_estimator.estimator import Estimator
-from kew_estimator.events import IruSample, ValveCommand
+from kew_estimator.core import ekf
+from kew_estimator.core.params import load_params
+from kew_estimator.core.estimator import Estimator
+from kew_estimator.core.events import IruSample, ValveCommand
 from pathlib import Path
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'reference.yaml'
@@ -107,9 +107,10 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 sys.path.insert(0, {test!r})
 from flights import self_flight
-from kew_estimator import _jit, estimator as estimator_module
-from kew_estimator.config import load_params
-from kew_estimator.estimator import Estimator
+from kew_estimator.core import _jit
+from kew_estimator.core import estimator as estimator_module
+from kew_estimator.core.params import load_params
+from kew_estimator.core.estimator import Estimator
 assert not _jit.ENABLED
 calls = {{'update': 0, 'predict': 0}}
 
@@ -361,8 +362,8 @@ def test_gate_rejects_a_spike_and_recovers_from_a_lost_filter(params):
 
 def test_isp_calibration_brings_the_mass_to_mass_final():
     """Offline Isp calibration: both Isp scaled so the integrated mass ends at mass_final."""
-    from kew_estimator.estimator import isp_scale_from_commands
-    from kew_estimator.events import IruSample, ValveCommand
+    from kew_estimator.core.estimator import isp_scale_from_commands
+    from kew_estimator.core.events import IruSample, ValveCommand
     from kew_estimator.sim.flight import SimOptions, simulate
     from test_accuracy import sim_events
 

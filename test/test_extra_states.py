@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kew_estimator.config import load_params, VALVE_NAMES
-from kew_estimator.estimator import Estimator
+from kew_estimator.core.params import load_params, VALVE_NAMES
+from kew_estimator.core.estimator import Estimator
 from kew_estimator.sim.flight import SimOptions, simulate
 from kew_estimator.sim.iru import VibrationMode
 

@@ -15,10 +15,10 @@ from mcap.writer import CompressionType, Writer
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from kew_estimator.cdrtemplate import cdr_bytes, record_arrays, RecordFramer
-from kew_estimator.config import params_from_mapping
-from kew_estimator.mcapwriter import frame_message, McapWriter
-from kew_estimator.writers import Outputs
+from kew_estimator.io.cdrtemplate import cdr_bytes, record_arrays, RecordFramer
+from kew_estimator.core.params import params_from_mapping
+from kew_estimator.io.mcapwriter import frame_message, McapWriter
+from kew_estimator.io.writers import Outputs
 from msg_adapters.outputs import EstimateMessages
 
 sys.path.insert(0, os.path.dirname(__file__))
@@ -102,7 +102,7 @@ def test_reference_path_is_the_old_serialiser():
 def _lz4_as_ours(monkeypatch):
     """The mcap library's writer compresses lz4 chunks with the settings ours uses."""
     lz4_frame = pytest.importorskip('lz4.frame')
-    from kew_estimator.mcapwriter import LZ4_OPTIONS
+    from kew_estimator.io.mcapwriter import LZ4_OPTIONS
 
     real = lz4_frame.compress
     monkeypatch.setattr(lz4_frame, 'compress', lambda data, **kw: real(data, **{
@@ -272,7 +272,7 @@ def _same_number(text: str, value: float) -> bool:
 
 def test_csv_row_format(tmp_path):
     """Every number reads back as the same double; t and stamp as repr writes them."""
-    from kew_estimator.writers import CsvWriter
+    from kew_estimator.io.writers import CsvWriter
     from test_writers import record
 
     rec = record(7)
@@ -309,7 +309,7 @@ def test_csv_row_format(tmp_path):
 @given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=1,
                 max_size=40), st.integers(1, 4), st.data())
 def test_csv_lines_read_back_as_the_same_doubles(vals, rows, data):
-    from kew_estimator.csvtext import csv_lines
+    from kew_estimator.io.csvtext import csv_lines
 
     M = np.resize(np.array(vals, dtype=np.float64), (rows, len(vals)))
     M[rows - 1] = M[rows - 1][::-1]
@@ -337,7 +337,7 @@ def test_csv_lines_read_back_as_the_same_doubles(vals, rows, data):
 
 
 def test_csv_lines_random_bit_patterns():
-    from kew_estimator.csvtext import csv_lines
+    from kew_estimator.io.csvtext import csv_lines
 
     rng = np.random.default_rng(11)
     M = rng.integers(0, 2**63, (200, 50), dtype=np.int64).view(np.float64)
@@ -349,7 +349,7 @@ def test_csv_lines_random_bit_patterns():
 
 def test_csv_lines_without_compilation_are_the_same_bytes(tmp_path):
     """The plain-Python pass (KEW_NO_JIT, or no numba) writes what the compiled one does."""
-    from kew_estimator.csvtext import csv_lines
+    from kew_estimator.io.csvtext import csv_lines
 
     rng = np.random.default_rng(2)
     M = rng.normal(0.0, 1e-3, (300, 30))
@@ -358,7 +358,7 @@ def test_csv_lines_without_compilation_are_the_same_bytes(tmp_path):
     codes = rng.integers(0, 3, 300)
     np.save(tmp_path / 'M.npy', M)
     np.save(tmp_path / 'codes.npy', codes)
-    code = ('import sys, numpy as np; from kew_estimator.csvtext import csv_lines; '
+    code = ('import sys, numpy as np; from kew_estimator.io.csvtext import csv_lines; '
             f'M = np.load({str(tmp_path / "M.npy")!r}); '
             f'c = np.load({str(tmp_path / "codes.npy")!r}); '
             "sys.stdout.buffer.write(csv_lines(M, integer=9, text_at=2, "
@@ -371,7 +371,7 @@ def test_csv_lines_without_compilation_are_the_same_bytes(tmp_path):
 
 
 def test_csv_lines_refuses_what_it_cannot_write():
-    from kew_estimator.csvtext import csv_lines
+    from kew_estimator.io.csvtext import csv_lines
 
     M = np.zeros((2, 3))
     assert csv_lines(np.zeros((0, 3))) == b''
@@ -386,7 +386,7 @@ def test_csv_lines_refuses_what_it_cannot_write():
 
 
 def _full_record(rng, n: int, t: float, mode: str = 'active'):
-    from kew_estimator.events import Record
+    from kew_estimator.core.events import Record
 
     base = random_record(rng, n, t)
     return Record(t=t, stamp=t + 0.002, x=base.x, P=base.P, mode=mode,
@@ -402,9 +402,9 @@ def _full_record(rng, n: int, t: float, mode: str = 'active'):
 @pytest.mark.parametrize('chunk_size', [1 << 20, 5000, 3000])
 def test_batched_outputs_equal_record_by_record(tmp_path, monkeypatch, chunk_size):
     """Batches, diagnostics between them, odd records and chunk ends: the same bytes."""
-    from kew_estimator import mcapwriter
-    from kew_estimator.diagnostics import Status
-    from kew_estimator.writers import _ns, CsvWriter
+    from kew_estimator.io import mcapwriter
+    from kew_estimator.core.diagnostics import Status
+    from kew_estimator.io.writers import _ns, CsvWriter
 
     real = mcapwriter.McapWriter.__init__
 
@@ -459,7 +459,7 @@ def test_frame_rows_equals_frame(tmp_path):
                                          np.array([a[2].reshape(-1) for a in arrays]),
                                          np.array([a[3] for a in arrays]),
                                          np.array([a[4] for a in arrays]), 40)
-    from kew_estimator.writers import _ns
+    from kew_estimator.io.writers import _ns
     for i, r in enumerate(recs):
         assert int(log_time[i]) == _ns(r.t)
         assert blocks[i].tobytes() == framer.frame(r, _ns(r.t), 40 + i * framer.count)
@@ -477,7 +477,7 @@ _text = st.text(max_size=12)
                           st.lists(st.tuples(_text, _text), max_size=5)), max_size=4),
        st.floats(0.0, 2.0e9, allow_nan=False))
 def test_diagnostics_serialiser_equals_rosbags(statuses, t):
-    from kew_estimator.cdrtemplate import DiagnosticsSerialiser
+    from kew_estimator.io.cdrtemplate import DiagnosticsSerialiser
 
     d = DiagnosticsSerialiser(TS)
     assert d.ok
@@ -489,7 +489,7 @@ def test_diagnostics_serialiser_equals_rosbags(statuses, t):
 
 
 def test_diagnostics_serialiser_falls_back_to_rosbags():
-    from kew_estimator.cdrtemplate import DiagnosticsSerialiser
+    from kew_estimator.io.cdrtemplate import DiagnosticsSerialiser
 
     d = DiagnosticsSerialiser(TS)
     bad = [SimpleNamespace(level=7, name='a', message='b', hardware_id='c', values=[])]
@@ -503,9 +503,9 @@ def test_diagnostics_serialiser_falls_back_to_rosbags():
 
 def test_the_estimators_own_records_take_the_batch_path():
     """Records of the real (compiled) core fit the batch: nothing falls to the slow path."""
-    from kew_estimator.estimator import Estimator
+    from kew_estimator.core.estimator import Estimator
     from kew_estimator.sim.flight import SimOptions, simulate
-    from kew_estimator.writers import RecordBatch
+    from kew_estimator.io.writers import RecordBatch
     from test_accuracy import sim_events
 
     params = params_from_mapping(REFERENCE)
@@ -522,10 +522,10 @@ def test_the_estimators_own_records_take_the_batch_path():
 
 def test_record_rows_give_the_files_their_records_give(tmp_path):
     """Rows of the compiled loop, in runs longer than a batch, as the records written."""
-    from kew_estimator.diagnostics import Status
-    from kew_estimator.estimator import Estimator, EventEncoder
+    from kew_estimator.core.diagnostics import Status
+    from kew_estimator.core.estimator import Estimator, EventEncoder
     from kew_estimator.sim.flight import SimOptions, simulate
-    from kew_estimator.writers import BATCH_ROWS
+    from kew_estimator.io.writers import BATCH_ROWS
     from test_accuracy import sim_events
 
     p = params_from_mapping(REFERENCE)
@@ -571,7 +571,7 @@ def test_chunk_checksum_is_zlibs_crc32():
     """The CRC-32 the MCAP files carry is zlib's, with and without a running value."""
     import zlib
 
-    from kew_estimator.checksum import crc32
+    from kew_estimator.io.checksum import crc32
 
     rng = np.random.default_rng(5)
     for size in (0, 1, 7, 4096, 1 << 20):

@@ -44,7 +44,7 @@ def case_messages() -> list[tuple[int, str, bytes, int]]:
     """``(log ns, topic, CDR bytes, stamp ns)`` of bags/case2 in log order."""
     from rosbags.highlevel import AnyReader
 
-    from kew_estimator.bagio import decode_imu_cdr, decode_joint_state_cdr
+    from kew_estimator.io.bagio import decode_imu_cdr, decode_joint_state_cdr
 
     if not CASE.exists():
         pytest.skip('bags/case2 not shipped')

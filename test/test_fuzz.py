@@ -27,10 +27,10 @@ import numpy as np
 import pytest
 from hypothesis import given, HealthCheck, settings, strategies as st
 
-from kew_estimator.bagio import InputBag
-from kew_estimator.config import load_params, VALVE_NAMES
-from kew_estimator.events import IruSample, ValveCommand
-from kew_estimator.ordering import clock_jump_threshold, CoreGuard, ReorderBuffer
+from kew_estimator.io.bagio import InputBag
+from kew_estimator.core.params import load_params, VALVE_NAMES
+from kew_estimator.core.events import IruSample, ValveCommand
+from kew_estimator.core.ordering import clock_jump_threshold, CoreGuard, ReorderBuffer
 from msg_adapters import AdapterError, imu_to_event, joint_state_to_event
 
 sys.path.insert(0, os.path.dirname(__file__))
@@ -211,7 +211,7 @@ class Pipeline:
     """The shells' path: adapters, reorder buffer, guard, estimator, with accounting."""
 
     def __init__(self) -> None:
-        from kew_estimator.estimator import Estimator
+        from kew_estimator.core.estimator import Estimator
 
         self.guard = CoreGuard(lambda: Estimator(PARAMS),
                                sample_period=PARAMS.iru.sample_period)

@@ -14,8 +14,8 @@ import sys
 sys.path.insert(0, {test!r})
 import numpy as np
 from flights import self_flight
-from kew_estimator.config import load_params
-from kew_estimator.estimator import Estimator
+from kew_estimator.core.params import load_params
+from kew_estimator.core.estimator import Estimator
 p = load_params({config!r})
 est = Estimator(p)
 recs = [r for r in (est.process(e) for e in self_flight(p, duration=0.6, seed=2, noise=True))
@@ -34,7 +34,7 @@ def _run(tmp_path: Path, no_jit: bool) -> np.ndarray:
 
 
 def test_compiled_and_plain_python_agree(tmp_path):
-    from kew_estimator import _jit
+    from kew_estimator.core import _jit
     plain = _run(tmp_path, no_jit=True)
     compiled = _run(tmp_path, no_jit=False)
     assert plain.shape == compiled.shape and plain.shape[0] > 50
@@ -44,7 +44,7 @@ def test_compiled_and_plain_python_agree(tmp_path):
 
 def test_caches_are_dropped_when_any_kernel_module_changes(tmp_path):
     """A cached step holds the model it was compiled with: an edit of model.py drops it."""
-    from kew_estimator import _jit
+    from kew_estimator.core import _jit
     pkg = tmp_path / 'pkg'
     pkg.mkdir()
     src = Path(_jit.__file__).parent

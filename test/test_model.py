@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from kew_estimator.ekf import vecmat
-from kew_estimator.model import cross, force_impulse, forces_moments, Geometry, interval_model
-from kew_estimator.model import IntervalInputs, rate_derivative, specific_force
-from kew_estimator.model import thrust_matrices
+from kew_estimator.core.ekf import vecmat
+from kew_estimator.core.model import cross, force_impulse, forces_moments, Geometry, interval_model
+from kew_estimator.core.model import IntervalInputs, rate_derivative, specific_force
+from kew_estimator.core.model import thrust_matrices
 
 GEO = Geometry(0.2, 0.8, np.pi / 4, 0.2)
 

@@ -30,7 +30,7 @@ from typing import Any, Callable, Optional
 import pytest
 import yaml
 
-from kew_estimator import monitor as mon
+from kew_estimator.apps import monitor as mon
 
 REPO = Path(__file__).resolve().parents[1]
 REFERENCE = REPO / 'config' / 'reference.yaml'
@@ -382,9 +382,9 @@ def test_assets_served_from_memory(server: mon.MonitorServer) -> None:
 
 
 @pytest.mark.parametrize('path', [
-    '/etc/passwd', '/../kew_estimator/monitor.py', '/%2e%2e/%2e%2e/etc/passwd',
+    '/etc/passwd', '/../kew_estimator/apps/monitor.py', '/%2e%2e/%2e%2e/etc/passwd',
     '//etc/passwd', '/monitor.js/..', '/./monitor.js', '/MONITOR.JS', '/monitor.py',
-    '/kew_estimator/monitor.py', '/README.md', '/api', '/api/state/', '/api/state/../..',
+    '/kew_estimator/apps/monitor.py', '/README.md', '/api', '/api/state/', '/api/state/../..',
     '/index.html%00', '/favicon.ico', '..', '../../etc/passwd', '/%00', '/?/../etc/passwd/',
 ])
 def test_only_allow_listed_paths(server: mon.MonitorServer, monkeypatch: pytest.MonkeyPatch,

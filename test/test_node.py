@@ -34,7 +34,7 @@ T0 = 1_767_225_600.0   # 2026-01-01 UTC: epoch-based stamps as on the range
 
 def kew_cmd() -> list[str]:
     """Return the command that runs ``kew-estimator`` with this interpreter."""
-    return [sys.executable, '-m', 'kew_estimator.cli']
+    return [sys.executable, '-m', 'kew_estimator.apps.cli']
 
 
 def ros_env(domain: int) -> dict[str, str]:

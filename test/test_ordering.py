@@ -8,8 +8,8 @@ import random
 import numpy as np
 import pytest
 
-from kew_estimator.events import IruSample, ValveCommand
-from kew_estimator.ordering import ReorderBuffer
+from kew_estimator.core.events import IruSample, ValveCommand
+from kew_estimator.core.ordering import ReorderBuffer
 
 
 def iru(t: float) -> IruSample:
@@ -91,8 +91,8 @@ def test_guard_restarts_a_core_whose_state_went_non_finite():
     """CoreGuard trusts the core's own finiteness flag, else checks x and P itself."""
     from types import SimpleNamespace
 
-    from kew_estimator.events import IruSample
-    from kew_estimator.ordering import CoreGuard
+    from kew_estimator.core.events import IruSample
+    from kew_estimator.core.ordering import CoreGuard
 
     class Core:
         def __init__(self, flag):

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import yaml
 
-from kew_estimator import reduce
-from kew_estimator.events import IruSample, Record
+from kew_estimator.apps import reduce
+from kew_estimator.core.events import IruSample, Record
 
 sys.path.insert(0, os.path.dirname(__file__))
 from test_adapters import REFERENCE  # noqa: E402
@@ -107,7 +107,7 @@ def test_reduction_with_fake_core(tmp_path, fake_core, capsys):
 
 
 def test_reduction_with_the_real_estimator(tmp_path):
-    pytest.importorskip('kew_estimator.estimator')
+    pytest.importorskip('kew_estimator.core.estimator')
     bag = make_bag(tmp_path, 'mcap_file', seconds=3.0)
     code, out = run(tmp_path, bag, '--quiet')
     assert code == 0
@@ -168,7 +168,7 @@ def test_out_of_order_bag(tmp_path, fake_core):
 
 def test_cli_entry_point(tmp_path):
     bag = make_bag(tmp_path, seconds=0.5)
-    proc = subprocess.run([sys.executable, '-m', 'kew_estimator.cli', 'reduce', str(bag),
+    proc = subprocess.run([sys.executable, '-m', 'kew_estimator.apps.cli', 'reduce', str(bag),
                            '--params', str(tmp_path / 'nope.yaml'), '--out',
                            str(tmp_path / 'o')], capture_output=True, text=True)
     assert proc.returncode == 2
@@ -180,7 +180,7 @@ def test_cli_exits_with_its_outputs_written_and_its_summary_printed(tmp_path):
     # printed and wrote must all be there
     bag = make_bag(tmp_path, seconds=0.5)
     out = tmp_path / 'o'
-    proc = subprocess.run([sys.executable, '-m', 'kew_estimator.cli', 'reduce', str(bag),
+    proc = subprocess.run([sys.executable, '-m', 'kew_estimator.apps.cli', 'reduce', str(bag),
                            '--params', str(params_file(tmp_path)), '--out', str(out),
                            '--no-progress'], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr

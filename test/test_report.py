@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kew_estimator import report
-from kew_estimator.reduce import main as reduce_main
+from kew_estimator.apps import report
+from kew_estimator.apps.reduce import main as reduce_main
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config' / 'reference.yaml'
@@ -249,7 +249,7 @@ def test_bad_dir_exits_nonzero_with_one_line(tmp_path, make):
     if make == 'bad_json':
         (target / 'summary.json').write_text('{not json')
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', ''))
-    proc = subprocess.run([sys.executable, '-m', 'kew_estimator.cli', 'report', str(target)],
+    proc = subprocess.run([sys.executable, '-m', 'kew_estimator.apps.cli', 'report', str(target)],
                           capture_output=True, text=True, env=env, cwd=ROOT)
     assert proc.returncode != 0
     lines = proc.stderr.strip().splitlines()

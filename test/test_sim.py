@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from kew_estimator.config import G0, VALVE_NAMES, load_params
-from kew_estimator.events import IruSample, ValveCommand
+from kew_estimator.core.params import G0, VALVE_NAMES, load_params
+from kew_estimator.core.events import IruSample, ValveCommand
 from kew_estimator.sim import (SimOptions, Truth, simulate, to_events, write_bag,
                                write_truth)
 from kew_estimator.sim import flight, iru

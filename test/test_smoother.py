@@ -1,6 +1,6 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
 """
-Fixed-interval RTS smoothing (``kew_estimator.smoother``, ``reduce --smooth``).
+Fixed-interval RTS smoothing (``kew_estimator.core.smoother``, ``reduce --smooth``).
 
 - on a linear-Gaussian toy problem with the core's interval-start update, the smoother
   equals the batch (information-form) solution over all states to 1e-9;
@@ -24,11 +24,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kew_estimator.config import load_params
-from kew_estimator.estimator import Estimator
-from kew_estimator.reduce import main as reduce_main
+from kew_estimator.core.params import load_params
+from kew_estimator.core.estimator import Estimator
+from kew_estimator.apps.reduce import main as reduce_main
 from kew_estimator.sim.flight import SimOptions, simulate
-from kew_estimator.smoother import RtsSmoother
+from kew_estimator.core.smoother import RtsSmoother
 
 sys.path.insert(0, os.path.dirname(__file__))
 from test_accuracy import sim_events  # noqa: E402

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from kew_estimator.valve import segment_response, Valve, ValveDynamics
+from kew_estimator.core.valve import segment_response, Valve, ValveDynamics
 
 
 def _reference(valve: Valve, dyn: ValveDynamics, t_end: float):
@@ -94,7 +94,7 @@ def test_clamp_at_zero_after_shutdown():
 @pytest.mark.parametrize('tau', [0.002, 0.0025])
 def test_first_order_lag_integrals_match_numerical_integration(zeta, tau):
     """Row 4 of the bank: integral of the IRU-side first-order lag of max(y, 0)."""
-    from kew_estimator.valve import ValveBank
+    from kew_estimator.core.valve import ValveBank
 
     rng = np.random.default_rng(7)
     dyn = ValveDynamics(0.004, 0.006, 800.0, zeta)
@@ -126,7 +126,7 @@ def test_first_order_lag_integrals_match_numerical_integration(zeta, tau):
 
 
 def test_without_lag_row_four_is_the_impulse():
-    from kew_estimator.valve import ValveBank
+    from kew_estimator.core.valve import ValveBank
 
     dyn = ValveDynamics(0.004, 0.006, 800.0, 0.6)
     bank = ValveBank([dyn])

@@ -14,10 +14,10 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from kew_estimator.config import params_from_mapping
-from kew_estimator.diagnostics import Status
-from kew_estimator.events import Record
-from kew_estimator.writers import csv_columns, Outputs
+from kew_estimator.core.params import params_from_mapping
+from kew_estimator.core.diagnostics import Status
+from kew_estimator.core.events import Record
+from kew_estimator.io.writers import csv_columns, Outputs
 
 sys.path.insert(0, os.path.dirname(__file__))
 from test_adapters import REFERENCE  # noqa: E402
@@ -115,7 +115,7 @@ def test_summary_json_is_strict(tmp_path):
 
 def test_atomic_file_starts_writing_out_in_consecutive_ranges(tmp_path, monkeypatch):
     """write_back hands each stretch of the file to the system once, in order."""
-    from kew_estimator import writers
+    from kew_estimator.io import writers
 
     calls = []
     monkeypatch.setattr(writers, '_SYNC_FILE_RANGE',
@@ -135,7 +135,7 @@ def test_atomic_file_starts_writing_out_in_consecutive_ranges(tmp_path, monkeypa
 
 
 def test_sync_file_range_is_found_on_linux():
-    from kew_estimator import writers
+    from kew_estimator.io import writers
 
     if sys.platform.startswith('linux'):
         assert writers._SYNC_FILE_RANGE is not None
@@ -145,7 +145,7 @@ def test_nis_monitor_in_bulk_is_record_by_record():
     """update_many over rows gives update's mean and count, skipped rows included."""
     from types import SimpleNamespace
 
-    from kew_estimator.diagnostics import NisMonitor
+    from kew_estimator.core.diagnostics import NisMonitor
 
     rng = np.random.default_rng(3)
     nis = rng.chisquare(3, 500)

@@ -20,7 +20,7 @@ from typing import Union
 
 import numpy as np
 
-from kew_estimator.events import IruSample, ValveCommand
+from kew_estimator.core.events import IruSample, ValveCommand
 from kew_estimator.sim.flight import SimResult
 
 IRU_TOPIC = '/kew/iru'
@@ -129,7 +129,7 @@ def truth_dict(result: SimResult) -> dict:
         ``final_mass`` (kg), ``seed``, ``case``, ``options``, ``start_time_ns``,
         ``params_sha256``, ``divert1_duty`` and summary figures of the flight.
     """
-    from kew_estimator.config import VALVE_NAMES
+    from kew_estimator.core.params import VALVE_NAMES
 
     from dataclasses import asdict
 

@@ -101,7 +101,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
     from dataclasses import replace
 
-    from kew_estimator.config import ParamError, load_params
+    from kew_estimator.core.params import ParamError, load_params
     from kew_estimator.sim.bagwriter import write_bag, write_truth
     from kew_estimator.sim.control import ControlOptions
 

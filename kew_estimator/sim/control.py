@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kew_estimator.config import Params
+from kew_estimator.core.params import Params
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
-from kew_estimator.config import ACS_NAMES, DIVERT_NAMES, G0, Params
+from kew_estimator.core.params import ACS_NAMES, DIVERT_NAMES, G0, Params
 from kew_estimator.sim import iru as iru_model
 from kew_estimator.sim.control import ControlOptions, HoverController, tilt_cosine
 from kew_estimator.sim.iru import VibrationMode
@@ -391,7 +391,7 @@ def simulate(params: Params, options: Optional[SimOptions] = None,
     Parameters
     ----------
     params : Params
-        Vehicle, thrusters, IRU and initial state (``kew_estimator.config``).
+        Vehicle, thrusters, IRU and initial state (``kew_estimator.core.params``).
     options : SimOptions, optional
         Defaults to ``SimOptions()`` (10 s, first-order lag, no noise).
     truth : Truth, optional

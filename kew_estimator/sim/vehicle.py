@@ -24,7 +24,7 @@ from typing import Sequence
 
 import numpy as np
 
-from kew_estimator.config import Params
+from kew_estimator.core.params import Params
 
 
 def force_moment_matrices(params: Params, cg: Sequence[float],

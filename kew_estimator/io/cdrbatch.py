@@ -8,8 +8,8 @@ An mcap chunk holds thousands of ``sensor_msgs/msg/Imu`` and
 each message lies in the chunk, :func:`imu_columns` and :func:`joint_state_columns` read
 the fields of all of them with numpy (one gather per field group), apply the
 adapters' checks (:mod:`msg_adapters.inputs`) element-wise, and build the same events
-as the one-message decoders of :mod:`kew_estimator.bagio` would, as
-:class:`~kew_estimator.columns.EventColumns` (the offline reader keeps them so up to the
+as the one-message decoders of :mod:`kew_estimator.io.bagio` would, as
+:class:`~kew_estimator.core.columns.EventColumns` (the offline reader keeps them so up to the
 encoder of the compiled loop).
 
 Messages that are not plain little-endian CDR of the expected layout (another
@@ -29,7 +29,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from msg_adapters.inputs import MAX_ACCEL, MAX_RATE, MAX_VARIANCE
 
-from .columns import EventColumns, iru_columns, valve_columns
+from kew_estimator.core.columns import EventColumns, iru_columns, valve_columns
 
 _NS = 1_000_000_000
 #: payload offset of angular_velocity in an Imu after the aligned frame_id: orientation
@@ -159,7 +159,7 @@ def joint_state_columns(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
     Decode ``sensor_msgs/msg/JointState`` valve commands lying in ``buf`` as columns.
 
     Only messages whose ``name`` list is one of ``sections`` (byte for byte, as kept by
-    :func:`kew_estimator.bagio.decode_joint_state_cdr`) and that hold one position per
+    :func:`kew_estimator.io.bagio.decode_joint_state_cdr`) and that hold one position per
     name are decoded here; they become ``ValveCommand(t, tuple(zip(names, positions)))``
     rows.
 

@@ -19,7 +19,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 import orjson
 
-from ._jit import ENABLED, jit
+from kew_estimator.core._jit import ENABLED, jit
 
 _NUMPY = orjson.OPT_SERIALIZE_NUMPY
 _COMMA, _NL, _DOT, _ZERO, _N = 44, 10, 46, 48, 110

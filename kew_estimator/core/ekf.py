@@ -21,7 +21,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from ._jit import jit
+from kew_estimator.core._jit import jit
 
 
 def central_difference(fun: Callable, x: np.ndarray, steps: np.ndarray,

@@ -27,7 +27,7 @@ from typing import Optional
 
 import numpy as np
 
-from ._jit import jit
+from kew_estimator.core._jit import jit
 
 #: Below these |e| and |e'|/omega_n a valve is taken to be at rest (y == u exactly).
 _REST = 1e-12

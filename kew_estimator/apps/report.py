@@ -45,7 +45,7 @@ from typing import Any, Iterable, Optional, Sequence
 
 import numpy as np
 
-from . import __version__
+from kew_estimator import __version__
 
 PROG = 'kew-estimator report'
 EXIT_OK, EXIT_FAIL = 0, 1
@@ -264,7 +264,7 @@ class ParamInfo:
     sha256: str
     status: str                 # 'verified', 'mismatch', 'unavailable'
     text: Optional[str] = None
-    params: Any = None          # kew_estimator.config.Params when it could be loaded
+    params: Any = None          # kew_estimator.core.params.Params when it could be loaded
 
 
 def _param_info(summary: dict[str, Any], params: Any) -> ParamInfo:
@@ -294,7 +294,7 @@ def _param_info(summary: dict[str, Any], params: Any) -> ParamInfo:
         pass
     if info.params is None and info.status == 'verified':
         try:
-            from .config import load_params
+            from kew_estimator.core.params import load_params
 
             info.params = load_params(candidate)
         except Exception:  # noqa: BLE001 - the report works without it

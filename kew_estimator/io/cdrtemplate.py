@@ -27,7 +27,7 @@ import numpy as np
 
 from msg_adapters.stamps import sec_to_sec_nanosec
 
-from .mcapwriter import frame_message
+from kew_estimator.io.mcapwriter import frame_message
 
 _STAMP = struct.Struct('<iI')
 #: byte offset of the sequence in an MCAP Message record (log and publish time follow)
@@ -384,7 +384,7 @@ class DiagnosticsSerialiser:
         statuses : sequence
             Objects with ``level`` (0..3), ``name``, ``message``, ``hardware_id`` and
             ``values`` (``(key, value)`` pairs), as
-            :class:`kew_estimator.diagnostics.Status`.
+            :class:`kew_estimator.core.diagnostics.Status`.
         t : float
             Stamp, s.
 

@@ -9,7 +9,7 @@ without its summary), and a ROS 1 ``.bag``.
 - Indexed single-file mcap bags whose ``Imu`` and ``JointState`` schemas are ROS 2
   Jazzy's (what ``ros2 bag record`` writes) are read a chunk at a time
   (:class:`_McapIndexedSource`): the ``mcap`` library gives the summary and the chunk
-  records, and each chunk's messages are decoded together (:mod:`kew_estimator.cdrbatch`),
+  records, and each chunk's messages are decoded together (:mod:`kew_estimator.io.cdrbatch`),
   in the order ``AnyReader`` would yield them.
 - Other complete bags are read with ``rosbags.highlevel.AnyReader`` (default type
   store ROS 2 Jazzy; bags that embed their definitions, ROS 1 ones included, use those).
@@ -20,13 +20,13 @@ without its summary), and a ROS 1 ``.bag``.
 Only ``/kew/iru`` and ``/kew/valve_cmd`` are read, a chunk or a few thousand messages
 at a time: memory does not grow with the length of the flight. Bags log in arrival
 order, which is not stamp order, so events go through a
-:class:`~kew_estimator.ordering.ReorderBuffer` with an offline window of
+:class:`~kew_estimator.core.ordering.ReorderBuffer` with an offline window of
 :data:`OFFLINE_REORDER_WINDOW` (5 s of stamps), fed in runs (:class:`_BatchReorder`,
 the same result as one event at a time). Events that arrive later still are yielded as
 they come, and the estimator counts them (``out_of_order`` / ``late``).
 
 :meth:`InputBag.column_batches` (what ``reduce`` reads) keeps the decoded messages as
-:class:`~kew_estimator.columns.EventColumns` through the reordering, for the encoder of
+:class:`~kew_estimator.core.columns.EventColumns` through the reordering, for the encoder of
 the compiled event loop; :meth:`InputBag.events` gives the same events as objects.
 
 Decoding: little-endian CDR ``Imu`` and ``JointState`` messages, which is what every
@@ -52,13 +52,13 @@ import numpy as np
 from msg_adapters.inputs import AdapterError, imu_to_event, iru_event, joint_state_to_event, \
     valve_event
 
-from ._jit import ENABLED as JIT_ENABLED, jit
-from .cdrbatch import imu_columns, joint_state_columns
-from .checksum import crc32
-from .columns import EventColumns, interleave
-from .events import Event, ValveCommand
-from .ordering import Release, ReorderBuffer
-from .rostypes import jazzy_typestore
+from kew_estimator.core._jit import ENABLED as JIT_ENABLED, jit
+from kew_estimator.io.cdrbatch import imu_columns, joint_state_columns
+from kew_estimator.io.checksum import crc32
+from kew_estimator.core.columns import EventColumns, interleave
+from kew_estimator.core.events import Event, ValveCommand
+from kew_estimator.core.ordering import Release, ReorderBuffer
+from kew_estimator.io.rostypes import jazzy_typestore
 
 TOPIC_IRU = '/kew/iru'
 TOPIC_VALVE = '/kew/valve_cmd'
@@ -347,7 +347,7 @@ class _McapIndexedSource:
     index. Each chunk holding an input topic is read and decompressed once; the
     positions of its Message records are found in one pass, and :meth:`chunks` hands
     them on, in the order rosbags' reader yields them (log time, then file order), for
-    decoding many at a time (:mod:`kew_estimator.cdrbatch`).
+    decoding many at a time (:mod:`kew_estimator.io.cdrbatch`).
 
     Only what rosbags would read the same way qualifies (:meth:`open` returns None
     otherwise and the bag goes through ``AnyReader``): a single mcap file with profile
@@ -625,7 +625,7 @@ class InputBag:
         s, see :data:`OFFLINE_REORDER_WINDOW`.
     jump : float
         s, stamp discontinuity threshold of the reorder buffer
-        (:func:`~kew_estimator.ordering.clock_jump_threshold`); off by default. Outliers
+        (:func:`~kew_estimator.core.ordering.clock_jump_threshold`); off by default. Outliers
         it drops are counted ``stamp_outlier`` in the reader's rejections.
     typestore : rosbags Typestore, optional
         Used for bags without embedded definitions; ROS 2 Jazzy by default.
@@ -937,7 +937,7 @@ class InputBag:
 
 class _BatchReorder(ReorderBuffer):
     """
-    A :class:`~kew_estimator.ordering.ReorderBuffer` that also takes events in batches.
+    A :class:`~kew_estimator.core.ordering.ReorderBuffer` that also takes events in batches.
 
     :meth:`push_columns` gives back exactly what pushing the events one at a time would
     (the same events in the same order, the same counters), and does so for a run of

@@ -3,7 +3,7 @@
 The adaptive extended Kalman filter of the seed paper: events in, records out.
 
 Events go in header-stamp order. The live node calls :meth:`Estimator.process` once per
-event: an IRU sample yields one :class:`~kew_estimator.events.Record`, a valve command
+event: an IRU sample yields one :class:`~kew_estimator.core.events.Record`, a valve command
 updates the valve model. The bag reducer hands whole runs of events to
 :meth:`Estimator.run_events`, a compiled loop over the ordinary events (valve commands,
 IRU samples one period after the last) that returns before any other, which then goes
@@ -43,17 +43,17 @@ from typing import Any, Callable, Iterable, Optional, Sequence
 
 import numpy as np
 
-from . import ekf
-from .columns import EventColumns, ROW_IRU, ROW_OBJECT, ROW_VALVE
-from .config import DIVERT_NAMES, G0, IN_PLANE, Params, ROLL_PLANE, VALVE_NAMES
-from .events import Event, EV_IRU, EV_OTHER, EV_VALVE, IruSample, MODE_NAMES, Record
-from .events import RecordLayout
-from .events import ValveCommand, WHY_DONE, WHY_ERROR, WHY_EVENT, WHY_FULL, WHY_LOG
-from .events import WHY_NON_FINITE, WHY_STOP
-from ._jit import jit
-from .model import euler_321_rates_of, force_impulse, Geometry, inertial_to_body
-from .model import MISALIGNMENT_NAMES, state_model, thrust_matrices
-from .valve import _advance_bank, _set_command, ValveBank, ValveDynamics
+from kew_estimator.core import ekf
+from kew_estimator.core.columns import EventColumns, ROW_IRU, ROW_OBJECT, ROW_VALVE
+from kew_estimator.core.params import DIVERT_NAMES, G0, IN_PLANE, Params, ROLL_PLANE, VALVE_NAMES
+from kew_estimator.core.events import Event, EV_IRU, EV_OTHER, EV_VALVE, IruSample, MODE_NAMES, Record
+from kew_estimator.core.events import RecordLayout
+from kew_estimator.core.events import ValveCommand, WHY_DONE, WHY_ERROR, WHY_EVENT, WHY_FULL, WHY_LOG
+from kew_estimator.core.events import WHY_NON_FINITE, WHY_STOP
+from kew_estimator.core._jit import jit
+from kew_estimator.core.model import euler_321_rates_of, force_impulse, Geometry, inertial_to_body
+from kew_estimator.core.model import MISALIGNMENT_NAMES, state_model, thrust_matrices
+from kew_estimator.core.valve import _advance_bank, _set_command, ValveBank, ValveDynamics
 
 #: Nominal body-axis direction of each divert thruster's force (ICD section 1).
 DIVERT_AXES = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0],
@@ -876,7 +876,7 @@ class Estimator:
         k : int
             The next event to feed.
         rows : ndarray, shape (k_rows, width)
-            The records, as :class:`~kew_estimator.events.RecordLayout` rows (valid
+            The records, as :class:`~kew_estimator.core.events.RecordLayout` rows (valid
             until the next call).
         why : int
             ``WHY_*`` of :func:`_run_events`; ``WHY_ERROR`` when event ``k`` raised
@@ -1128,7 +1128,7 @@ def _run_events(ek, et, ez, ebase, eign, epat, pidx, pval, pcnt, k, k_end, stop_
     uses) it then logs a change of the timing-mismatch declaration, and either counts
     the sample ``gated`` (after ``gate_reset`` in a row: the rates restart from the
     measurement, logged, and the gate stays open as long again) or writes the record
-    into ``rows[nrows]`` (:class:`~kew_estimator.events.RecordLayout`); without (a
+    into ``rows[nrows]`` (:class:`~kew_estimator.core.events.RecordLayout`); without (a
     coasting step, predict-only by its ``cfg``) it stops at the state.
 
     ``hist``, unless empty, receives what the :attr:`Estimator.history` hook is given
@@ -1505,7 +1505,7 @@ def _linearize_kernel(x0: np.ndarray, steps: np.ndarray, embed: np.ndarray,
                       embed0: np.ndarray, u: np.ndarray, dt: float, mass: float,
                       inertia: np.ndarray, r_iru: np.ndarray, C0: np.ndarray,
                       C1: np.ndarray, tau_lag: float) -> tuple[np.ndarray, np.ndarray]:
-    """Central differences of :func:`~kew_estimator.model.state_model` at ``x0``."""
+    """Central differences of :func:`~kew_estimator.core.model.state_model` at ``x0``."""
     out = state_model(ekf.perturbation_batch(x0, steps), embed, embed0, u, dt, mass, inertia,
                       r_iru, C0, C1, tau_lag)
     return ekf.difference_quotient(out, steps)
@@ -1582,7 +1582,7 @@ def _kinematics(att: np.ndarray, vel: np.ndarray, pos: np.ndarray, w0: np.ndarra
     Element by element, as the array expressions ``w = (w0 + w1) / 2``,
     ``mid = att + dt/2 euler_321_rates(att, w)``, ``att1 = att + dt
     euler_321_rates(mid, w)``, ``dv = f_imp T(mid) / mass + [0, 0, g dt]`` (the product
-    as :func:`~kew_estimator.ekf.vecmat` forms it), ``pos1 = pos + (vel + dv/2) dt``
+    as :func:`~kew_estimator.core.ekf.vecmat` forms it), ``pos1 = pos + (vel + dv/2) dt``
     would compute them, without their temporary arrays.
     """
     wx, wy, wz = 0.5 * (w0[0] + w1[0]), 0.5 * (w0[1] + w1[1]), 0.5 * (w0[2] + w1[2])

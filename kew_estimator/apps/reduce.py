@@ -2,12 +2,12 @@
 """
 ``kew-estimator reduce BAG --params FILE --out DIR``: replay a bag through the filter.
 
-The bag's input topics are read in stamp order (:mod:`kew_estimator.bagio`) and fed to
-one :class:`~kew_estimator.estimator.Estimator` through the live node's guard
-(:class:`~kew_estimator.ordering.CoreGuard`): a batch of events at a time through the
+The bag's input topics are read in stamp order (:mod:`kew_estimator.io.bagio`) and fed to
+one :class:`~kew_estimator.core.estimator.Estimator` through the live node's guard
+(:class:`~kew_estimator.core.ordering.CoreGuard`): a batch of events at a time through the
 estimator's compiled event loop, and any event it leaves through the per-event call the
 node makes (with ``--smooth``, every event, for the smoother's hook). Every record is
-streamed to the outputs of ICD section 7 (:mod:`kew_estimator.writers`), with
+streamed to the outputs of ICD section 7 (:mod:`kew_estimator.io.writers`), with
 ``/diagnostics`` once per second of estimate time. Outputs replace earlier ones
 atomically, at the end.
 
@@ -41,14 +41,14 @@ from typing import Any, Optional, Sequence
 
 from numpy import ndarray as np_ndarray
 
-from . import __version__
-from .bagio import BagError, BagTruncated, InputBag, OFFLINE_REORDER_WINDOW, TOPIC_IRU
-from .bagio import TOPIC_VALVE
-from .config import load_params, ParamError
-from .diagnostics import filter_status, NisMonitor
-from .events import IruSample, ValveCommand
-from .ordering import clock_jump_threshold, CoreGuard
-from .writers import correlation, OutputError, Outputs
+from kew_estimator import __version__
+from kew_estimator.io.bagio import BagError, BagTruncated, InputBag, OFFLINE_REORDER_WINDOW, TOPIC_IRU
+from kew_estimator.io.bagio import TOPIC_VALVE
+from kew_estimator.core.params import load_params, ParamError
+from kew_estimator.core.diagnostics import filter_status, NisMonitor
+from kew_estimator.core.events import IruSample, ValveCommand
+from kew_estimator.core.ordering import clock_jump_threshold, CoreGuard
+from kew_estimator.io.writers import correlation, OutputError, Outputs
 
 PROG = 'kew-estimator reduce'
 EXIT_OK, EXIT_FAIL, EXIT_PARAMS, EXIT_BAG, EXIT_TRUNCATED = 0, 1, 2, 3, 4
@@ -58,7 +58,7 @@ DIAGNOSTICS_PERIOD = 1.0
 
 def _load_core() -> Any:
     """Return the estimator module (a seam for tests)."""
-    from . import estimator
+    from kew_estimator.core import estimator
 
     return estimator
 
@@ -353,7 +353,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     write_record = outputs.write_record
     smoother = None
     if args.smooth:
-        from .smoother import RtsSmoother
+        from kew_estimator.core.smoother import RtsSmoother
 
         # the guard hands the hook and the statistics on to a restarted estimator
         smoother = RtsSmoother(est.state_names, out_dir, resets=est.stats.resets)
@@ -436,7 +436,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         outputs.abort()
         raise
     if args.report:
-        from .report import ReportError, write_report
+        from kew_estimator.apps.report import ReportError, write_report
 
         try:
             write_report(out_dir, bag=bag_path, params=params)

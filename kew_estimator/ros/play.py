@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
-from kew_estimator.cli import split_ros_args
+from kew_estimator.ros.args import split_ros_args
 
 #: Topics played by default and their ROS 2 message types (ICD section 5).
 INPUT_TOPICS = {

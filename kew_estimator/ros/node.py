@@ -3,9 +3,9 @@
 The live ROS 2 node ``kew_estimator`` (``ros2 run kew_estimator node``).
 
 A thin shell around the same core the offline reducer runs: DDS messages become events
-(:mod:`msg_adapters`), a :class:`kew_estimator.ordering.ReorderBuffer` releases them in
+(:mod:`msg_adapters`), a :class:`kew_estimator.core.ordering.ReorderBuffer` releases them in
 header-stamp order after ``filter.reorder_window`` seconds, the single
-:class:`kew_estimator.estimator.Estimator` turns each IRU sample into a record, and the
+:class:`kew_estimator.core.estimator.Estimator` turns each IRU sample into a record, and the
 record becomes the ICD section 5 messages. Fed the same messages in the same arrival
 order, the node therefore publishes what ``kew-estimator reduce`` writes.
 
@@ -15,12 +15,12 @@ node that was descheduled takes its queued messages before it decides the input 
 stopped). A message older than one already released is *late*: counted and dropped.
 
 Parameters come from the ICD parameter file (``--ros-args --params-file F``) and are
-validated by :func:`kew_estimator.config.params_from_mapping`, exactly as offline; a
+validated by :func:`kew_estimator.core.params.params_from_mapping`, exactly as offline; a
 refused file stops start-up with one error line naming the key. Node-only settings live
 under ``node`` (see :class:`NodeSettings`).
 
 Diagnostics (1 Hz by default): the filter status of
-:func:`kew_estimator.diagnostics.filter_status`, with the input-health values of this
+:func:`kew_estimator.core.diagnostics.filter_status`, with the input-health values of this
 node added, and a ``kew_estimator: inputs`` status that is WARN while the valve topic is
 silent (rates are still estimated, c.g. and misalignments are not) and ERROR while no
 IRU sample arrives.
@@ -98,10 +98,10 @@ def node_settings(section: Any) -> NodeSettings:
 
     Raises
     ------
-    kew_estimator.config.ParamError
+    kew_estimator.core.params.ParamError
         Naming the offending key.
     """
-    from kew_estimator.config import ParamError
+    from kew_estimator.core.params import ParamError
 
     if section is None:
         return NodeSettings()
@@ -293,7 +293,7 @@ def _make_node_class() -> type:
     from rclpy.node import Node
     from rclpy.serialization import deserialize_message
 
-    from kew_estimator.bagio import decode_imu_cdr, decode_joint_state_cdr
+    from kew_estimator.io.bagio import decode_imu_cdr, decode_joint_state_cdr
     from msg_adapters import (AdapterError, imu_to_event, iru_event, joint_state_to_event,
                               valve_event)
 
@@ -303,7 +303,7 @@ def _make_node_class() -> type:
 
         Raises
         ------
-        kew_estimator.config.ParamError
+        kew_estimator.core.params.ParamError
             From the constructor when the parameters are refused.
         NodeError
             When the record bag cannot be created.
@@ -331,7 +331,7 @@ def _make_node_class() -> type:
         def _load_parameters(self, argv: Sequence[str]) -> tuple[Any, NodeSettings]:
             import hashlib
 
-            from kew_estimator.config import nest, params_from_mapping
+            from kew_estimator.core.params import nest, params_from_mapping
 
             overrides = getattr(self, '_parameter_overrides', {})
             flat = {name: _ros_param_value(p.value) for name, p in overrides.items()}
@@ -357,7 +357,7 @@ def _make_node_class() -> type:
             from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 
             try:
-                from kew_estimator import config as _config
+                from kew_estimator.core import params as _config
                 kinds: dict[str, tuple] = {}
                 for sec, schema in getattr(_config, '_MUST', {}).items():
                     kinds.update({f'{sec}.{k}': v for k, v in schema.items()})
@@ -390,9 +390,9 @@ def _make_node_class() -> type:
                                    ReliabilityPolicy)
             from sensor_msgs.msg import Imu, JointState
 
-            from kew_estimator.diagnostics import NisMonitor
-            from kew_estimator.estimator import Estimator, warm_up
-            from kew_estimator.ordering import clock_jump_threshold, CoreGuard, ReorderBuffer
+            from kew_estimator.core.diagnostics import NisMonitor
+            from kew_estimator.core.estimator import Estimator, warm_up
+            from kew_estimator.core.ordering import clock_jump_threshold, CoreGuard, ReorderBuffer
             from msg_adapters import EstimateMessages, import_types
 
             self._Imu = Imu
@@ -416,7 +416,7 @@ def _make_node_class() -> type:
             try:
                 from rosbags.typesys import get_typestore, Stores
 
-                from kew_estimator.cdrtemplate import RecordFramer
+                from kew_estimator.io.cdrtemplate import RecordFramer
                 store = get_typestore(Stores.ROS2_JAZZY)
                 framer = RecordFramer(EstimateMessages(self.params, store.types), store,
                                       list(range(len(self._builder.topics()))))
@@ -660,7 +660,7 @@ def _make_node_class() -> type:
 
         def _publish_raw(self, record: Any) -> bool:
             """Publish the record's serialised messages from the byte template."""
-            from kew_estimator.mcapwriter import MESSAGE_HEADER
+            from kew_estimator.io.mcapwriter import MESSAGE_HEADER
 
             try:
                 block = self._framer.frame(record, 0, 0)
@@ -726,7 +726,7 @@ def _make_node_class() -> type:
 
         def inputs_status(self) -> Any:
             """Return the ``kew_estimator: inputs`` status (0 OK, 1 WARN, 2 ERROR)."""
-            from kew_estimator.diagnostics import Status
+            from kew_estimator.core.diagnostics import Status
 
             now = time.perf_counter()
             timeout = self.settings.input_timeout
@@ -777,7 +777,7 @@ def _make_node_class() -> type:
 
         def statuses(self) -> list:
             """Return the filter status and the inputs status."""
-            from kew_estimator.diagnostics import filter_status
+            from kew_estimator.core.diagnostics import filter_status
 
             inputs = self.inputs_status()
             record = getattr(self.estimator, 'last_record', None)
@@ -832,7 +832,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from kew_estimator.config import ParamError
+    from kew_estimator.core.params import ParamError
 
     args = list(sys.argv[1:] if argv is None else argv)
     # rcl refuses a list that mixes integers and floats ([1557, 1557.0]), which the
@@ -910,7 +910,7 @@ def _executor(kind: str, fallback: type) -> Any:
 
 def _init_error(exc: Exception, args: Sequence[str]) -> str:
     """One line for an rclpy.init failure, naming the key when our loader can."""
-    from kew_estimator.config import ParamError, load_params
+    from kew_estimator.core.params import ParamError, load_params
 
     for path in _params_files(args):
         try:
@@ -952,7 +952,7 @@ def _coerce_mixed_lists(args: Sequence[str]) -> tuple[list[str], list[str]]:
 
     import yaml
 
-    from kew_estimator.config import yaml_load
+    from kew_estimator.core.params import yaml_load
 
     def fix(node: Any) -> tuple[Any, bool]:
         if isinstance(node, dict):

@@ -13,39 +13,19 @@ import os
 import sys
 from typing import Optional, Sequence
 
+from kew_estimator.ros.args import split_ros_args  # noqa: F401 - re-exported
+
 #: sub-command -> (module, one-line help)
 COMMANDS = {
-    'reduce': ('kew_estimator.reduce', 'replay a bag through the filter and write the results'),
+    'reduce': ('kew_estimator.apps.reduce', 'replay a bag through the filter and write the results'),
     'simulate': ('kew_estimator.sim.cli', 'simulate hover flights and write ICD bags + truth'),
-    'node': ('kew_estimator.node', 'run the live ROS 2 node (same as ros2 run ... node)'),
-    'play': ('kew_estimator.play', "publish a bag's input topics over DDS with their timing"),
-    'report': ('kew_estimator.report', 'write the post-flight HTML report of a reduction'),
-    'monitor': ('kew_estimator.monitor', 'serve the live monitor page for the test conductor'),
+    'node': ('kew_estimator.ros.node', 'run the live ROS 2 node (same as ros2 run ... node)'),
+    'play': ('kew_estimator.ros.play', "publish a bag's input topics over DDS with their timing"),
+    'report': ('kew_estimator.apps.report', 'write the post-flight HTML report of a reduction'),
+    'monitor': ('kew_estimator.apps.monitor', 'serve the live monitor page for the test conductor'),
 }
 #: sub-commands whose process ends without the interpreter's teardown (:func:`_exit_now`)
 QUICK_EXIT = ('reduce',)
-
-
-def split_ros_args(argv: Optional[Sequence[str]]) -> tuple[list[str], list[str]]:
-    """
-    Split a sub-command's arguments at ``--ros-args``.
-
-    Parameters
-    ----------
-    argv : sequence of str or None
-        The sub-command's arguments; ``sys.argv[1:]`` when None.
-
-    Returns
-    -------
-    own, ros : list of str
-        The arguments before ``--ros-args`` (for the sub-command's parser), and
-        ``--ros-args`` with everything after it (for ``rclpy.init``; empty if absent).
-    """
-    args = list(sys.argv[1:] if argv is None else argv)
-    if '--ros-args' not in args:
-        return args, []
-    i = args.index('--ros-args')
-    return args[:i], args[i:]
 
 
 def _usage() -> str:

@@ -32,8 +32,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._jit import jit
-from .ekf import vecmat
+from kew_estimator.core._jit import jit
+from kew_estimator.core.ekf import vecmat
 
 #: ICD order of the eight divert misalignments.
 MISALIGNMENT_NAMES = ('dtheta1', 'dphi1', 'dpsi2', 'dphi2', 'dtheta3', 'dphi3', 'dpsi4',
@@ -500,7 +500,7 @@ def force_impulse(x: np.ndarray, embed: np.ndarray, embed0: np.ndarray, u: np.nd
     Force impulse over one interval at the filter state ``x``, N s.
 
     :func:`interval_model`'s ``f_impulse`` of the one row ``x @ embed + embed0`` (formed
-    by :func:`~kew_estimator.ekf.vecmat`), with the same operations in the same order,
+    by :func:`~kew_estimator.core.ekf.vecmat`), with the same operations in the same order,
     so the same numbers to the last bit; only the terms it needs (the row's
     misalignments and thrust-level factors, row 0 of ``u``) are formed.
 

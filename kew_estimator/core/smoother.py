@@ -3,7 +3,7 @@
 Fixed-interval (Rauch-Tung-Striebel) smoothing of a reduction, over the filter history.
 
 The forward filter hands every transition to :attr:`Estimator.history
-<kew_estimator.estimator.Estimator>`; :meth:`RtsSmoother.append` has that signature and
+<kew_estimator.core.estimator.Estimator>`; :meth:`RtsSmoother.append` has that signature and
 stores each transition as one fixed-size binary record in an anonymous file (created
 in the output folder and unlinked at once, so memory does not grow with the flight and
 nothing is left behind whatever way the process ends). After the forward pass
@@ -222,7 +222,7 @@ class RtsSmoother:
         Parameters
         ----------
         write : callable
-            Called with each forward :class:`~kew_estimator.events.Record`.
+            Called with each forward :class:`~kew_estimator.core.events.Record`.
 
         Returns
         -------
@@ -315,7 +315,7 @@ class RtsSmoother:
 
         Parameters
         ----------
-        outputs : kew_estimator.writers.Outputs, optional
+        outputs : kew_estimator.io.writers.Outputs, optional
             A reduction's outputs: the file joins them and is moved into place with them
             by ``outputs.commit`` (before ``summary.json``).
         path : str or Path, optional
@@ -333,8 +333,8 @@ class RtsSmoother:
             ``forward_sigma_time_average``, and with ``truth`` the time-averaged absolute
             errors ``errors_time_average`` and ``forward_errors_time_average``.
         """
-        from .csvtext import csv_lines
-        from .writers import AtomicFile, OutputError
+        from kew_estimator.io.csvtext import csv_lines
+        from kew_estimator.io.writers import AtomicFile, OutputError
 
         n, names = self.n, self.state_names
         rows = self.records or len(self)

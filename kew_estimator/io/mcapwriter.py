@@ -10,7 +10,7 @@ per message (Message, and its MessageIndex entry), which are packed here directl
 
 Besides :meth:`McapWriter.add_message` it accepts messages already framed as MCAP
 Message records (:meth:`McapWriter.add_framed`): the reducer's template serialiser
-(:mod:`kew_estimator.cdrtemplate`) produces all the estimate messages of one record as
+(:mod:`kew_estimator.io.cdrtemplate`) produces all the estimate messages of one record as
 one block of bytes, which is appended to the chunk in one go.
 """
 from __future__ import annotations
@@ -25,7 +25,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, ChunkIndex, DataEnd, Footer, Header, Schema, Statistics, \
     SummaryOffset
 
-from .checksum import crc32
+from kew_estimator.io.checksum import crc32
 
 MAGIC = b'\x89MCAP0\r\n'
 #: opcode, record length, channel id, sequence, log time, publish time

@@ -24,7 +24,7 @@ from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
-from ._jit import jit
+from kew_estimator.core._jit import jit
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 STATUS_NAME = 'kew_estimator: filter'
@@ -154,9 +154,9 @@ def filter_status(est: Any, record: Any, extra: Optional[Mapping[str, Any]] = No
 
     Parameters
     ----------
-    est : kew_estimator.estimator.Estimator
+    est : kew_estimator.core.estimator.Estimator
         Its ``stats`` and ``state_names`` are read.
-    record : kew_estimator.events.Record or None
+    record : kew_estimator.core.events.Record or None
         The latest record (None before the first processed IRU sample).
     extra : Mapping, optional
         More key/values appended as strings (e.g. the live node's input health).

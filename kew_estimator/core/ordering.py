@@ -45,7 +45,7 @@ from typing import Any, Callable, NamedTuple, Optional
 
 import numpy as np
 
-from .events import Event, IruSample, ValveCommand, WHY_ERROR, WHY_EVENT, WHY_NON_FINITE
+from kew_estimator.core.events import Event, IruSample, ValveCommand, WHY_ERROR, WHY_EVENT, WHY_NON_FINITE
 
 #: s; a forward stamp jump longer than this restarts the estimator instead of coasting
 #: (the core coasts in steps of one sample period: ~40 us each, so 60 s take ~0.25 s,
@@ -59,7 +59,7 @@ def clock_jump_threshold(params: Any) -> float:
 
     Parameters
     ----------
-    params : kew_estimator.config.Params
+    params : kew_estimator.core.params.Params
         ``filter.max_gap`` and ``iru.sample_period`` are read.
 
     Returns
@@ -328,7 +328,7 @@ class CoreGuard:
         k : int
             The next event to feed.
         out : list
-            Record rows (ndarray, :class:`~kew_estimator.events.RecordLayout`, valid
+            Record rows (ndarray, :class:`~kew_estimator.core.events.RecordLayout`, valid
             until the next call) and records, in order.
         """
         est = self.estimator

@@ -59,7 +59,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any, Callable, Mapping, Optional, Sequence
 from urllib.parse import parse_qs, urlsplit
 
-from kew_estimator.cli import split_ros_args
+from kew_estimator.ros.args import split_ros_args
 
 NODE_NAME = 'kew_estimator'
 MONITOR_NODE_NAME = 'kew_estimator_monitor'
@@ -202,7 +202,7 @@ def load_monitor_config(path: str, node_name: str = NODE_NAME) -> MonitorConfig:
     """
     import yaml
 
-    from kew_estimator.config import yaml_load
+    from kew_estimator.core.params import yaml_load
 
     try:
         with open(path, 'rb') as fh:

@@ -3,11 +3,11 @@
 Input events held as columns: the offline reader's batches, without an object per event.
 
 A chunk of a bag holds thousands of IRU samples and valve commands. Decoded with numpy
-(:mod:`kew_estimator.cdrbatch`), their numbers are already arrays; making an
-:class:`~kew_estimator.events.IruSample` of each, only for the encoder to turn them back
-into arrays (:class:`~kew_estimator.estimator.EventEncoder`), was most of the reader's
+(:mod:`kew_estimator.io.cdrbatch`), their numbers are already arrays; making an
+:class:`~kew_estimator.core.events.IruSample` of each, only for the encoder to turn them back
+into arrays (:class:`~kew_estimator.core.estimator.EventEncoder`), was most of the reader's
 cost. :class:`EventColumns` keeps them as arrays through the reordering
-(:class:`~kew_estimator.bagio.InputBag`) to the encoder, and makes an event object only
+(:class:`~kew_estimator.io.bagio.InputBag`) to the encoder, and makes an event object only
 where one is asked for (``cols[i]``: the per-event path of the guard, or
 :meth:`EventColumns.to_list`). A row may also hold an event object as it is (a message
 the one-message decoders took, or an event pushed one at a time).
@@ -23,7 +23,7 @@ from typing import Any, Iterable, Optional, Sequence
 
 import numpy as np
 
-from .events import Event, IruSample, ValveCommand
+from kew_estimator.core.events import Event, IruSample, ValveCommand
 
 #: row kinds: an IRU sample as numbers, a valve command (its ``commands`` tuple in
 #: ``ref``), an event object in ``ref``

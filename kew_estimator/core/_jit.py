@@ -23,10 +23,11 @@ from typing import Callable, TypeVar
 
 F = TypeVar('F', bound=Callable)
 
-#: the modules that define compiled kernels (each imports :func:`jit` from here)
-KERNEL_MODULES = ('_jit.py', 'bagio.py', 'csvtext.py', 'diagnostics.py', 'ekf.py',
-                  'estimator.py', 'model.py', 'valve.py')
-_HERE = Path(__file__).resolve().parent
+#: the modules that define compiled kernels (each imports :func:`jit` from here), relative
+#: to the package folder
+KERNEL_MODULES = ('core/_jit.py', 'io/bagio.py', 'io/csvtext.py', 'core/diagnostics.py',
+                  'core/ekf.py', 'core/estimator.py', 'core/model.py', 'core/valve.py')
+_HERE = Path(__file__).resolve().parent.parent
 
 
 def drop_stale_caches(package: Path = _HERE) -> bool:
@@ -52,17 +53,18 @@ def drop_stale_caches(package: Path = _HERE) -> bool:
             digest.update((package / name).read_bytes())
         except OSError:
             digest.update(name.encode())
-    cache = package / '__pycache__'
-    stamp = cache / 'kernels.sha256'
+    caches = sorted({(package / name).parent / '__pycache__' for name in KERNEL_MODULES})
+    stamp = package / 'core' / '__pycache__' / 'kernels.sha256'
     try:
         if stamp.read_text() == digest.hexdigest():
             return False
     except OSError:
         pass
     try:
-        cache.mkdir(exist_ok=True)
-        for f in list(cache.glob('*.nbi')) + list(cache.glob('*.nbc')):
-            f.unlink(missing_ok=True)
+        for cache in caches:
+            cache.mkdir(exist_ok=True)
+            for f in list(cache.glob('*.nbi')) + list(cache.glob('*.nbc')):
+                f.unlink(missing_ok=True)
         stamp.write_text(digest.hexdigest())
     except OSError:
         return False
