@@ -34,10 +34,7 @@ import numpy as np
 
 from kew_estimator.core._jit import jit
 from kew_estimator.core.ekf import vecmat
-
-#: ICD order of the eight divert misalignments.
-MISALIGNMENT_NAMES = ('dtheta1', 'dphi1', 'dpsi2', 'dphi2', 'dtheta3', 'dphi3', 'dpsi4',
-                      'dphi4')
+from kew_estimator.icd import MISALIGNMENT_NAMES
 
 
 @dataclass(frozen=True)

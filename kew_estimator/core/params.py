@@ -22,12 +22,8 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
 
-DIVERT_NAMES = ('dvt1', 'dvt2', 'dvt3', 'dvt4')
-ACS_NAMES = ('acs1', 'acs2', 'acs3', 'acs4')
-VALVE_NAMES = ACS_NAMES + DIVERT_NAMES
-#: In-plane misalignment angle of each divert thruster (ICD section 1).
-IN_PLANE = {1: 'dtheta1', 2: 'dpsi2', 3: 'dtheta3', 4: 'dpsi4'}
-ROLL_PLANE = {1: 'dphi1', 2: 'dphi2', 3: 'dphi3', 4: 'dphi4'}
+from kew_estimator.icd import ACS_NAMES, DIVERT_NAMES, IN_PLANE, ROLL_PLANE, VALVE_NAMES
+
 G0 = 9.80665
 
 
