@@ -12,6 +12,8 @@ from typing import Optional, Union
 
 import numpy as np
 
+from kew_estimator.core.layout import MODE_NAMES, RecordColumns
+
 
 @dataclass(frozen=True)
 class IruSample:
@@ -136,32 +138,31 @@ class Record:
     extras: dict = field(default_factory=dict)
 
 
-#: kinds of events in the compiled loop's arrays (``estimator.EventArrays``)
+#: kinds of events in the compiled loop's arrays (``loop.EventTable``)
 EV_VALVE, EV_IRU, EV_OTHER = 0, 1, 2
 #: why the compiled loop (``Estimator.run_events``) returned: all fed, a record at the
 #: stop time, an event left to the per-event path, rows full, a non-finite state, log
 #: full, an exception at the event
 WHY_DONE, WHY_STOP, WHY_EVENT, WHY_FULL, WHY_NON_FINITE, WHY_LOG, WHY_ERROR = range(7)
-#: record modes by the code a record row carries
-MODE_NAMES = ('active', 'off', 'frozen')
-#: the arrays of a :class:`Record`, in the order a record row holds them, with their
-#: shapes (``n``: the number of states)
+#: the arrays of a :class:`~kew_estimator.core.events.Record`, in the order a record row
+#: holds them, with their shapes (``n``: the number of states)
 RECORD_ARRAYS = (('x', ('n',)), ('P', ('n', 'n')), ('innovation', (6,)), ('S', (6, 6)),
                  ('inertia', (3,)), ('attitude', (3,)), ('velocity', (3,)),
                  ('position', (3,)), ('divert_predicted', (3,)), ('divert_implied', (3,)),
                  ('thrust', (8,)))
+#: the scalars after the arrays, in order, then ``active`` (n numbers, 0 or 1)
+RECORD_SCALARS = ('t', 'stamp', 'nis', 'mass', 'mismatch', 'switch_bound', 'mode',
+                  'nis_dof', 'dt')
 
 
 class RecordLayout:
     """
-    Where each number of a :class:`Record` of ``n`` states sits in one float64 row.
+    Where each number of a Record of ``n`` states sits in one float64 row.
 
     The compiled filter steps write records as rows of an array, many at a time; the
     writers take such rows as they are. First the record's arrays in the order of
-    :data:`RECORD_ARRAYS` (the first :attr:`arrays` numbers, ``P`` and ``S`` row-major),
-    then ``t``, ``stamp``, ``nis``, ``mass``, ``mismatch``, ``switch_bound``, the mode's
-    code (index in :data:`MODE_NAMES`), ``nis_dof``, the interval length (s) and
-    ``active`` (n, 0 or 1).
+    :data:`RECORD_ARRAYS` (``P`` and ``S`` row-major), then :data:`RECORD_SCALARS`
+    (``mode`` as its index in :data:`MODE_NAMES`), then ``active``.
 
     Parameters
     ----------
@@ -170,10 +171,14 @@ class RecordLayout:
 
     Attributes
     ----------
-    slices : dict
-        Columns of each of :data:`RECORD_ARRAYS`.
-    shapes : dict
-        Shape of each of :data:`RECORD_ARRAYS`.
+    slices, shapes : dict
+        Columns and shape of each of :data:`RECORD_ARRAYS`.
+    arrays : int
+        Numbers of the arrays (``x`` to ``thrust``).
+    columns : RecordColumns
+        The first column of every part.
+    width : int
+        Numbers in a row.
     """
 
     def __init__(self, n: int) -> None:
@@ -182,18 +187,22 @@ class RecordLayout:
         self.shapes: dict[str, tuple[int, ...]] = {}
         o = 0
         for name, shape in RECORD_ARRAYS:
-            shape = tuple(n if d == 'n' else d for d in shape)
-            size = int(np.prod(shape))
+            dims = tuple(n if d == 'n' else int(d) for d in shape)
+            size = int(np.prod(dims))
             self.slices[name] = slice(o, o + size)
-            self.shapes[name] = shape
+            self.shapes[name] = dims
             o += size
-        #: numbers of the arrays (x to thrust)
         self.arrays = o
-        self.t, self.stamp, self.nis, self.mass, self.mismatch, self.switch_bound = \
-            range(o, o + 6)
-        self.mode, self.nis_dof, self.dt = o + 6, o + 7, o + 8
-        self.active = o + 9
-        self.width = o + 9 + n
+        scalars = {name: o + i for i, name in enumerate(RECORD_SCALARS)}
+        self.t, self.stamp, self.nis = scalars['t'], scalars['stamp'], scalars['nis']
+        self.mass, self.mismatch = scalars['mass'], scalars['mismatch']
+        self.switch_bound, self.mode = scalars['switch_bound'], scalars['mode']
+        self.nis_dof, self.dt = scalars['nis_dof'], scalars['dt']
+        self.active = o + len(RECORD_SCALARS)
+        self.width = self.active + n
+        self.columns = RecordColumns(
+            *(self.slices[name].start for name, _ in RECORD_ARRAYS),
+            *(scalars[name] for name in RECORD_SCALARS), self.active)
 
     def record(self, row: np.ndarray) -> Record:
         """

@@ -23,7 +23,7 @@ from __future__ import annotations
 import cmath
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import numpy as np
 
@@ -341,19 +341,61 @@ def _segment_lag(y0: float, v0: float, u: float, tau_s: float, wn: float, l1: co
     return u + e1, v1, i0, i1, ell
 
 
+class BankArrays(NamedTuple):
+    """
+    The arrays of a :class:`ValveBank`, as the compiled steps take them.
+
+    Attributes
+    ----------
+    y, v : ndarray, shape (nv,)
+        Normalised thrust response and its rate.
+    starts, ends : ndarray, shape (nv, room)
+        Delayed pulses ``[start, end)`` per valve, in start order (end inf while open).
+    count : ndarray of int64, shape (nv,)
+        Pulses held per valve.
+    wn, l1, l2 : ndarray, shape (nv,)
+        Natural frequency and characteristic roots (complex) of each valve's response.
+    out : ndarray, shape (5, nv)
+        What :func:`advance_bank` gives per valve (see there).
+    ell : ndarray, shape (nv,)
+        First-order lag of each valve's normalised thrust.
+    command : ndarray of bool, shape (nv,)
+        Each valve's current command (open).
+    on, off : ndarray, shape (nv,)
+        Command-to-valve delays, s.
+    time : ndarray, shape (1,)
+        The bank's time, s (NaN before the first advance).
+    """
+
+    y: np.ndarray
+    v: np.ndarray
+    starts: np.ndarray
+    ends: np.ndarray
+    count: np.ndarray
+    wn: np.ndarray
+    l1: np.ndarray
+    l2: np.ndarray
+    out: np.ndarray
+    ell: np.ndarray
+    command: np.ndarray
+    on: np.ndarray
+    off: np.ndarray
+    time: np.ndarray
+
+
 @jit
-def _advance_bank(y: np.ndarray, v: np.ndarray, t0: float, t1: float, starts: np.ndarray,
-                  ends: np.ndarray, count: np.ndarray, wn: np.ndarray, l1: np.ndarray,
-                  l2: np.ndarray, out: np.ndarray, ell: np.ndarray, tau: float) -> None:
+def advance_bank(bank: BankArrays, t0: float, t1: float, tau: float) -> None:
     """
     Integrate every valve of a bank from ``t0`` to ``t1`` (in place).
 
-    ``out[0..4, i]``: integral of ``max(y, 0)`` (s), integral of ``(t1 - s) max(y, 0)``
+    ``bank.out[0..4, i]``: integral of ``max(y, 0)`` (s), integral of ``(t1 - s) max(y, 0)``
     (s^2), ``max(y, 0)`` at ``t0`` and at ``t1``, and the integral of the first-order
     lag ``tau l' = max(y, 0) - l`` (s; equal to row 0 when ``tau`` is 0) of valve ``i``.
-    ``ell`` holds the lag states. Pulses that ended by ``t1`` are dropped. Pulses are in
+    ``bank.ell`` holds the lag states. Pulses that ended by ``t1`` are dropped. Pulses are in
     start order with non-decreasing ends, so one sweep unites overlapping ones.
     """
+    y, v, starts, ends, count = bank.y, bank.v, bank.starts, bank.ends, bank.count
+    wn, l1, l2, out, ell = bank.wn, bank.l1, bank.l2, bank.out, bank.ell
     inv_tau = 1.0 / tau if tau > 0.0 else 0.0
     span = t1 - t0
     decay = math.exp(-span * inv_tau) if tau > 0.0 else 1.0
@@ -417,8 +459,7 @@ def _advance_bank(y: np.ndarray, v: np.ndarray, t0: float, t1: float, starts: np
 
 
 @jit
-def _set_command(starts: np.ndarray, ends: np.ndarray, count: np.ndarray, command: np.ndarray,
-                 on: np.ndarray, off: np.ndarray, i: int, t: float, is_open: bool) -> bool:
+def set_command(bank: BankArrays, i: int, t: float, is_open: bool) -> bool:
     """
     Apply a command of valve ``i`` at driver time ``t`` (s) to its delayed pulses.
 
@@ -432,17 +473,18 @@ def _set_command(starts: np.ndarray, ends: np.ndarray, count: np.ndarray, comman
         False, with nothing changed, when an open finds no room for another pulse
         (the caller grows the arrays and applies it again).
     """
+    command, starts, ends, count = bank.command, bank.starts, bank.ends, bank.count
     if is_open == command[i]:
         return True
     n = count[i]
     if is_open:
         if n == starts.shape[1]:
             return False
-        starts[i, n] = t + on[i]
+        starts[i, n] = t + bank.on[i]
         ends[i, n] = np.inf
         count[i] = n + 1
     else:
-        end = t + off[i]
+        end = t + bank.off[i]
         if end <= starts[i, n - 1]:
             count[i] = n - 1
         else:
@@ -517,11 +559,9 @@ class ValveBank:
         is_open : bool
             True to open, False to close.
         """
-        if not _set_command(self._starts, self._ends, self._count, self.command, self._on,
-                            self._off, i, t, is_open):
+        if not set_command(self.arrays, i, t, is_open):
             self.grow()
-            _set_command(self._starts, self._ends, self._count, self.command, self._on,
-                         self._off, i, t, is_open)
+            set_command(self.arrays, i, t, is_open)
 
     def grow(self) -> None:
         """Double the room for delayed pulses per valve (the arrays are replaced)."""
@@ -531,30 +571,16 @@ class ValveBank:
             grown[:, :n] = getattr(self, name)
             setattr(self, name, grown)
 
-    def kernel_arrays(self) -> tuple:
+    @property
+    def arrays(self) -> BankArrays:
         """
-        Return the bank's arrays in :func:`_advance_bank`'s order, for compiled callers.
+        The bank's arrays for compiled callers (changed in place by them).
 
-        Returns
-        -------
-        tuple
-            ``y, v, starts, ends, count, wn, l1, l2, out, ell`` (integrated in place;
-            the caller sets :attr:`t` afterwards). Fetch again after
-            :meth:`set_command`: the pulse arrays grow by replacement.
+        Fetch again after :meth:`grow`: the pulse arrays grow by replacement.
         """
-        return (self.y, self.v, self._starts, self._ends, self._count, self._wn, self._l1,
-                self._l2, self._out, self.ell)
-
-    def command_arrays(self) -> tuple:
-        """
-        Return the arrays :func:`_set_command` changes, after those of the pulses.
-
-        Returns
-        -------
-        tuple
-            ``command, on_delay, off_delay, time`` (``time``: :attr:`time`).
-        """
-        return self.command, self._on, self._off, self.time
+        return BankArrays(self.y, self.v, self._starts, self._ends, self._count, self._wn,
+                          self._l1, self._l2, self._out, self.ell, self.command, self._on,
+                          self._off, self.time)
 
     def delayed_command(self, i: int, t: float) -> float:
         """Return ``u(t)`` of valve ``i``, the delayed command (union of its pulses)."""
@@ -589,8 +615,7 @@ class ValveBank:
             out[4] = 0.0
             out[2] = out[3] = np.maximum(self.y, 0.0)
             return out
-        _advance_bank(self.y, self.v, t0, t1, self._starts, self._ends, self._count,
-                      self._wn, self._l1, self._l2, out, self.ell, self.lag_time_constant)
+        advance_bank(self.arrays, t0, t1, self.lag_time_constant)
         self.t = t1
         return out
 
