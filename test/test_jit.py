@@ -47,19 +47,23 @@ def test_caches_are_dropped_when_any_kernel_module_changes(tmp_path):
     from kew_estimator.core import _jit
     pkg = tmp_path / 'pkg'
     pkg.mkdir()
-    src = Path(_jit.__file__).parent
-    for name in _jit.KERNEL_MODULES:
-        (pkg / name).write_bytes((src / name).read_bytes())
-    cache = pkg / '__pycache__'
+    src = Path(_jit.__file__).parent.parent
+    for path in _jit.kernel_modules(src):
+        rel = path.relative_to(src)
+        (pkg / rel).parent.mkdir(parents=True, exist_ok=True)
+        (pkg / rel).write_bytes(path.read_bytes())
+    cache = pkg / 'core' / '__pycache__'
     cache.mkdir()
     (cache / 'estimator._step-1.py311.nbi').write_bytes(b'index')
     (cache / 'estimator._step-1.py311.1.nbc').write_bytes(b'code')
     (cache / 'other.pyc').write_bytes(b'bytecode')
     assert _jit.drop_stale_caches(pkg)           # no digest yet: dropped
-    assert sorted(f.name for f in cache.iterdir()) == ['kernels.sha256', 'other.pyc']
+    assert sorted(f.name for f in cache.iterdir()) == ['other.pyc']
+    assert (pkg / '__pycache__' / 'kernels.sha256').exists()
     (cache / 'estimator._step-1.py311.nbi').write_bytes(b'index')
     assert not _jit.drop_stale_caches(pkg)       # unchanged sources: kept
     assert (cache / 'estimator._step-1.py311.nbi').exists()
-    (pkg / 'model.py').write_text((pkg / 'model.py').read_text() + '\n# edited\n')
+    (pkg / 'core' / 'model.py').write_text((pkg / 'core' / 'model.py').read_text()
+                                           + '\n# edited\n')
     assert _jit.drop_stale_caches(pkg)           # another file than the kernel's own
     assert not (cache / 'estimator._step-1.py311.nbi').exists()

@@ -23,18 +23,34 @@ from typing import Callable, TypeVar
 
 F = TypeVar('F', bound=Callable)
 
-#: the modules that define compiled kernels (each imports :func:`jit` from here), relative
-#: to the package folder
-KERNEL_MODULES = ('core/_jit.py', 'io/bagio.py', 'io/csvtext.py', 'core/diagnostics.py',
-                  'core/ekf.py', 'core/estimator.py', 'core/model.py', 'core/valve.py')
 _HERE = Path(__file__).resolve().parent.parent
+
+
+def kernel_modules(package: Path = _HERE) -> list[Path]:
+    """
+    Return the package's modules that define compiled kernels (with ``@jit``).
+
+    Parameters
+    ----------
+    package : Path
+        The package folder.
+
+    Returns
+    -------
+    list of Path
+        Sorted; this module first.
+    """
+    found = sorted(p for p in package.rglob('*.py')
+                   if p.name != '_jit.py' and '@jit' in p.read_text(errors='replace'))
+    return sorted(package.rglob('_jit.py')) + found
 
 
 def drop_stale_caches(package: Path = _HERE) -> bool:
     """
     Delete the package's numba caches when a kernel module differs from when they were made.
 
-    The digest of :data:`KERNEL_MODULES` is kept in ``__pycache__/kernels.sha256``.
+    The digest of :func:`kernel_modules` is kept in the package's
+    ``__pycache__/kernels.sha256``.
     Nothing fails when the folder cannot be written (the caches stay as they are).
 
     Parameters
@@ -48,19 +64,22 @@ def drop_stale_caches(package: Path = _HERE) -> bool:
         Whether caches were dropped.
     """
     digest = hashlib.sha256()
-    for name in KERNEL_MODULES:
+    modules = kernel_modules(package)
+    for path in modules:
+        digest.update(str(path.relative_to(package)).encode())
         try:
-            digest.update((package / name).read_bytes())
+            digest.update(path.read_bytes())
         except OSError:
-            digest.update(name.encode())
-    caches = sorted({(package / name).parent / '__pycache__' for name in KERNEL_MODULES})
-    stamp = package / 'core' / '__pycache__' / 'kernels.sha256'
+            pass
+    caches = sorted({path.parent / '__pycache__' for path in modules})
+    stamp = package / '__pycache__' / 'kernels.sha256'
     try:
         if stamp.read_text() == digest.hexdigest():
             return False
     except OSError:
         pass
     try:
+        stamp.parent.mkdir(exist_ok=True)
         for cache in caches:
             cache.mkdir(exist_ok=True)
             for f in list(cache.glob('*.nbi')) + list(cache.glob('*.nbc')):

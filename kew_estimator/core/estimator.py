@@ -503,6 +503,16 @@ class Estimator:
         """Euler angles (rad) integrated from the estimated rates, for the record."""
         return self.fs.att
 
+    @property
+    def velocity(self) -> np.ndarray:
+        """Inertial velocity (m/s) integrated for the record."""
+        return self.fs.vel
+
+    @property
+    def position(self) -> np.ndarray:
+        """Inertial position (m) integrated for the record."""
+        return self.fs.pos
+
     def _scalar(self, index: int) -> Optional[float]:
         v = float(self.fs.st[index])
         return None if v != v else v
