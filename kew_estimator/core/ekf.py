@@ -296,30 +296,15 @@ def innovation(z: np.ndarray, hx: np.ndarray, H: np.ndarray, P: np.ndarray,
     y : ndarray, shape (m,)
         ``z - h(x)``.
     S : ndarray, shape (m, m)
-        ``H P H^T + R``.
+        ``H P H^T + R``, symmetrised.
     nis : float
         ``y^T S^-1 y``.
     HP : ndarray, shape (m, n)
-        ``H P`` (:func:`matmul`'s), which :func:`joseph_update` needs too.
+        ``H P``, which :func:`joseph_update` needs too.
     """
     y = z - hx
     HP = matmul(H, P)
-    # symmetrize(_times_transpose(HP, H) + R), each entry formed once, in its order
-    m, n = H.shape
-    S = np.empty((m, m))
-    for i in range(m):
-        for j in range(i, m):
-            acc = 0.0
-            for p in range(n):
-                b = H[j, p]
-                if b != 0.0:
-                    acc += HP[i, p] * b
-            if i == j:
-                S[i, i] = acc + R[i, i]
-            else:
-                v = 0.5 * ((acc + R[i, j]) + (acc + R[j, i]))
-                S[i, j] = v
-                S[j, i] = v
+    S = symmetrize(_times_transpose(HP, H) + R)
     w = cholesky_solve(S, y.reshape((y.size, 1)))
     nis = 0.0
     for i in range(y.size):
@@ -334,6 +319,11 @@ def joseph_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R:
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     Kalman update in Joseph form, optionally with some states held (Schmidt-Kalman).
+
+    ``K = P H^T S^-1`` with the rows of held states set to zero, ``x+ = x + K y`` and
+    ``P+ = (I - K H) P (I - K H)^T + K R K^T``. The Joseph form is used because it
+    keeps ``P+`` symmetric positive semi-definite for *any* gain, and the gain with
+    held rows is not the optimal one, for which the short form ``(I - K H) P`` would do.
 
     Parameters
     ----------
@@ -359,88 +349,19 @@ def joseph_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R:
         Posterior state and covariance.
     K : ndarray, shape (n, m)
         The gain used.
-
-    Notes
-    -----
-    Only the gain rows of the states not held are solved for (each is a column of
-    ``S^-1 H P`` on its own). ``I - K H`` is the identity on the rows of held states,
-    so only the rows of the others are formed, and ``(I - K H) P (I - K H)^T + K R K^T``
-    is summed term by term as the dense products (:func:`matmul`, :func:`sandwich`)
-    would sum it, less the terms known to be exact zeros: the same numbers to the last
-    bit (``test_estimator.py`` holds it to them), with a fraction of the work and of
-    the temporary matrices when most states are held. The posterior is symmetric by
-    construction (each pair is computed once).
     """
-    n, m = x.size, y.size
+    n = x.size
     if HP is None:
         HP = matmul(H, P)
-    act = np.empty(n, dtype=np.int64)
-    pos = np.full(n, -1, dtype=np.int64)         # row of each state not held in A, AP
-    na = 0
+    K = np.ascontiguousarray(cholesky_solve(S, HP).T)      # S symmetric: (S^-1 H P)^T
+    if frozen is not None:
+        for i in range(n):
+            if frozen[i]:
+                K[i, :] = 0.0
+    I_KH = -matmul(K, H)
     for i in range(n):
-        if frozen is None or not frozen[i]:
-            act[na] = i
-            pos[i] = na
-            na += 1
-    B = np.empty((m, na))
-    for p in range(m):
-        for c in range(na):
-            B[p, c] = HP[p, act[c]]
-    X = cholesky_solve(S, B)
-    K = np.zeros((n, m))
-    for c in range(na):
-        for p in range(m):
-            K[act[c], p] = X[p, c]
-    x_post = _plus_product(x, K, y)
-    # A: the rows of I - K H of the states not held; AP: the same rows of (I - K H) P;
-    # KR: of K R. nz: where a row of A is not zero
-    A = np.zeros((na, n))
-    AP = np.zeros((na, n))
-    KR = np.zeros((na, m))
-    nz = np.empty((na, n), dtype=np.int64)
-    cnt = np.zeros(na, dtype=np.int64)
-    for c in range(na):
-        i = act[c]
-        for q in range(m):
-            a = K[i, q]
-            if a != 0.0:
-                for j in range(n):
-                    A[c, j] += a * H[q, j]
-                for j in range(m):
-                    KR[c, j] += a * R[q, j]
-        for j in range(n):
-            A[c, j] = -A[c, j]
-        A[c, i] += 1.0
-        for p in range(n):
-            a = A[c, p]
-            if a != 0.0:
-                nz[c, cnt[c]] = p
-                cnt[c] += 1
-                for j in range(n):
-                    AP[c, j] += a * P[p, j]
-    P_post = np.empty((n, n))
-    for j in range(n):
-        c = pos[j]
-        for i in range(j + 1):
-            r = pos[i]
-            if c < 0:
-                # a held j: its row of I - K H is e_j and K's is zero, so the dense sums
-                # are 0.0 + AP[i, j] * 1.0 (+ 0.0): AP[i, j], with -0.0 made 0.0
-                v = 0.0 + (AP[r, j] if r >= 0 else 0.0 + P[i, j])
-            else:
-                acc = 0.0
-                for e in range(cnt[c]):
-                    p = nz[c, e]
-                    acc += (AP[r, p] if r >= 0 else 0.0 + P[i, p]) * A[c, p]
-                acc2 = 0.0
-                for q in range(m):
-                    k = K[j, q]
-                    if k != 0.0:
-                        acc2 += (KR[r, q] if r >= 0 else 0.0) * k
-                v = acc + acc2
-            P_post[i, j] = v
-            P_post[j, i] = v
-    return x_post, P_post, K
+        I_KH[i, i] += 1.0
+    return _plus_product(x, K, y), sandwich(I_KH, P) + sandwich(K, R), K
 
 
 @jit
@@ -448,6 +369,8 @@ def predict(x1: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray,
             dx0: Optional[np.ndarray] = None) -> tuple[np.ndarray, np.ndarray]:
     """
     Carry a (possibly updated) start state across the interval.
+
+    ``x = f(x0) + F (x0+ - x0)`` and ``P1 = F P0+ F^T + Q``.
 
     Parameters
     ----------
@@ -467,52 +390,5 @@ def predict(x1: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray,
     x, P : ndarray
         State and covariance at the end of the interval.
     """
-    n = P.shape[0]
-    # rows of F that are zero off the diagonal (the parameters', the identity's); the
-    # others (the rates') are few. F P is kept for the others only, and every sum runs
-    # over the terms sandwich(F, P) sums, in its order, less exact zeros: its numbers
-    # to the last bit
-    full = np.empty(n, dtype=np.int64)       # row of F P kept for a full row, else -1
-    nf = 0
-    for i in range(n):
-        full[i] = -1
-        for p in range(n):
-            if p != i and F[i, p] != 0.0:
-                full[i] = nf
-                nf += 1
-                break
-    FP = np.zeros((nf, n))
-    for i in range(n):
-        r = full[i]
-        if r >= 0:
-            for p in range(n):
-                a = F[i, p]
-                if a != 0.0:
-                    for j in range(n):
-                        FP[r, j] += a * P[p, j]
     x = x1 if dx0 is None else _plus_product(x1, F, dx0)
-    P1 = np.empty((n, n))
-    for j in range(n):
-        fj = F[j, j]
-        for i in range(j + 1):
-            r = full[i]
-            if full[j] < 0:
-                acc = 0.0
-                if fj != 0.0:
-                    if r >= 0:
-                        acc += FP[r, j] * fj
-                    else:
-                        acc += (0.0 + F[i, i] * P[i, j] if F[i, i] != 0.0 else 0.0) * fj
-            else:
-                acc = 0.0
-                for p in range(n):
-                    b = F[j, p]
-                    if b != 0.0:
-                        if r >= 0:
-                            acc += FP[r, p] * b
-                        else:
-                            acc += (0.0 + F[i, i] * P[i, p] if F[i, i] != 0.0 else 0.0) * b
-            v = acc + 0.5 * (Q[i, j] + Q[j, i])
-            P1[i, j] = v
-            P1[j, i] = v
-    return x, P1
+    return x, sandwich(F, P) + 0.5 * (Q + Q.T)
