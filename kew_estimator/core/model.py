@@ -324,127 +324,175 @@ def interval_model(z: np.ndarray, u: np.ndarray, dt: float, mass: float, inertia
         Force impulse over the interval, N s.
     """
     res = np.empty((z.shape[0], 12))
-    _interval_rows(z, u, dt, mass, inertia, r_iru, C0, C1, tau, res, 0, 3, 6, 9)
+    _interval_rows(z, u, dt, mass, inertia, (r_iru, C0, C1, tau), res, (0, 3, 6, 9))
     return (np.ascontiguousarray(res[:, 0:3]), np.ascontiguousarray(res[:, 3:6]),
             np.ascontiguousarray(res[:, 6:9]), np.ascontiguousarray(res[:, 9:12]))
 
 
 @jit
 def _interval_rows(z: np.ndarray, u: np.ndarray, dt: float, mass: float,
-                   inertia: np.ndarray, r_iru: np.ndarray, C0: np.ndarray, C1: np.ndarray,
-                   tau: float, out: np.ndarray, c_w1: int, c_wm: int, c_f: int,
-                   c_imp: int) -> None:
+                   inertia: np.ndarray, geo: tuple[np.ndarray, np.ndarray, np.ndarray, float],
+                   out: np.ndarray, cols: tuple[int, int, int, int]) -> None:
     """
     :func:`interval_model`, its four results written into columns of ``out``.
 
-    Row ``b`` of ``out`` gets ``omega1`` in columns ``c_w1 .. c_w1 + 2``, ``omega_mean``
-    at ``c_wm``, ``f_mean`` at ``c_f`` and ``f_impulse`` at ``c_imp`` (-1: not written),
-    so that a caller with its own output array needs no temporaries.
+    ``geo`` is ``(r_iru, C0, C1, tau)``. Row ``b`` of ``out`` gets ``omega1`` in columns
+    ``cols[0] .. cols[0] + 2``, ``omega_mean`` at ``cols[1]``, ``f_mean`` at ``cols[2]``
+    and ``f_impulse`` at ``cols[3]`` (-1: not written), so that a caller with its own
+    output array needs no temporaries.
     """
-    nb = z.shape[0]
-    factors = z.shape[1] >= 22
-    lagged = tau > 0.0
-    nr = 3 if lagged else 2
+    nr = 3 if geo[3] > 0.0 else 2
+    # per row: [F, M0] of each thrust integral (rows of fm); base and dmat are the
+    # parts without misalignment and per misalignment, reused while the row's
+    # thrust-level factors stay those of the previous row
     base = np.empty((nr, 6))
-    # per misalignment, its coefficients of the nr * 6 forces and moments, row-major
     dmat = np.empty((8, nr * 6))
-    uk = np.ascontiguousarray(u[:nr]).copy()
-    ix, iy, iz = inertia[0], inertia[1], inertia[2]
-    cx, cy, cz = (iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz
-    # the rows' divisors, as reciprocals (a division costs several multiplications)
-    rx, ry, rz, rdt = 1.0 / ix, 1.0 / iy, 1.0 / iz, 1.0 / dt
-    rxdt, rydt, rzdt, rmd = 1.0 / (ix * dt), 1.0 / (iy * dt), 1.0 / (iz * dt), 1.0 / (mass * dt)
-    third, sixth = 1.0 / 3.0, 1.0 / 6.0
     fm = np.empty((nr, 6))
-    fm_flat = fm.reshape(nr * 6)
-    # misalignments that are zero in every row add nothing: their terms are skipped
+    mis = _misalignments_present(z)
+    for b in range(z.shape[0]):
+        if _factors_changed(z, b):
+            _thrust_terms(z[b], u, geo[1], geo[2], mis, base, dmat)
+        _forces_moments(z[b], mis, base, dmat, fm)
+        _interval_row(z[b], fm, dt, mass, inertia, geo, out[b], cols)
+
+
+@jit
+def _misalignments_present(z: np.ndarray) -> np.ndarray:
+    """The misalignments (0..7) not zero in some row: the others add nothing."""
     mis = np.empty(8, dtype=np.int64)
     nm = 0
     for m in range(8):
-        for b in range(nb):
+        for b in range(z.shape[0]):
             if z[b, 6 + m] != 0.0:
                 mis[nm] = m
                 nm += 1
                 break
-    for b in range(nb):
-        fresh = b == 0
-        if factors and not fresh:
+    return mis[:nm]
+
+
+@jit
+def _factors_changed(z: np.ndarray, b: int) -> bool:
+    """Whether row ``b`` needs its thrust terms anew (the first, or other factors)."""
+    if b == 0:
+        return True
+    if z.shape[1] < 22:
+        return False
+    for i in range(8):
+        if z[b, 14 + i] != z[b - 1, 14 + i]:
+            return True
+    return False
+
+
+@jit
+def _thrust_terms(zb: np.ndarray, u: np.ndarray, C0: np.ndarray, C1: np.ndarray,
+                  mis: np.ndarray, base: np.ndarray, dmat: np.ndarray) -> None:
+    """
+    ``[F, M0]`` of each thrust integral without misalignment (``base``) and per
+    misalignment (``dmat[m]``, the nr * 6 coefficients row-major), with the row's
+    thrust-level factors.
+    """
+    nr = base.shape[0]
+    factors = zb.size >= 22
+    uk = np.empty((nr, 8))
+    for r in range(nr):
+        for i in range(8):
+            uk[r, i] = u[r, i] * zb[14 + i] if factors else u[r, i]
+    # a loop, not a matrix product: a BLAS call costs more than these 144 terms
+    for r in range(nr):
+        for k in range(6):
+            acc = 0.0
             for i in range(8):
-                if z[b, 14 + i] != z[b - 1, 14 + i]:
-                    fresh = True
-                    break
-        if fresh:
-            # [F, M0] of each thrust integral without misalignment, and per misalignment;
-            # only rows whose thrust-level factors differ from the previous row's need it
-            for r in range(nr):
-                for i in range(8):
-                    uk[r, i] = u[r, i] * z[b, 14 + i] if factors else u[r, i]
-            # a loop, not a matrix product: a BLAS call costs more than these 144 terms
-            for r in range(nr):
-                for k in range(6):
-                    acc = 0.0
-                    for i in range(8):
-                        acc += uk[r, i] * C0[i, k]
-                    base[r, k] = acc
-            dmat[:, :] = 0.0
-            for r in range(nr):
-                for i in range(4):
-                    d = uk[r, 4 + i]
-                    if d != 0.0:
-                        for c in range(nm):
-                            m = mis[c]
-                            for k in range(6):
-                                dmat[m, r * 6 + k] += d * C1[i, m * 6 + k]
-        # each of the nr * 6 sums in the same order as a loop over c per sum, but the
-        # sums side by side: contiguous, independent, vectorised
-        for r in range(nr):
-            for k in range(6):
-                fm[r, k] = base[r, k]
-        for c in range(nm):
-            m = mis[c]
-            zm = z[b, 6 + m]
-            for j in range(nr * 6):
-                fm_flat[j] += zm * dmat[m, j]
-        gx, gy, gz = z[b, 3], z[b, 4], z[b, 5]
-        # moments about the true c.g.: M = M0 + F x cg, for both integrals
-        mx0 = fm[0, 3] + fm[0, 1] * gz - fm[0, 2] * gy
-        my0 = fm[0, 4] + fm[0, 2] * gx - fm[0, 0] * gz
-        mz0 = fm[0, 5] + fm[0, 0] * gy - fm[0, 1] * gx
-        mx1 = fm[1, 3] + fm[1, 1] * gz - fm[1, 2] * gy
-        my1 = fm[1, 4] + fm[1, 2] * gx - fm[1, 0] * gz
-        mz1 = fm[1, 5] + fm[1, 0] * gy - fm[1, 1] * gx
-        p0, q0, r0 = z[b, 0], z[b, 1], z[b, 2]
-        g0x, g0y, g0z = cx * q0 * r0, cy * r0 * p0, cz * p0 * q0
-        pa, qa, ra = p0 + mx0 * rx, q0 + my0 * ry, r0 + mz0 * rz
-        g1x, g1y, g1z = cx * qa * ra, cy * ra * pa, cz * pa * qa
-        p1 = pa + 0.5 * dt * (g0x + g1x)
-        q1 = qa + 0.5 * dt * (g0y + g1y)
-        r1 = ra + 0.5 * dt * (g0z + g1z)
-        pm = p0 + mx1 * rxdt + dt * (g0x * third + g1x * sixth)
-        qm = q0 + my1 * rydt + dt * (g0y * third + g1y * sixth)
-        rm = r0 + mz1 * rzdt + dt * (g0z * third + g1z * sixth)
-        # specific force at the IRU: F/m + w' x l + w x (w x l), l = r_iru - cg
-        lx, ly, lz = r_iru[0] - gx, r_iru[1] - gy, r_iru[2] - gz
-        ax, ay, az = (p1 - p0) * rdt, (q1 - q0) * rdt, (r1 - r0) * rdt
-        fr = 0
-        if lagged:
-            # the lagged angular acceleration and gyro mean, from the lagged moments
-            fr = 2
-            ax = (fm[2, 3] + fm[2, 1] * gz - fm[2, 2] * gy) * rxdt + 0.5 * (g0x + g1x)
-            ay = (fm[2, 4] + fm[2, 2] * gx - fm[2, 0] * gz) * rydt + 0.5 * (g0y + g1y)
-            az = (fm[2, 5] + fm[2, 0] * gy - fm[2, 1] * gx) * rzdt + 0.5 * (g0z + g1z)
-            pm -= tau * ax
-            qm -= tau * ay
-            rm -= tau * az
-        wl = pm * lx + qm * ly + rm * lz
-        ww = pm * pm + qm * qm + rm * rm
-        out[b, c_f] = fm[fr, 0] * rmd + (ay * lz - az * ly) + pm * wl - lx * ww
-        out[b, c_f + 1] = fm[fr, 1] * rmd + (az * lx - ax * lz) + qm * wl - ly * ww
-        out[b, c_f + 2] = fm[fr, 2] * rmd + (ax * ly - ay * lx) + rm * wl - lz * ww
-        out[b, c_w1], out[b, c_w1 + 1], out[b, c_w1 + 2] = p1, q1, r1
-        out[b, c_wm], out[b, c_wm + 1], out[b, c_wm + 2] = pm, qm, rm
-        if c_imp >= 0:
-            out[b, c_imp], out[b, c_imp + 1], out[b, c_imp + 2] = fm[0, 0], fm[0, 1], fm[0, 2]
+                acc += uk[r, i] * C0[i, k]
+            base[r, k] = acc
+    dmat[:, :] = 0.0
+    for r in range(nr):
+        for i in range(4):
+            d = uk[r, 4 + i]
+            if d != 0.0:
+                for m in mis:
+                    for k in range(6):
+                        dmat[m, r * 6 + k] += d * C1[i, m * 6 + k]
+
+
+@jit
+def _forces_moments(zb: np.ndarray, mis: np.ndarray, base: np.ndarray, dmat: np.ndarray,
+                    fm: np.ndarray) -> None:
+    """``fm = base + sum_m zb[6 + m] dmat[m]``: [F, M0] of each thrust integral of the row."""
+    nr = base.shape[0]
+    fm_flat = fm.reshape(nr * 6)
+    for r in range(nr):
+        for k in range(6):
+            fm[r, k] = base[r, k]
+    for m in mis:
+        zm = zb[6 + m]
+        for j in range(nr * 6):
+            fm_flat[j] += zm * dmat[m, j]
+
+
+@jit
+def _interval_row(zb: np.ndarray, fm: np.ndarray, dt: float, mass: float,
+                  inertia: np.ndarray, geo: tuple[np.ndarray, np.ndarray, np.ndarray, float],
+                  out: np.ndarray, cols: tuple[int, int, int, int]) -> None:
+    """
+    One row of :func:`interval_model` from its forces and moments ``fm``.
+
+    The rates: ``w1 = w0 + int M/I + gyroscopic (trapezoidal)``, the mean rate
+    ``w0 + (1/T) int (t1 - s) M/I ds + ...``; with the IRU lag, the lagged angular
+    acceleration and gyro mean from the lagged moments (row 2 of ``fm``). The specific
+    force at the IRU: ``F/m + w' x l + w x (w x l)``, ``l = r_iru - cg``.
+    """
+    r_iru, tau = geo[0], geo[3]
+    ix, iy, iz = inertia[0], inertia[1], inertia[2]
+    cx, cy, cz = (iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz
+    # the divisors as reciprocals (a division costs several multiplications)
+    rx, ry, rz, rdt = 1.0 / ix, 1.0 / iy, 1.0 / iz, 1.0 / dt
+    rxdt, rydt, rzdt, rmd = 1.0 / (ix * dt), 1.0 / (iy * dt), 1.0 / (iz * dt), 1.0 / (mass * dt)
+    gx, gy, gz = zb[3], zb[4], zb[5]
+    # moments about the true c.g.: M = M0 + F x cg, for both integrals
+    mx0, my0, mz0 = _moment(fm, 0, gx, gy, gz)
+    mx1, my1, mz1 = _moment(fm, 1, gx, gy, gz)
+    p0, q0, r0 = zb[0], zb[1], zb[2]
+    g0x, g0y, g0z = cx * q0 * r0, cy * r0 * p0, cz * p0 * q0
+    pa, qa, ra = p0 + mx0 * rx, q0 + my0 * ry, r0 + mz0 * rz
+    g1x, g1y, g1z = cx * qa * ra, cy * ra * pa, cz * pa * qa
+    p1 = pa + 0.5 * dt * (g0x + g1x)
+    q1 = qa + 0.5 * dt * (g0y + g1y)
+    r1 = ra + 0.5 * dt * (g0z + g1z)
+    third, sixth = 1.0 / 3.0, 1.0 / 6.0
+    pm = p0 + mx1 * rxdt + dt * (g0x * third + g1x * sixth)
+    qm = q0 + my1 * rydt + dt * (g0y * third + g1y * sixth)
+    rm = r0 + mz1 * rzdt + dt * (g0z * third + g1z * sixth)
+    lx, ly, lz = r_iru[0] - gx, r_iru[1] - gy, r_iru[2] - gz
+    ax, ay, az = (p1 - p0) * rdt, (q1 - q0) * rdt, (r1 - r0) * rdt
+    fr = 0
+    if tau > 0.0:
+        fr = 2
+        mx2, my2, mz2 = _moment(fm, 2, gx, gy, gz)
+        ax = mx2 * rxdt + 0.5 * (g0x + g1x)
+        ay = my2 * rydt + 0.5 * (g0y + g1y)
+        az = mz2 * rzdt + 0.5 * (g0z + g1z)
+        pm -= tau * ax
+        qm -= tau * ay
+        rm -= tau * az
+    wl = pm * lx + qm * ly + rm * lz
+    ww = pm * pm + qm * qm + rm * rm
+    c_w1, c_wm, c_f, c_imp = cols
+    out[c_f] = fm[fr, 0] * rmd + (ay * lz - az * ly) + pm * wl - lx * ww
+    out[c_f + 1] = fm[fr, 1] * rmd + (az * lx - ax * lz) + qm * wl - ly * ww
+    out[c_f + 2] = fm[fr, 2] * rmd + (ax * ly - ay * lx) + rm * wl - lz * ww
+    out[c_w1], out[c_w1 + 1], out[c_w1 + 2] = p1, q1, r1
+    out[c_wm], out[c_wm + 1], out[c_wm + 2] = pm, qm, rm
+    if c_imp >= 0:
+        out[c_imp], out[c_imp + 1], out[c_imp + 2] = fm[0, 0], fm[0, 1], fm[0, 2]
+
+
+@jit
+def _moment(fm: np.ndarray, r: int, gx: float, gy: float, gz: float
+            ) -> tuple[float, float, float]:
+    """``M0 + F x cg`` of row ``r`` of ``fm``: the moment about the true c.g."""
+    return (fm[r, 3] + fm[r, 1] * gz - fm[r, 2] * gy,
+            fm[r, 4] + fm[r, 2] * gx - fm[r, 0] * gz,
+            fm[r, 5] + fm[r, 0] * gy - fm[r, 1] * gx)
 
 
 @jit
@@ -483,7 +531,7 @@ def state_model(X: np.ndarray, embed: np.ndarray, embed0: np.ndarray, u: np.ndar
                 for b in range(nb):
                     z[b, j] += X[b, i] * e
     out = np.empty((nb, n + 6))
-    _interval_rows(z, u, dt, mass, inertia, r_iru, C0, C1, tau, out, 0, n, n + 3, -1)
+    _interval_rows(z, u, dt, mass, inertia, (r_iru, C0, C1, tau), out, (0, n, n + 3, -1))
     for b in range(nb):
         for i in range(3, n):
             out[b, i] = X[b, i]
