@@ -17,7 +17,10 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=[package_name] + [f'{package_name}.{sub}' for sub in
-                                ('core', 'io', 'ros', 'apps', 'sim')] + ['msg_adapters'],
+                                ('core', 'io', 'ros', 'apps', 'sim')] + ['msg_adapters']
+    + [f'{package_name}.apps.{app}' for app in ('monitor',)],
+    # read through importlib.resources, so a wheel, an egg or colcon's install all work
+    package_data={f'{package_name}.apps.monitor': ['static/*']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('lib/' + package_name, ['scripts/node']),

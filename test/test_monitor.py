@@ -30,6 +30,7 @@ from typing import Any, Callable, Optional
 import pytest
 import yaml
 
+from kew_estimator import icd
 from kew_estimator.apps import monitor as mon
 
 REPO = Path(__file__).resolve().parents[1]
@@ -307,7 +308,7 @@ def test_snapshot_shape() -> None:
     """The keys the page reads are all there, before and after data."""
     keys = {'server', 'config', 'flight', 'names', 'params', 'history', 'estimate', 'cg',
             'filter', 'inputs', 'staleness', 'banner', 'verdict', 'health', 'filter_rows',
-            'counts', 'node_restarts'}
+            'counts', 'node_restarts', 'kinds'}
     state = make_state()
     empty = state.snapshot()
     assert set(empty) == keys
@@ -323,6 +324,32 @@ def test_snapshot_shape() -> None:
     assert snap['filter']['mode'] == 'active' and snap['filter']['level_name'] == 'ok'
     assert snap['config']['tolerance'] == TOLERANCE
     assert snap['counts'] == {'state': 1, 'cg': 1, 'diagnostics': 1}
+
+
+def test_kinds_from_the_icd() -> None:
+    """Each state's display unit comes from the ICD's state kinds, not from its name."""
+    state = make_state()
+    names = ('p', 'q', 'r', 'x_cg', 'dtheta1', 'k_dvt1', 'flexv_dvt1_x', 'torque_x_dvt1',
+             'brand_new')
+    state.on_state(10.0, names, [0.0] * len(names), [1e-3] * len(names))
+    snap = state.snapshot()
+    kinds = snap['kinds']
+    # the c.g. panel's units are there even when z_cg is not estimated
+    assert set(kinds) == set(names) | {'y_cg', 'z_cg'}
+    for name in kinds:
+        if name == 'brand_new':
+            assert kinds[name] == {'kind': 'unknown', 'unit': '', 'display_unit': '',
+                                   'display_scale': 1.0, 'parameter': False}
+            continue
+        k = icd.state_kind(name)
+        assert kinds[name] == {'kind': k.name, 'unit': k.unit, 'display_unit': k.display_unit,
+                               'display_scale': k.display_scale, 'parameter': k.parameter}
+    # issue 21: a thrust factor is no angle, an elastic velocity no angle either
+    assert kinds['k_dvt1']['display_unit'] != 'mrad'
+    assert kinds['flexv_dvt1_x']['display_unit'] == 'mm/s'
+    assert kinds['x_cg']['display_unit'] == 'mm' and kinds['p']['display_unit'] == 'mrad/s'
+    assert snap['params'] == [n for n in names if n not in ('p', 'q', 'r')]
+    json.dumps(snap, allow_nan=False)
 
 
 # --- HTTP server ---------------------------------------------------------------------------
@@ -386,6 +413,8 @@ def test_assets_served_from_memory(server: mon.MonitorServer) -> None:
     '//etc/passwd', '/monitor.js/..', '/./monitor.js', '/MONITOR.JS', '/monitor.py',
     '/kew_estimator/apps/monitor.py', '/README.md', '/api', '/api/state/', '/api/state/../..',
     '/index.html%00', '/favicon.ico', '..', '../../etc/passwd', '/%00', '/?/../etc/passwd/',
+    '/static/index.html', '/static/monitor.js', '/kew_estimator/apps/monitor/static/index.html',
+    '/kew_estimator/apps/monitor/server.py', '/__init__.py',
 ])
 def test_only_allow_listed_paths(server: mon.MonitorServer, monkeypatch: pytest.MonkeyPatch,
                                  path: str) -> None:
