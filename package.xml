@@ -20,6 +20,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-jinja2</exec_depend>
   <!-- not in rosdep's default keys: install with pip (requirements.txt) -->
   <!-- rosbags, mcap, filterpy -->
 

@@ -18,9 +18,10 @@ setup(
     version='0.1.0',
     packages=[package_name] + [f'{package_name}.{sub}' for sub in
                                 ('core', 'io', 'ros', 'apps', 'sim')] + ['msg_adapters']
-    + [f'{package_name}.apps.{app}' for app in ('monitor',)],
+    + [f'{package_name}.apps.{app}' for app in ('monitor', 'report')],
     # read through importlib.resources, so a wheel, an egg or colcon's install all work
-    package_data={f'{package_name}.apps.monitor': ['static/*']},
+    package_data={f'{package_name}.apps.monitor': ['static/*'],
+                  f'{package_name}.apps.report': ['templates/*']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('lib/' + package_name, ['scripts/node']),
@@ -31,7 +32,8 @@ setup(
     ] + [('share/' + package_name + '/' + d, sorted(glob(d + '/*')))
          for d in sorted(glob('bags/case*')) if os.path.isdir(d)],
     install_requires=['setuptools'],
-    zip_safe=True,
+    # numba caches its compiled kernels beside the source files: no zipped install
+    zip_safe=False,
     maintainer='kew_estimator developers',
     maintainer_email='dev@kew-estimator.invalid',
     description='Adaptive EKF estimating c.g. offsets and divert-thruster misalignments '
