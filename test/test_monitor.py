@@ -408,6 +408,17 @@ def test_assets_served_from_memory(server: mon.MonitorServer) -> None:
         assert b'//cdn' not in asset[1]
 
 
+def test_assets_are_the_package_files() -> None:
+    """What is served is the package's static files, read through importlib.resources."""
+    from importlib import resources
+
+    static = resources.files('kew_estimator.apps.monitor').joinpath('static')
+    for path, name in (('/', 'index.html'), ('/index.html', 'index.html'),
+                       ('/monitor.css', 'monitor.css'), ('/monitor.js', 'monitor.js')):
+        assert mon.ASSETS[path][1] == static.joinpath(name).read_bytes(), path
+    assert {p.name for p in static.iterdir()} == {'index.html', 'monitor.css', 'monitor.js'}
+
+
 @pytest.mark.parametrize('path', [
     '/etc/passwd', '/../kew_estimator/apps/monitor.py', '/%2e%2e/%2e%2e/etc/passwd',
     '//etc/passwd', '/monitor.js/..', '/./monitor.js', '/MONITOR.JS', '/monitor.py',

@@ -8,6 +8,7 @@ figures and summary tables are then checked against the files and ``summary.json
 from __future__ import annotations
 
 import base64
+import html
 import json
 import math
 import os
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from kew_estimator import icd
 from kew_estimator.apps import report
 from kew_estimator.apps.reduce import main as reduce_main
 
@@ -174,6 +176,43 @@ def test_whiteness_and_nis_from_the_csv(reduced):
     assert value(page, 'white-n-q') == 1000
     assert value(page, 'white-bound-q') == pytest.approx(1.96 / math.sqrt(1000))
     assert value(page, 'nis-mean') == pytest.approx(fl['nis'].sum() / fl['nis_dof'].sum())
+
+
+def test_units_are_the_icds(reduced):
+    """The unit column and the estimate ± 1σ text use each state's kind in icd.py."""
+    summ = json.loads((reduced / 'summary.json').read_text())
+    text = (reduced / 'report.html').read_text(encoding='utf-8')
+    assert any(n.startswith('k_') for n in summ['states'])   # a thrust factor (issue 21)
+    for name in summ['states']:
+        kind = icd.state_kind(name)
+        row = (f'<td>{html.escape(report.state_label(name))} <span class="small">({name})'
+               f'</span></td><td>{html.escape(kind.unit)}</td>')
+        assert row in text, name
+        x, s = summ['final'][name], summ['sigma'][name]
+        pm = (f'{x * kind.display_scale:.4g} ± {s * kind.display_scale:.2g} '
+              f'{kind.display_unit}</td>')
+        assert pm in text, name
+
+
+def test_page_text_is_escaped(reduced, tmp_path):
+    """Text from summary.json cannot add markup: the template escapes everything."""
+    out = tmp_path / 'copy'
+    shutil.copytree(reduced, out)
+    summ = json.loads((out / 'summary.json').read_text())
+    summ['bag'] = '<script>alert(1)</script>'
+    summ['failure'] = '<img src=x onerror=alert(1)>'
+    summ['complete'] = False
+    summ['input'] = dict(summ.get('input') or {}, notes={'<b>': '<i>x</i>'})
+    (out / 'summary.json').write_text(json.dumps(summ))
+    assert report.main([str(out), '--quiet']) == 0
+    page = parse(out / 'report.html')
+    assert 'script' not in page.tags and 'i' not in page.tags
+    assert page.tags.count('img') == len(page.figures)
+    assert all(u.startswith(('data:', '#')) for u in page.urls), page.urls
+    assert summ['failure'] in page.by_id['incomplete']['text']     # shown as text
+    text = (out / 'report.html').read_text(encoding='utf-8')
+    assert '&lt;script&gt;alert(1)&lt;/script&gt;' in text and '&lt;img src=x' in text
+    assert '&lt;i&gt;x&lt;/i&gt;' in text
 
 
 def test_report_subcommand_rewrites_in_place(reduced, tmp_path, capsys):

@@ -94,8 +94,9 @@ class MonitorServer(ThreadingHTTPServer):
     def url(self) -> str:
         """The page's address."""
         host, port = self.server_address[:2]
-        shown = f'[{host}]' if ':' in str(host) else str(host)
-        return f'http://{shown}:{port}/'
+        name = host.decode() if isinstance(host, bytes) else str(host)
+        shown = f'[{name}]' if ':' in name else name
+        return f'http://{shown}:{int(port)}/'
 
 
 class MonitorHandler(BaseHTTPRequestHandler):

@@ -31,7 +31,7 @@ def _wanted_columns(names: Sequence[str]) -> list[str]:
 
 
 def _sample_period(info: ParamInfo, fl: Flight) -> float:
-    """The IRU period of the run's parameters, else the median spacing of the estimates."""
+    """Return the IRU period of the run's parameters, else the estimates' median spacing."""
     period = 0.0
     try:
         period = float(info.params.iru.sample_period)

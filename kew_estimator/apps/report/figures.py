@@ -1,12 +1,12 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
 """
-The report's figures: the seed's Figs 3-10 for this flight, the adaptive switch's
-divert-force comparison, innovations, NIS, rates, mass and inertia, as PNG bytes.
+The report's figures, as PNG bytes.
 
-Drawn with matplotlib's object-oriented Agg API (no pyplot state). When
-``summary.json`` carries a ``truth`` block the true values are overlaid, and a
-``<bag>.truth.npz`` beside the truth file adds true rates, mass, inertia and divert
-thrust histories.
+The seed's Figs 3-10 for this flight, the adaptive switch's divert-force comparison,
+innovations, NIS, rates, mass and inertia. Drawn with matplotlib's object-oriented Agg
+API (no pyplot state). When ``summary.json`` carries a ``truth`` block the true values
+are overlaid, and a ``<bag>.truth.npz`` beside the truth file adds true rates, mass,
+inertia and divert thrust histories.
 """
 from __future__ import annotations
 
@@ -152,6 +152,7 @@ class _Plotter:
         ax.axhline(value, color=C_TRUTH, linestyle='--', linewidth=1.2, zorder=3)
 
     def hist_t(self, key: str = 't') -> np.ndarray:
+        assert self.hist is not None    # only called where a truth history was found
         return self.hist[key] + self.hist_dt
 
     # -- figures
@@ -193,7 +194,7 @@ class _Plotter:
         fig, axes = self.new(1, height=3.2)
         ax = axes[0, 0]
         self.shade(ax)
-        styles = ('-', '--', ':', '-.')
+        styles: Sequence[Any] = ('-', '--', ':', '-.')
         colours = (C_EST, C_IMPL, '#2e7d32', '#7030a0')
         from matplotlib.lines import Line2D
 
@@ -422,7 +423,7 @@ def divert_on(fl: Flight, params: Any) -> np.ndarray:
     except AttributeError:
         frac = 0.02
         f_ss = np.full(4, max(float(np.nanmax(thrust)), 1e-9))
-    return (thrust > frac * f_ss).any(axis=1)
+    return np.asarray((thrust > frac * f_ss).any(axis=1))
 
 
 def zoom_window(fl: Flight, period: float, summary: dict[str, Any]) -> tuple[float, float]:
@@ -497,7 +498,7 @@ def draw_figures(fl: Flight, summary: dict[str, Any], period: float, names: Sequ
 
 
 def _estimate_figures(pl: _Plotter, names: Sequence[str]) -> list[Figure]:
-    """The estimates of c.g., misalignments and other states, then their variances."""
+    """Draw the estimates of c.g., misalignments and other states, then their variances."""
     cg = [n for n in names if n in CG_NAMES]
     mis = [n for n in names if n in MISALIGNMENT_NAMES]
     others = [n for n in names if n not in (*CG_NAMES, *RATE_NAMES, *MISALIGNMENT_NAMES)]
@@ -534,7 +535,7 @@ def _estimate_figures(pl: _Plotter, names: Sequence[str]) -> list[Figure]:
 
 
 def _divert_figures(pl: _Plotter, win: tuple[float, float]) -> list[Figure]:
-    """The divert force against the switching bound: whole flight and one second of it."""
+    """Draw the divert force against the switching bound: the flight and one second."""
     return [
         Figure('divert', 'Divert thrust: valve model against accelerometers, and the '
                'switching bound', 'The adaptive switch freezes c.g. and misalignment '

@@ -1,7 +1,9 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
 """
-What the report reads: ``summary.json``, columns of ``estimates.csv``, the parameter
-file (verified by its sha256) and, for simulated flights, ``<bag>.truth.npz``.
+What the report reads.
+
+``summary.json``, columns of ``estimates.csv``, the parameter file (verified by its
+sha256) and, for simulated flights, ``<bag>.truth.npz``.
 """
 from __future__ import annotations
 
