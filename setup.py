@@ -16,9 +16,9 @@ console_scripts = ['kew-estimator = kew_estimator.apps.cli:main']
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name] + [f'{package_name}.{sub}' for sub in
-                                ('core', 'io', 'ros', 'apps', 'sim')] + ['msg_adapters']
-    + [f'{package_name}.apps.{app}' for app in ('monitor', 'report')],
+    packages=([package_name, 'msg_adapters']
+              + [f'{package_name}.{sub}' for sub in ('core', 'io', 'ros', 'apps', 'sim')]
+              + [f'{package_name}.apps.{app}' for app in ('monitor', 'report')]),
     # read through importlib.resources, so a wheel, an egg or colcon's install all work
     package_data={f'{package_name}.apps.monitor': ['static/*'],
                   f'{package_name}.apps.report': ['templates/*']},

@@ -230,8 +230,10 @@ def _environment() -> Any:
 
     templates = resources.files(__package__).joinpath('templates')
 
-    def load(name: str) -> str:
-        return templates.joinpath(name).read_text(encoding='utf-8')
+    def load(name: str) -> tuple[str, str, Any]:
+        path = templates.joinpath(name)
+        # the path names the template in tracebacks; the files do not change in a run
+        return path.read_text(encoding='utf-8'), str(path), lambda: True
 
     # a function loader over importlib.resources: the templates are found in a wheel, an
     # egg or colcon's install alike, zipped or not
