@@ -10,7 +10,7 @@ filter: the valve and mass models that turn commands into thrust integrals. With
 seed's modifications, the gate and the considered thrust factors off (behaviour the
 baseline does not have), both must give the same estimates and covariance to 1e-9.
 
-Usage: python benchmarks/bench_core.py [--duration 10] [--target 3]
+Usage: python benchmarks/bench_core.py [--duration 10] [--target 10]
 Exit status 1 when the estimates differ or the core is less than ``target`` x faster.
 """
 from __future__ import annotations
@@ -20,7 +20,6 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -30,9 +29,10 @@ from test_accuracy import sim_events  # noqa: E402
 
 from kew_estimator.core._jit import py  # noqa: E402
 from kew_estimator.core.params import load_params  # noqa: E402
-from kew_estimator.core.estimator import _interval_inputs, _known_noise, Estimator  # noqa: E402
+from kew_estimator.core.estimator import Estimator  # noqa: E402
 from kew_estimator.core.events import IruSample  # noqa: E402
 from kew_estimator.core.model import state_model  # noqa: E402
+from kew_estimator.core.step import integrate_valves, lag_allowance, ST_MASS, ST_T  # noqa: E402
 from kew_estimator.sim.flight import SimOptions, simulate  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,8 +56,8 @@ class TextbookEkf:
         self.kf.x = self.plumbing.x.copy()
         self.kf.P = self.plumbing.P.copy()
         self.model = py(state_model)
-        self.noise = py(_known_noise)
-        self.inputs = py(_interval_inputs)
+        self.noise = py(lag_allowance)
+        self.inputs = py(integrate_valves)
         self.lag_prev = np.zeros(6)
         self.records: list[tuple[np.ndarray, np.ndarray]] = []
 
@@ -70,13 +70,11 @@ class TextbookEkf:
         t1 = ev.t - est.time_offset
         if est.t is None:
             est._start(t1 - T)
-        dt = t1 - est.t
-        u, y0, y1, dm, m_mid, inertia = self.inputs(
-            est.valves.advance(t1), est.f_ss, est.tau_lag > 0.0, est.mass, est._mdot,
-            est.inertia0, est.k_inertia, self.params.vehicle.mass_initial)
-        est.mass += dm
-        inp = SimpleNamespace(u=u, dt=dt, mass=m_mid, inertia=inertia)
-        est.t = t1
+        st = est.fs.st
+        inp = self.inputs(est.filter.model, est.valves.arrays, est._work, st[ST_MASS],
+                          st[ST_T], t1)
+        st[ST_MASS] += inp.dm
+        st[ST_T] = t1
         x0 = self.kf.x.copy()
         n = x0.size
         steps = flt.jacobian_step * np.maximum(np.abs(x0), 0.01)
@@ -91,12 +89,10 @@ class TextbookEkf:
             J[:, i] = (self.model(xp[None, :], *args)[0]
                        - self.model(xm[None, :], *args)[0]) / (2.0 * steps[i])
         x1, F, hx, H = f0[:n], J[:n], f0[n:], J[n:]
-        R, self.lag_prev = self.noise(est._base_var, flt.rate_process_noise ** 2 * inp.dt / 3,
-                                      y0, y1, est.tm.C0, inp.inertia, inp.mass, inp.dt,
-                                      est.r_iru, self.params.iru.delay,
-                                      0.5 * flt.lag_model_error, flt.timing_uncertainty,
-                                      self.lag_prev)
-        R = R + np.diag(est.extra_var)
+        lag = self.noise(est.filter.model, est.filter.tunings[0], inp)
+        rate_var = np.array([flt.rate_process_noise ** 2 * inp.dt / 3] * 3 + [0.0] * 3)
+        R = np.diag(est._base_var + lag + self.lag_prev + rate_var + est.extra_var)
+        self.lag_prev = lag
         z = np.array(ev.rate + ev.accel)
         self.kf.update(z, HJacobian=lambda _: H, Hx=lambda x: hx + H @ (x - x0), R=R)
         q = np.empty(n)
@@ -114,7 +110,7 @@ def main() -> int:
     """Print the figures; non-zero exit on a difference or a missed target."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument('--duration', type=float, default=10.0)
-    ap.add_argument('--target', type=float, default=3.0)
+    ap.add_argument('--target', type=float, default=10.0)
     a = ap.parse_args()
     params = load_params(ROOT / 'config' / 'reference.yaml')
     params = replace(params, filter=replace(
