@@ -410,11 +410,5 @@ class CoreGuard:
             # only IRU samples change the state; valve commands cannot make it non-finite
             self.restart(event.t, 'non_finite_state')
         if record is not None:
-            last, self._last_stamp = self._last_stamp, event.t
-            if last is not None and 0.0 < event.t - last <= self.max_coast:
-                step = event.t - last
-                if step > self._gap:
-                    self.gaps += 1
-                if step > self.longest_gap:
-                    self.longest_gap = step
+            self._note_stamps(np.array([float(event.t)]))
         return record
