@@ -455,43 +455,6 @@ def test_overlapping_chunks_and_foreign_schemas_go_through_anyreader(tmp_path):
     assert not bagio._standard_schema(IMU, 'not a message definition ###', TS)
 
 
-def test_events_made_without_init_only_for_plain_frozen_dataclasses():
-    import dataclasses
-
-    assert columns.FAST_EVENTS       # the event classes as they are
-    names = ('t', 'x')
-
-    @dataclasses.dataclass(frozen=True)
-    class Plain:
-        t: float
-        x: tuple
-
-    @dataclasses.dataclass(frozen=True)
-    class Checked:
-        t: float
-        x: tuple
-
-        def __post_init__(self):
-            if self.t < 0:
-                raise ValueError
-
-    @dataclasses.dataclass(frozen=True, slots=True)
-    class Slotted:
-        t: float
-        x: tuple
-
-    @dataclasses.dataclass
-    class Mutable:
-        t: float
-        x: tuple
-
-    sample = (1.0, (2.0,))
-    assert columns._plain_frozen(Plain, names, sample)
-    assert not columns._plain_frozen(Plain, ('t', 'y'), sample)
-    for cls in (Checked, Slotted, Mutable, tuple):
-        assert not columns._plain_frozen(cls, names, sample), cls
-
-
 def test_record_walk_compiled_equals_python():
     rng = np.random.default_rng(6)
 

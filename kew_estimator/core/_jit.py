@@ -19,7 +19,7 @@ from __future__ import annotations
 import hashlib
 import os
 from pathlib import Path
-from typing import Callable, TypeVar
+from typing import Callable, cast, TypeVar
 
 F = TypeVar('F', bound=Callable)
 
@@ -117,7 +117,7 @@ def jit(fn: F) -> F:
     """
     if not ENABLED:
         return fn
-    return numba.njit(cache=True, nogil=True)(fn)
+    return cast(F, numba.njit(cache=True, nogil=True)(fn))
 
 
 def py(fn: Callable) -> Callable:

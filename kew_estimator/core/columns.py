@@ -18,7 +18,6 @@ one-message decoders do), the same tuples.
 """
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, Iterable, Optional, Sequence
 
 import numpy as np
@@ -28,42 +27,6 @@ from kew_estimator.core.events import Event, IruSample, ValveCommand
 #: row kinds: an IRU sample as numbers, a valve command (its ``commands`` tuple in
 #: ``ref``), an event object in ``ref``
 ROW_IRU, ROW_VALVE, ROW_OBJECT = 0, 1, 2
-
-
-def _plain_frozen(cls: type, names: tuple[str, ...], sample: tuple) -> bool:
-    """
-    Whether ``cls`` instances may be made by filling ``__dict__`` instead of ``__init__``.
-
-    True for a frozen dataclass without slots, ``__post_init__`` or custom
-    ``__init__``/``__setattr__`` beyond the dataclass's own, whose fields are exactly
-    ``names``, and for which both ways give equal objects with equal hashes on
-    ``sample``. A frozen dataclass's ``__init__`` sets each field through
-    ``object.__setattr__`` (~1 us for six fields); the dictionary is what it leaves.
-    """
-    try:
-        params = getattr(cls, '__dataclass_params__', None)
-        if params is None or not params.frozen or '__slots__' in cls.__dict__ or \
-                hasattr(cls, '__post_init__'):
-            return False
-        if tuple(f.name for f in dataclasses.fields(cls)) != names or \
-                not all(f.init for f in dataclasses.fields(cls)):
-            return False
-        a = cls(*sample)
-        b = object.__new__(cls)
-        object.__setattr__(b, '__dict__', dict(zip(names, sample)))
-        return a == b and hash(a) == hash(b) and vars(a) == vars(b) and repr(a) == repr(b)
-    except Exception:  # noqa: BLE001 - anything unexpected: use the constructor
-        return False
-
-
-_IRU_FIELDS = ('t', 'rate', 'accel', 'gyro_var', 'accel_var', 'receipt')
-_VALVE_FIELDS = ('t', 'commands', 'receipt')
-#: whether events may be made without their dataclass __init__ (see _plain_frozen)
-FAST_EVENTS = _plain_frozen(IruSample, _IRU_FIELDS, (1.5, (1.0, 2.0, 3.0), (4.0, 5.0, 6.0),
-                                                     (1e-6, 2e-6, 3e-6), None, None)) and \
-    _plain_frozen(ValveCommand, _VALVE_FIELDS, (2.5, (('acs1', 1.0),), None))
-_new = object.__new__
-_set = object.__setattr__
 
 
 class EventColumns:
@@ -181,26 +144,13 @@ class EventColumns:
     def _make(kind: int, t: list, z: list, var: list, known: list, ref: list) -> list:
         """Event objects of rows of one kind, from their values as Python lists."""
         if kind == ROW_VALVE:
-            if FAST_EVENTS:
-                out = []
-                for ti, c in zip(t, ref):
-                    e = _new(ValveCommand)
-                    _set(e, '__dict__', {'t': ti, 'commands': c, 'receipt': None})
-                    out.append(e)
-                return out
             return [ValveCommand(ti, c) for ti, c in zip(t, ref)]
         out = []
         for ti, zi, vi, (gk, ak) in zip(t, z, var, known):
             rate, accel = (zi[0], zi[1], zi[2]), (zi[3], zi[4], zi[5])
             gv = (vi[0], vi[1], vi[2]) if gk else None
             av = (vi[3], vi[4], vi[5]) if ak else None
-            if FAST_EVENTS:
-                e = _new(IruSample)
-                _set(e, '__dict__', {'t': ti, 'rate': rate, 'accel': accel, 'gyro_var': gv,
-                                     'accel_var': av, 'receipt': None})
-            else:
-                e = IruSample(ti, rate, accel, gv, av, None)
-            out.append(e)
+            out.append(IruSample(ti, rate, accel, gv, av, None))
         return out
 
 

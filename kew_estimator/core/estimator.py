@@ -264,7 +264,7 @@ class EventEncoder:
         ignored = np.zeros(m, dtype=np.bool_)
         pattern = np.zeros(m, dtype=np.int64)
         if cols is None:
-            self._encode_objects(events, range(m), kind, t, z, base, ignored, pattern)
+            self._encode_objects(list(events), range(m), kind, t, z, base, ignored, pattern)
         else:
             row = cols.row
             ii = np.flatnonzero(row == ROW_IRU)

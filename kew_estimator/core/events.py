@@ -8,7 +8,7 @@ shells (live node, bag reducer). Times are float seconds on the input clock.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional, Union
+from typing import Any, Optional, Union
 
 import numpy as np
 
@@ -200,9 +200,8 @@ class RecordLayout:
         self.nis_dof, self.dt = scalars['nis_dof'], scalars['dt']
         self.active = o + len(RECORD_SCALARS)
         self.width = self.active + n
-        self.columns = RecordColumns(
-            *(self.slices[name].start for name, _ in RECORD_ARRAYS),
-            *(scalars[name] for name in RECORD_SCALARS), self.active)
+        starts = {name: sl.start for name, sl in self.slices.items()}
+        self.columns = RecordColumns(**starts, **scalars, active=self.active)
 
     def record(self, row: np.ndarray) -> Record:
         """
@@ -218,7 +217,8 @@ class RecordLayout:
         Record
         """
         r = np.array(row, dtype=np.float64)
-        arrays = {name: r[sl].reshape(self.shapes[name]) for name, sl in self.slices.items()}
+        arrays: dict[str, Any] = {name: r[sl].reshape(self.shapes[name])
+                                  for name, sl in self.slices.items()}
         return Record(
             t=float(r[self.t]), stamp=float(r[self.stamp]), mode=MODE_NAMES[int(r[self.mode])],
             active=r[self.active:self.active + self.n] != 0.0, nis=float(r[self.nis]),

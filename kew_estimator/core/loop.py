@@ -194,7 +194,7 @@ def valve_message(bank: BankArrays, rules: Rules, counts: np.ndarray, idx: np.nd
                 counts[N_V_RANGE] += 1
             continue
         is_open = value >= 0.5
-        if is_open and not bank.command[i] and bank.count[i] == bank.starts.shape[1]:
+        if is_open and not bank.command[i] and bank.pulses[i] == bank.starts.shape[1]:
             return j
         if late and t + rules.vmin[i] < bt:
             counts[N_V_LATE] += 1
@@ -238,8 +238,8 @@ def run_events(ev: EventTable, k: int, k_end: int, stop_t: float, max_coast: flo
         if kind == EV_VALVE:
             p = ev.pattern[k]
             m = ev.pcnt[p]
-            for i in range(bank.count.size):
-                if bank.count[i] + m > bank.starts.shape[1]:
+            for i in range(bank.pulses.size):
+                if bank.pulses[i] + m > bank.starts.shape[1]:
                     return k, nrows, WHY_EVENT
             valve_message(bank, flt.rules, out.counts, ev.pidx[p, :m], ev.pval[p, :m], t, 0)
             k += 1

@@ -351,7 +351,7 @@ class BankArrays(NamedTuple):
         Normalised thrust response and its rate.
     starts, ends : ndarray, shape (nv, room)
         Delayed pulses ``[start, end)`` per valve, in start order (end inf while open).
-    count : ndarray of int64, shape (nv,)
+    pulses : ndarray of int64, shape (nv,)
         Pulses held per valve.
     wn, l1, l2 : ndarray, shape (nv,)
         Natural frequency and characteristic roots (complex) of each valve's response.
@@ -371,7 +371,7 @@ class BankArrays(NamedTuple):
     v: np.ndarray
     starts: np.ndarray
     ends: np.ndarray
-    count: np.ndarray
+    pulses: np.ndarray
     wn: np.ndarray
     l1: np.ndarray
     l2: np.ndarray
@@ -394,7 +394,7 @@ def advance_bank(bank: BankArrays, t0: float, t1: float, tau: float) -> None:
     ``bank.ell`` holds the lag states. Pulses that ended by ``t1`` are dropped. Pulses are in
     start order with non-decreasing ends, so one sweep unites overlapping ones.
     """
-    y, v, starts, ends, count = bank.y, bank.v, bank.starts, bank.ends, bank.count
+    y, v, starts, ends, count = bank.y, bank.v, bank.starts, bank.ends, bank.pulses
     wn, l1, l2, out, ell = bank.wn, bank.l1, bank.l2, bank.out, bank.ell
     inv_tau = 1.0 / tau if tau > 0.0 else 0.0
     span = t1 - t0
@@ -473,7 +473,7 @@ def set_command(bank: BankArrays, i: int, t: float, is_open: bool) -> bool:
         False, with nothing changed, when an open finds no room for another pulse
         (the caller grows the arrays and applies it again).
     """
-    command, starts, ends, count = bank.command, bank.starts, bank.ends, bank.count
+    command, starts, ends, count = bank.command, bank.starts, bank.ends, bank.pulses
     if is_open == command[i]:
         return True
     n = count[i]
