@@ -45,7 +45,7 @@ from kew_estimator.core.step import FilterState, LOG_FREEZE, LOG_GATED_RUN, make
 from kew_estimator.core.step import N_COV_IGNORED, N_DUPLICATE, N_GATED, N_NON_FINITE
 from kew_estimator.core.step import N_OUT_OF_ORDER, N_SIZE, N_V_LATE, N_V_NON_FINITE
 from kew_estimator.core.step import N_V_RANGE, N_V_UNKNOWN, N_VALVE_MESSAGES, Output
-from kew_estimator.core.step import reset_rates, ST_FINITE, ST_FROZEN, ST_GATED_RUN
+from kew_estimator.core.step import bridge_gap, reset_rates, ST_FINITE, ST_FROZEN, ST_GATED_RUN
 from kew_estimator.core.step import ST_LAST, ST_MASS, ST_MODE_TIME, ST_NLOG, ST_PAUSE
 from kew_estimator.core.step import ST_SIZE, ST_T, step_interval, Tuning
 from kew_estimator.core.valve import ValveBank, ValveDynamics
@@ -589,11 +589,12 @@ class Estimator:
         if action == A_START:
             start_filter(self.fs.st, self.valves.arrays, t0, self.tau_lag)
         self.fs.st[ST_LAST] = t
-        if t0 > self.fs.st[ST_T]:
+        if action == A_GAP_RESET:
+            self._bridge(t0)
+            self.stats.resets.append((t0, 'gap'))
+            reset_rates(self.fs.x, self.fs.P, z[:3], self.params.filter.initial_rate_sigma)
+        elif t0 > self.fs.st[ST_T]:
             self._coast(t0)
-            if action == A_GAP_RESET:
-                self.stats.resets.append((t0, 'gap'))
-                reset_rates(self.fs.x, self.fs.P, z[:3], self.params.filter.initial_rate_sigma)
         return self._step(t0, t1, z, ev)
 
     # ------------------------------------------------------------------ filter
@@ -611,6 +612,17 @@ class Estimator:
             tb = min(t0 + T, t1)
             self._direct_step(predict, np.array([t0, tb, tb]), np.zeros(6), self._base_var,
                               -1)
+
+    def _bridge(self, t1: float) -> None:
+        """Carry the filter across a long gap to ``t1`` (:func:`~.step.bridge_gap`)."""
+        t0 = float(self.fs.st[ST_T])
+        x0, P0 = self.fs.x.copy(), self.fs.P.copy()
+        flt = self.filter
+        bridge_gap(flt.model, flt.tunings[0], self.fs, self.valves.arrays, self._work, t0, t1)
+        if self.history is not None:
+            held = self._work.inactive.copy()
+            self.history(t0, t1, x0, P0, np.eye(self.n), self.fs.x.copy(), self.fs.P.copy(),
+                         held)
 
     def _step(self, t0: float, t1: float, z: np.ndarray, ev: IruSample) -> Optional[Record]:
         """Update with the interval measurement ``z`` and propagate to ``t1``."""

@@ -45,7 +45,12 @@ from typing import Any, Callable, NamedTuple, Optional
 
 import numpy as np
 
-from kew_estimator.core.events import Event, IruSample, ValveCommand, WHY_ERROR, WHY_EVENT, WHY_NON_FINITE
+from kew_estimator.core.events import Event, IruSample, ValveCommand, WHY_ERROR, WHY_EVENT
+from kew_estimator.core.events import WHY_NON_FINITE
+
+#: consecutive IRU samples that raised in the core after which it is restarted: one
+#: exception is a bad sample, a run of them is a filter that cannot go on
+MAX_ERRORS_IN_ROW = 10
 
 #: s; a forward stamp jump longer than this restarts the estimator instead of coasting
 #: (the core coasts in steps of one sample period: ~40 us each, so 60 s take ~0.25 s,
@@ -253,7 +258,9 @@ class CoreGuard:
 
     - ``clock_jump_forward``: an IRU stamp more than ``max_coast`` after the last one;
     - ``non_finite_state``: the state or covariance stopped being finite (after an
-      absurd sample the core could not reject, every later step would fail).
+      absurd sample the core could not reject, every later step would fail);
+    - ``repeated_errors``: :data:`MAX_ERRORS_IN_ROW` IRU samples in a row raised (a
+      state that is finite but that no step can continue from).
 
     Parameters
     ----------
@@ -291,6 +298,7 @@ class CoreGuard:
         self.longest_gap = 0.0
         self._gap = 1.5 * sample_period if sample_period else math.inf
         self._last_stamp: Optional[float] = None
+        self._errors_in_row = 0
 
     def restart(self, t: float, reason: str) -> None:
         """Replace the estimator by a fresh one, keeping its statistics."""
@@ -304,6 +312,22 @@ class CoreGuard:
             resets.append((float(t), reason))
         self.estimator = new
         self.restarts += 1
+        self._errors_in_row = 0
+
+    def _failed(self, est: Any, event: Event, exc: BaseException) -> None:
+        """Count an exception of the core at ``event``; restart it when it cannot go on."""
+        is_iru = isinstance(event, IruSample)
+        stats = getattr(est, 'stats', None)
+        if stats is not None:
+            (stats.rejected if is_iru else stats.valve_rejected)['estimator_error'] += 1
+        self.errors[type(exc).__name__] += 1
+        self.last_error = f'{type(exc).__name__}: {exc}'.splitlines()[0]
+        if is_iru:
+            self._errors_in_row += 1
+        if not _finite_state(est):
+            self.restart(float(event.t), 'non_finite_state')
+        elif self._errors_in_row >= MAX_ERRORS_IN_ROW:
+            self.restart(float(event.t), 'repeated_errors')
 
     def process_batch(self, arrays: Any, k: int, stop_t: float = math.inf
                       ) -> tuple[int, list]:
@@ -339,20 +363,13 @@ class CoreGuard:
         k1, rows, why = run(arrays, k, stop_t, self.max_coast)
         out: list = []
         if len(rows):
+            self._errors_in_row = 0
             self._note_stamps(rows[:, est.layout.stamp])
             out.append(rows)
         if why == WHY_NON_FINITE:
             self.restart(float(arrays.events[k1 - 1].t), 'non_finite_state')
         elif why == WHY_ERROR:
-            exc = est.last_exception
-            ev = arrays.events[k1]
-            stats = est.stats
-            (stats.rejected if type(ev) is IruSample else stats.valve_rejected)[
-                'estimator_error'] += 1
-            self.errors[type(exc).__name__] += 1
-            self.last_error = f'{type(exc).__name__}: {exc}'.splitlines()[0]
-            if not _finite_state(est):
-                self.restart(float(ev.t), 'non_finite_state')
+            self._failed(est, arrays.events[k1], est.last_exception)
             k1 += 1
         elif why == WHY_EVENT and k1 == k:
             rec = self.process(arrays.events[k])
@@ -398,17 +415,12 @@ class CoreGuard:
         try:
             record = est.process(event)
         except Exception as exc:  # noqa: BLE001 - a core failure must not end the run
-            stats = getattr(est, 'stats', None)
-            if stats is not None:
-                (stats.rejected if is_iru else stats.valve_rejected)['estimator_error'] += 1
-            self.errors[type(exc).__name__] += 1
-            self.last_error = f'{type(exc).__name__}: {exc}'.splitlines()[0]
-            if not _finite_state(est):
-                self.restart(event.t, 'non_finite_state')
+            self._failed(est, event, exc)
             return None
         if is_iru and not _finite_state(est):
             # only IRU samples change the state; valve commands cannot make it non-finite
             self.restart(event.t, 'non_finite_state')
         if record is not None:
+            self._errors_in_row = 0
             self._note_stamps(np.array([float(event.t)]))
         return record

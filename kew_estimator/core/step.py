@@ -636,6 +636,28 @@ def commit(fs: FilterState, res: StepResult, lag: np.ndarray, bank: BankArrays,
 
 
 @jit
+def bridge_gap(model: Model, tun: Tuning, fs: FilterState, bank: BankArrays, work: Work,
+               t0: float, t1: float) -> None:
+    """
+    Carry the filter across a gap longer than ``max_gap`` without propagating the rates.
+
+    Over such a gap nothing corrects the rates, which restart from the next sample
+    anyway; integrated with the valves' torques they can grow without bound (an ACS
+    valve held open for seconds makes them overflow through the gyroscopic terms).
+    So the valves and the mass are integrated over the gap, the parameters get the
+    gap's process noise (:func:`updatable_states` over the whole gap), and the state
+    stays as it was.
+    """
+    inp = integrate_valves(model, bank, work, fs.st[ST_MASS], t0, t1)
+    updatable_states(model, tun, inp, False, work)
+    for i in range(fs.x.size):
+        fs.P[i, i] += work.Q[i, i]
+    fs.st[ST_MASS] += inp.dm
+    bank.time[0] = t1
+    fs.st[ST_T] = t1
+
+
+@jit
 def reset_rates(x: np.ndarray, P: np.ndarray, rates: np.ndarray, sigma: float) -> None:
     """Restart the rates from ``rates`` (rad/s), prior sigma ``sigma``; x, P in place."""
     n = x.size
