@@ -1,11 +1,14 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
 """
-Code style, as the ament linters of an ament_python package check it.
+Code style and types, as configured in ``pyproject.toml``.
 
-``ament_flake8`` and ``ament_pep257`` are not installable outside a ROS workspace; the
-same checks run here through flake8 (``setup.cfg``: 99 columns) and pydocstyle with
-ament_pep257's default ignore list, plus the numpydoc convention the project writes.
+ruff stands in for the ament linters of an ament_python package (``ament_flake8``,
+``ament_pep257``, not installable outside a ROS workspace): pycodestyle and pyflakes at
+99 columns, single quotes, and numpydoc docstrings with the summary on the line after the
+opening quotes, as ament_pep257 checks them. mypy checks the ROS-free core and the ICD
+names. ``scripts/test.sh`` runs both before pytest too, so their output comes first.
 """
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -13,27 +16,45 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ['kew_estimator', 'msg_adapters']
-#: ament_pep257's default ignores
-AMENT_IGNORE = 'D100,D101,D102,D103,D104,D105,D106,D107,D203,D212,D404'
+BIN = Path(sys.executable).parent
+
+
+def _tool(name: str) -> str:
+    """Return the tool installed beside this interpreter, or on PATH."""
+    exe = BIN / name
+    if exe.exists():
+        return str(exe)
+    found = shutil.which(name)
+    if found is None:
+        pytest.fail(f'{name} is not installed: run scripts/setup.sh --test')
+    return found
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-m', *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(list(args), cwd=ROOT, capture_output=True, text=True, timeout=600)
 
 
 @pytest.mark.linter
-def test_flake8():
-    res = _run('flake8', *PACKAGES, 'test', 'benchmarks', 'setup.py')
+def test_ruff() -> None:
+    """pycodestyle, pyflakes, quotes and docstrings over the whole tree."""
+    res = _run(_tool('ruff'), 'check', '--no-cache', '.')
     assert res.returncode == 0, res.stdout + res.stderr
 
 
 @pytest.mark.linter
-@pytest.mark.parametrize('convention, extra', [
-    ('pep257', ['--add-ignore=' + AMENT_IGNORE]),
-    ('numpy', []),
-])
-def test_docstrings(convention, extra):
-    res = _run('pydocstyle', f'--convention={convention}', *extra, *PACKAGES)
+def test_ruff_checks_the_docstring_layout_ament_expects(tmp_path: Path) -> None:
+    """A summary on the opening line is refused (D213), as ament_pep257 refuses it."""
+    pkg = tmp_path / 'kew_estimator'
+    pkg.mkdir()
+    (pkg / 'x.py').write_text('"""Module."""\n\n\ndef f() -> None:\n'
+                              '    """Summary on the first line.\n\n    More.\n    """\n')
+    res = _run(_tool('ruff'), 'check', '--no-cache', '--config', str(ROOT / 'pyproject.toml'),
+               str(pkg / 'x.py'))
+    assert res.returncode == 1 and 'D213' in res.stdout, res.stdout + res.stderr
+
+
+@pytest.mark.linter
+def test_mypy() -> None:
+    """The files listed in ``[tool.mypy]``: ``kew_estimator/core`` and ``icd.py``."""
+    res = _run(_tool('mypy'))
     assert res.returncode == 0, res.stdout + res.stderr
