@@ -1,5 +1,12 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
-"""Fixtures shared by the test modules."""
+"""
+Fixtures shared by the test modules.
+
+Markers (``pyproject.toml``) select subsets: ``pytest -m 'not (dds or colcon or browser
+or slow)'`` is the quick run of the ROS-free code; plain ``pytest`` runs everything.
+Helpers shared by several modules live in ``helpers.py``, importable because
+``[tool.pytest.ini_options] pythonpath`` puts ``test/`` on the path.
+"""
 import random
 
 import pytest
@@ -9,8 +16,3 @@ import pytest
 def domain() -> int:
     """Return a random private DDS domain id (1..200), so parallel runs never meet."""
     return random.SystemRandom().randint(1, 200)
-
-
-def pytest_configure(config):
-    """Register the marker the ament linter tests carry (as ament_* tests do)."""
-    config.addinivalue_line('markers', 'linter: code style checks (flake8, pep257)')

@@ -1,12 +1,17 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
 """
-Small flights generated with the estimator's *own* model, for core property tests.
+Helpers shared by the test modules (on ``sys.path`` through pytest's ``pythonpath``).
 
-These check the filter machinery (exact self-consistency, covariance algebra, resets)
-independently of the validation simulator, which checks the model itself.
+:func:`self_flight` makes small flights with the estimator's *own* model, for core
+property tests: they check the filter machinery (exact self-consistency, covariance
+algebra, resets) independently of the validation simulator, which checks the model
+itself. :func:`python_env` is the environment for a Python subprocess that imports this
+module and the tree under test.
 """
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Optional
 
 import numpy as np
@@ -16,7 +21,24 @@ from kew_estimator.core.events import IruSample, ValveCommand
 from kew_estimator.core.model import Geometry, interval_model, IntervalInputs, thrust_matrices
 from kew_estimator.core.valve import Valve, ValveDynamics
 
+REPO = Path(__file__).resolve().parents[1]
+TEST = REPO / 'test'
 TRUTH = {'x_cg': 0.005, 'y_cg': 0.003, 'dtheta1': 0.01, 'dphi1': 0.01}
+
+
+def python_env(**extra: str) -> dict[str, str]:
+    """
+    Return this process's environment for a Python subprocess, with ``extra`` set.
+
+    ``PYTHONPATH`` starts with the repository (the tree under test, not an installed
+    copy) and ``test/`` (this module), as ``[tool.pytest.ini_options] pythonpath``
+    gives the test process itself.
+    """
+    env = dict(os.environ, **extra)
+    path = [str(REPO), str(TEST)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep)
+                                     if p]
+    env['PYTHONPATH'] = os.pathsep.join(path)
+    return env
 
 
 def self_flight(params: Params, duration: float = 3.0, seed: int = 0, noise: bool = False,

@@ -7,9 +7,7 @@ and rosbags' deserialiser, ReorderBuffer fed one event at a time, and AnyReader.
 from __future__ import annotations
 
 import math
-import os
 import struct
-import sys
 from collections import Counter
 from pathlib import Path
 
@@ -30,8 +28,7 @@ from kew_estimator.io.writers import write_input_bag
 from msg_adapters import AdapterError, command_to_joint_state, imu_to_event, iru_event, \
     joint_state_to_event, sample_to_imu, valve_event
 
-sys.path.insert(0, os.path.dirname(__file__))
-from test_bagio import bag_messages, T0  # noqa: E402
+from test_bagio import bag_messages, T0
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types

@@ -13,8 +13,6 @@ delayed pulses than the bank has room for, and runs of gated samples.
 from __future__ import annotations
 
 import math
-import os
-import sys
 from typing import Any
 
 import numpy as np
@@ -26,9 +24,8 @@ from kew_estimator.core.events import IruSample, Record, ValveCommand
 from kew_estimator.core.ordering import clock_jump_threshold, CoreGuard, ReorderBuffer
 from msg_adapters import AdapterError, imu_to_event, joint_state_to_event
 
-sys.path.insert(0, os.path.dirname(__file__))
-from test_columns import as_columns  # noqa: E402
-from test_fuzz import flight, mutate, PARAMS  # noqa: E402
+from test_columns import as_columns
+from test_fuzz import flight, mutate, PARAMS
 
 FIELDS = ('t', 'stamp', 'x', 'P', 'mode', 'active', 'innovation', 'S', 'nis', 'nis_dof',
           'divert_predicted', 'divert_implied', 'mismatch', 'switch_bound', 'mass',

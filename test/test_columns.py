@@ -11,8 +11,6 @@ their events gives.
 from __future__ import annotations
 
 import math
-import os
-import sys
 from dataclasses import replace
 
 import numpy as np
@@ -26,9 +24,8 @@ from kew_estimator.core.estimator import Estimator, EventEncoder
 from kew_estimator.core.events import IruSample, ValveCommand
 from kew_estimator.core.ordering import ReorderBuffer
 
-sys.path.insert(0, os.path.dirname(__file__))
-from test_bagio_fast import _stamps, spans  # noqa: E402
-from test_fuzz import PARAMS  # noqa: E402
+from test_bagio_fast import _stamps, spans
+from test_fuzz import PARAMS
 
 COMMANDS = ((('acs1', 1.0),), (('dvt1', 0.0), ('dvt2', 1.0)), (('acs3', float('nan')),),
             tuple((f'acs{i % 4 + 1}', 1.0) for i in range(20)))        # > MAX_ENTRIES

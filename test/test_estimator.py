@@ -1,6 +1,5 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
 """Properties of the adaptive EKF: covariance algebra, the seed's modifications, inputs."""
-import os
 import subprocess
 import sys
 from dataclasses import replace
@@ -8,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from flights import self_flight, TRUTH
+from helpers import python_env, self_flight, TRUTH
 from kew_estimator.core import ekf
 from kew_estimator.core.params import load_params
 from kew_estimator.core.estimator import Estimator
@@ -101,12 +100,10 @@ def test_zero_noise_self_consistent_flight_is_tracked(params):
 
 
 FILTERPY_SCRIPT = r'''
-import sys
 from dataclasses import replace
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
-sys.path.insert(0, {test!r})
-from flights import self_flight
+from helpers import self_flight
 from kew_estimator.core import _jit
 from kew_estimator.core import estimator as estimator_module
 from kew_estimator.core.params import load_params
@@ -165,9 +162,8 @@ def test_update_and_predict_agree_with_filterpy():
     Run with compilation off, so that the filter step looks the update and prediction
     up at call time and filterpy's can be swapped in (the script checks they were).
     """
-    root = Path(__file__).resolve().parents[1]
-    code = FILTERPY_SCRIPT.format(test=str(root / 'test'), config=str(CONFIG))
-    out = subprocess.run([sys.executable, '-c', code], env=dict(os.environ, KEW_NO_JIT='1'),
+    code = FILTERPY_SCRIPT.format(config=str(CONFIG))
+    out = subprocess.run([sys.executable, '-c', code], env=python_env(KEW_NO_JIT='1'),
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.startswith('ok')

@@ -21,8 +21,7 @@ from kew_estimator.io.mcapwriter import frame_message, McapWriter
 from kew_estimator.io.writers import Outputs
 from msg_adapters.outputs import EstimateMessages
 
-sys.path.insert(0, os.path.dirname(__file__))
-from test_adapters import REFERENCE  # noqa: E402
+from test_adapters import REFERENCE
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 

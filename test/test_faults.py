@@ -13,18 +13,15 @@ a reduction killed with SIGKILL leaves the previous outputs intact.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any, Optional
 
 import pytest
 
-sys.path.insert(0, os.path.dirname(__file__))
-from test_node import (kew_cmd, latest_status, NodeProcess, Probe,  # noqa: E402,F401
+from test_node import (kew_cmd, latest_status, NodeProcess, Probe,  # noqa: F401
                        ros_env, TIMEOUT, write_params)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -118,6 +115,7 @@ def within_15_percent(values: dict[str, float]) -> dict[str, float]:
     return rel
 
 
+@pytest.mark.dds
 def test_faulted_flight_live_with_publisher_killed(tmp_path: Path, domain: int  # noqa: F811
                                                    ) -> None:
     """The node survives a faulted flight and a killed player, counts every fault."""
@@ -271,7 +269,6 @@ def test_bag_cut_inside_its_only_chunk_is_truncated_not_missing_a_topic(tmp_path
 
 def test_kill_9_during_reduce_keeps_previous_outputs(tmp_path: Path) -> None:
     """SIGKILL in the middle of a reduction: the previous outputs are byte for byte intact."""
-    sys.path.insert(0, os.path.dirname(__file__))
     from test_bagio import make_bag
 
     (tmp_path / 'small').mkdir()

@@ -1,19 +1,16 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
 """Compiled and plain-Python kernels are one implementation: they must agree."""
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from helpers import python_env, REPO
 
 SCRIPT = r'''
-import sys
-sys.path.insert(0, {test!r})
 import numpy as np
-from flights import self_flight
+from helpers import self_flight
 from kew_estimator.core.params import load_params
 from kew_estimator.core.estimator import Estimator
 p = load_params({config!r})
@@ -26,9 +23,8 @@ np.save({out!r}, np.array([np.concatenate([r.x, r.P.ravel()]) for r in recs]))
 
 def _run(tmp_path: Path, no_jit: bool) -> np.ndarray:
     out = tmp_path / ('plain.npy' if no_jit else 'jit.npy')
-    env = dict(os.environ, KEW_NO_JIT='1' if no_jit else '0')
-    code = SCRIPT.format(test=str(ROOT / 'test'), config=str(ROOT / 'config' / 'reference.yaml'),
-                         out=str(out))
+    env = python_env(KEW_NO_JIT='1' if no_jit else '0')
+    code = SCRIPT.format(config=str(REPO / 'config' / 'reference.yaml'), out=str(out))
     subprocess.run([sys.executable, '-c', code], check=True, env=env, timeout=600)
     return np.load(out)
 
@@ -46,11 +42,11 @@ def test_caches_are_dropped_when_any_kernel_module_changes(tmp_path):
     """A cached step holds the model it was compiled with: an edit of model.py drops it."""
     from kew_estimator.core import _jit
     pkg = tmp_path / 'pkg'
-    pkg.mkdir()
-    src = Path(_jit.__file__).parent
+    src = Path(_jit.__file__).resolve().parents[1]   # KERNEL_MODULES are relative to it
     for name in _jit.KERNEL_MODULES:
+        (pkg / name).parent.mkdir(parents=True, exist_ok=True)
         (pkg / name).write_bytes((src / name).read_bytes())
-    cache = pkg / '__pycache__'
+    cache = pkg / 'core' / '__pycache__'
     cache.mkdir()
     (cache / 'estimator._step-1.py311.nbi').write_bytes(b'index')
     (cache / 'estimator._step-1.py311.1.nbc').write_bytes(b'code')
@@ -60,6 +56,7 @@ def test_caches_are_dropped_when_any_kernel_module_changes(tmp_path):
     (cache / 'estimator._step-1.py311.nbi').write_bytes(b'index')
     assert not _jit.drop_stale_caches(pkg)       # unchanged sources: kept
     assert (cache / 'estimator._step-1.py311.nbi').exists()
-    (pkg / 'model.py').write_text((pkg / 'model.py').read_text() + '\n# edited\n')
+    model = pkg / 'core' / 'model.py'
+    model.write_text(model.read_text() + '\n# edited\n')
     assert _jit.drop_stale_caches(pkg)           # another file than the kernel's own
     assert not (cache / 'estimator._step-1.py311.nbi').exists()

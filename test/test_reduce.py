@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from collections import Counter
@@ -17,9 +16,8 @@ import yaml
 from kew_estimator.apps import reduce
 from kew_estimator.core.events import IruSample, Record
 
-sys.path.insert(0, os.path.dirname(__file__))
-from test_adapters import REFERENCE  # noqa: E402
-from test_bagio import make_bag  # noqa: E402
+from test_adapters import REFERENCE
+from test_bagio import make_bag
 
 CHECKER = Path(__file__).resolve().parents[1].parent / 'shared' / 'tools' / 'check_outputs.py'
 
