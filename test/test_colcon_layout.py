@@ -7,6 +7,10 @@ A copy of the source tree is built with ``colcon build`` in a temporary workspac
 (``AMENT_PREFIX_PATH``) and runs ``<prefix>/lib/kew_estimator/node``; the test does the
 same and checks that the node answers on DDS, and that the install holds the package
 manifest and parameter files, with no ``node`` on any ``bin/`` directory.
+
+The installed copy compiles its own numba kernels (their cache sits beside its sources):
+the fixture does that once, timed, before anything waits on the node, so that the
+node's first start is not what a DDS timeout has to cover.
 """
 from __future__ import annotations
 
@@ -16,15 +20,28 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 from test_node import Probe, REPO, ros_env, TIMEOUT
 
+pytestmark = [pytest.mark.colcon, pytest.mark.slow]
+
 COLCON = Path(sys.executable).parent / 'colcon'
 IGNORE = shutil.ignore_patterns('.venv', '.git', '*.egg-info', 'build', 'install', 'log',
-                                '__pycache__', '.pytest_cache', '.hypothesis', 'out')
+                                '__pycache__', '.pytest_cache', '.hypothesis', 'out',
+                                '.mypy_cache', '.ruff_cache')
+#: s, for compiling the installed copy's kernels: 61 s on an idle 2-core machine, 94 s
+#: under load; the margin covers a machine shared by several test runs
+COMPILE_TIMEOUT = 600.0
+#: s, for the node's first /diagnostics once its kernels are compiled
+START_TIMEOUT = 3 * TIMEOUT
+WARM_UP = ('import time; from kew_estimator.core.params import load_params;'
+           'from kew_estimator.core.estimator import warm_up;'
+           't = time.perf_counter(); warm_up(load_params({params!r}));'
+           'print(f"{{time.perf_counter() - t:.1f}}")')
 
 
 @pytest.fixture(scope='module')
@@ -44,6 +61,15 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
                            'console_direct-'], cwd=ws, env=env, capture_output=True,
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
+    params = ws / 'install' / 'kew_estimator' / 'share' / 'kew_estimator' / 'config' \
+        / 'reference.yaml'
+    t0 = time.monotonic()
+    warm = subprocess.run([sys.executable, '-c', WARM_UP.format(params=str(params))],
+                          env=_install_env(ws, 0), capture_output=True, text=True,
+                          timeout=COMPILE_TIMEOUT, cwd=ws)
+    assert warm.returncode == 0, warm.stderr[-4000:]
+    print(f'installed copy: kernels compiled in {warm.stdout.strip()} s '
+          f'({time.monotonic() - t0:.1f} s with the interpreter start)')
     return ws
 
 
@@ -86,6 +112,7 @@ def test_install_layout(workspace: Path) -> None:
     assert not (venv_node.exists() and 'kew_estimator' in venv_node.read_text(errors='ignore'))
 
 
+@pytest.mark.dds
 def test_ros2_run_executable_answers(workspace: Path) -> None:
     """``<prefix>/lib/kew_estimator/node`` starts, publishes /diagnostics, exits 0 on SIGINT."""
     from diagnostic_msgs.msg import DiagnosticArray
@@ -102,7 +129,7 @@ def test_ros2_run_executable_answers(workspace: Path) -> None:
         probe = Probe(domain)
         try:
             diags = probe.subscribe('/diagnostics', DiagnosticArray)
-            ok = probe.spin_until(lambda: len(diags) > 0)
+            ok = probe.spin_until(lambda: len(diags) > 0, timeout=START_TIMEOUT)
         finally:
             probe.close()
             proc.send_signal(signal.SIGINT)

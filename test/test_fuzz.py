@@ -14,9 +14,7 @@ and must still be estimating afterwards.
 from __future__ import annotations
 
 import math
-import os
 import signal
-import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -33,8 +31,7 @@ from kew_estimator.core.events import IruSample, ValveCommand
 from kew_estimator.core.ordering import clock_jump_threshold, CoreGuard, ReorderBuffer
 from msg_adapters import AdapterError, imu_to_event, joint_state_to_event
 
-sys.path.insert(0, os.path.dirname(__file__))
-from test_node import (latest_status, NodeProcess, Probe, ros_env,  # noqa: E402,F401
+from test_node import (latest_status, NodeProcess, Probe, ros_env,  # noqa: F401
                        T0, TIMEOUT, write_params)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -287,7 +284,8 @@ def test_core_through_adapters_counts_every_sample(seed, start, rate, forced):
 def test_fuzzed_message_count_reached():
     """The fuzz test above has driven the core with at least 10,000 messages."""
     if not _TOTAL:
-        pytest.skip('run together with test_core_through_adapters_counts_every_sample')
+        # run on its own (or before it): drive the fuzz test here rather than skip
+        test_core_through_adapters_counts_every_sample()
     assert _TOTAL['messages'] >= 10_000, _TOTAL
 
 
@@ -412,6 +410,7 @@ def node_messages(n: int, seed: int = 3) -> list[tuple[str, Any]]:
     return out[:n]
 
 
+@pytest.mark.dds
 def test_node_survives_ten_thousand_fuzzed_messages(tmp_path: Path,
                                                     domain: int) -> None:  # noqa: F811
     """

@@ -570,6 +570,7 @@ class Probe:
         self.rclpy.try_shutdown(context=self.context)
 
 
+@pytest.mark.dds
 def test_monitor_survives_publisher_restart_and_silence(tmp_path: Path, domain: int) -> None:
     """
     Over DDS: the monitor shows a fake node's outputs, their staleness, and a restart.
@@ -822,21 +823,11 @@ class Chromium:
 
 @pytest.fixture(scope='module')
 def chromium_exe() -> str:
-    """Debian's chromium, installed with apt-get when it is missing."""
+    """Debian's chromium, which ``scripts/setup.sh --test`` installs (tests install nothing)."""
     exe = shutil.which('chromium')
     if exe is None:
-        try:
-            proc = subprocess.run(['apt-get', 'install', '-y', 'chromium'],
-                                  capture_output=True, text=True, timeout=1800,
-                                  env=dict(os.environ, DEBIAN_FRONTEND='noninteractive'))
-            reason = (proc.stderr or proc.stdout).strip().splitlines()[-1:] \
-                if proc.returncode else []
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            reason = [str(exc)]
-        exe = shutil.which('chromium')
-        if exe is None:
-            pytest.skip('chromium is not installed and `apt-get install -y chromium` failed'
-                        + (f': {reason[0]}' if reason else ''))
+        pytest.skip('chromium is not installed: `bash scripts/setup.sh --test` installs it '
+                    '(as root), or `apt-get install -y chromium`')
     return exe
 
 
@@ -844,6 +835,8 @@ def chromium_exe() -> str:
 _DATA = "(document.getElementById('{}') || {{dataset: {{}}}}).dataset.value || ''"
 
 
+@pytest.mark.dds
+@pytest.mark.browser
 def test_page_shows_live_estimates(tmp_path: Path, domain: int, chromium_exe: str) -> None:
     """
     End to end: bag -> ``play`` -> node -> monitor -> page in headless chromium.
@@ -873,7 +866,7 @@ def test_page_shows_live_estimates(tmp_path: Path, domain: int, chromium_exe: st
         browser = Chromium(chromium_exe, tmp_path / 'chromium-profile',
                            tmp_path / 'chromium.log')
         browser.open(url)
-        assert wait_until(lambda: browser.js("document.body.dataset.updates | 0") > 0), \
+        assert wait_until(lambda: browser.js('document.body.dataset.updates | 0') > 0), \
             browser.page_errors()
         assert browser.js("document.getElementById('banner').dataset.mode") in (
             'waiting', 'none', 'silent')
@@ -939,7 +932,7 @@ def test_page_shows_live_estimates(tmp_path: Path, domain: int, chromium_exe: st
         keys = browser.js("[...document.querySelectorAll('#health tr')]"
                           ".map((r) => r.dataset.key)")
         assert {'iru_rate_hz', 'valve_rate_hz', 'late_iru', 'samples_rejected'} <= set(keys)
-        assert browser.js("document.body.dataset.seq | 0") > 100   # the plotted history
+        assert browser.js('document.body.dataset.seq | 0') > 100   # the plotted history
         browser.screenshot(tmp_path / 'monitor.png')
         assert (tmp_path / 'monitor.png').stat().st_size > 10_000
 

@@ -23,6 +23,8 @@ import numpy as np
 import pytest
 import yaml
 
+pytestmark = pytest.mark.dds
+
 REPO = Path(__file__).resolve().parents[1]
 REFERENCE = REPO / 'config' / 'reference.yaml'
 #: s, patience for anything that waits on DDS discovery or a loaded 2-core machine
