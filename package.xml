@@ -9,24 +9,28 @@
   <maintainer email="dev@kew-estimator.invalid">kew_estimator developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- what kew_estimator/ and msg_adapters/ import (the message packages also through
+       msg_adapters.import_types and play's message lookup) -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- not in rosdep's default keys: install with pip (requirements.txt) -->
-  <!-- rosbags, mcap, filterpy -->
+  <!-- with pip (requirements.txt), not from rosdep keys: rosbags, mcap, zstandard, lz4,
+       numba, orjson, isal -->
 
-  <test_depend>ament_copyright</test_depend>
-  <test_depend>ament_flake8</test_depend>
-  <test_depend>ament_pep257</test_depend>
+  <!-- the install as `ros2 run` finds it (test_colcon_layout.py) -->
+  <test_depend>ament_index_python</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <!-- with pip (requirements-test.txt): ruff, mypy, filterpy, colcon-common-extensions -->
 
   <export>
     <build_type>ament_python</build_type>
