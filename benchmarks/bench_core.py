@@ -26,7 +26,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
-from test_accuracy import sim_events  # noqa: E402
+from helpers import sim_events  # noqa: E402
 
 from kew_estimator.core._jit import py  # noqa: E402
 from kew_estimator.core.params import load_params  # noqa: E402

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.stats import chi2
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
-from test_accuracy import sim_events  # noqa: E402
+from helpers import sim_events  # noqa: E402
 
 from kew_estimator.core.params import load_params  # noqa: E402
 from kew_estimator.core.estimator import Estimator  # noqa: E402

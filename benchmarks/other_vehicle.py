@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
-from test_accuracy import sim_events  # noqa: E402
+from helpers import sim_events  # noqa: E402
 
 from kew_estimator.core.params import params_from_mapping  # noqa: E402
 from kew_estimator.core.estimator import Estimator  # noqa: E402

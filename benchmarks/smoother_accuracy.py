@@ -30,7 +30,7 @@ from kew_estimator.core.params import load_params  # noqa: E402
 from kew_estimator.core.estimator import Estimator  # noqa: E402
 from kew_estimator.sim.flight import SimOptions, simulate  # noqa: E402
 from kew_estimator.core.smoother import RtsSmoother  # noqa: E402
-from test_accuracy import sim_events  # noqa: E402
+from helpers import sim_events  # noqa: E402
 
 PARAMS = ('x_cg', 'y_cg', 'dtheta1', 'dphi1')
 

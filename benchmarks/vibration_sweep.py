@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
-from test_accuracy import sim_events  # noqa: E402
+from helpers import sim_events  # noqa: E402
 
 from kew_estimator.core.params import load_params  # noqa: E402
 from kew_estimator.core.estimator import Estimator  # noqa: E402

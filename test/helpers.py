@@ -5,18 +5,20 @@ Helpers shared by the test modules (on ``sys.path`` through pytest's ``pythonpat
 :func:`self_flight` makes small flights with the estimator's *own* model, for core
 property tests: they check the filter machinery (exact self-consistency, covariance
 algebra, resets) independently of the validation simulator, which checks the model
-itself. :func:`python_env` is the environment for a Python subprocess that imports this
+itself. :func:`sim_events` turns a validation-simulator flight into core events and
+:func:`final` runs them through a new estimator. :func:`python_env` is the environment for a Python subprocess that imports this
 module and the tree under test.
 """
 from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 
 from kew_estimator.core.params import G0, Params, VALVE_NAMES
+from kew_estimator.core.estimator import Estimator
 from kew_estimator.core.events import IruSample, ValveCommand
 from kew_estimator.core.model import Geometry, interval_model, IntervalInputs, thrust_matrices
 from kew_estimator.core.valve import Valve, ValveDynamics
@@ -145,3 +147,22 @@ def self_flight(params: Params, duration: float = 3.0, seed: int = 0, noise: boo
         z[:3] = w1[0]
         mass += dm
     return events
+
+
+def sim_events(result: Any) -> list:
+    """Core events of a simulated flight in stamp order (valve first at equal stamps)."""
+    ev = [(r.stamp_ns, 1, IruSample(r.stamp_ns * 1e-9, tuple(r.rate), tuple(r.accel)))
+          for r in result.iru]
+    ev += [(c.stamp_ns, 0, ValveCommand(c.stamp_ns * 1e-9, tuple(zip(c.names, c.positions))))
+           for c in result.commands]
+    ev.sort(key=lambda e: (e[0], e[1]))
+    return [e[2] for e in ev]
+
+
+def final(params: Params, events: list) -> tuple:
+    """Run ``events`` through a new estimator; return its last record and the estimator."""
+    est = Estimator(params)
+    rec = None
+    for e in events:
+        rec = est.process(e) or rec
+    return rec, est

@@ -15,33 +15,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import final, sim_events
 from kew_estimator.core.params import load_params
-from kew_estimator.core.estimator import Estimator
-from kew_estimator.core.events import IruSample, ValveCommand
 from kew_estimator.apps.reduce import main as reduce_main
 from kew_estimator.sim.flight import SimOptions, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config' / 'reference.yaml'
 PARAMS = ('x_cg', 'y_cg', 'dtheta1', 'dphi1')
-
-
-def sim_events(result) -> list:
-    """Core events of a simulated flight in stamp order (valve first at equal stamps)."""
-    ev = [(r.stamp_ns, 1, IruSample(r.stamp_ns * 1e-9, tuple(r.rate), tuple(r.accel)))
-          for r in result.iru]
-    ev += [(c.stamp_ns, 0, ValveCommand(c.stamp_ns * 1e-9, tuple(zip(c.names, c.positions))))
-           for c in result.commands]
-    ev.sort(key=lambda e: (e[0], e[1]))
-    return [e[2] for e in ev]
-
-
-def final(params, events):
-    est = Estimator(params)
-    rec = None
-    for e in events:
-        rec = est.process(e) or rec
-    return rec, est
 
 
 @pytest.mark.parametrize('case, tol', [('1', 0.10), ('2', 0.10), ('3', 0.15)])

@@ -13,7 +13,7 @@ from kew_estimator.core.estimator import Estimator
 from kew_estimator.sim.flight import SimOptions, simulate
 from kew_estimator.sim.iru import VibrationMode
 
-from test_accuracy import final, sim_events
+from helpers import final, sim_events
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ('x_cg', 'y_cg', 'dtheta1', 'dphi1')
