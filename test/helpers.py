@@ -6,8 +6,8 @@ Helpers shared by the test modules (on ``sys.path`` through pytest's ``pythonpat
 property tests: they check the filter machinery (exact self-consistency, covariance
 algebra, resets) independently of the validation simulator, which checks the model
 itself. :func:`sim_events` turns a validation-simulator flight into core events and
-:func:`final` runs them through a new estimator. :func:`python_env` is the environment for a Python subprocess that imports this
-module and the tree under test.
+:func:`final` runs them through a new estimator. :func:`python_env` is the environment
+for a Python subprocess that imports this module and the tree under test.
 """
 from __future__ import annotations
 

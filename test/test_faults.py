@@ -115,6 +115,7 @@ def within_15_percent(values: dict[str, float]) -> dict[str, float]:
     return rel
 
 
+@pytest.mark.slow
 @pytest.mark.dds
 def test_faulted_flight_live_with_publisher_killed(tmp_path: Path, domain: int  # noqa: F811
                                                    ) -> None:
@@ -267,6 +268,7 @@ def test_bag_cut_inside_its_only_chunk_is_truncated_not_missing_a_topic(tmp_path
     assert not (tmp_path / 'out' / 'summary.json').exists()
 
 
+@pytest.mark.slow
 def test_kill_9_during_reduce_keeps_previous_outputs(tmp_path: Path) -> None:
     """SIGKILL in the middle of a reduction: the previous outputs are byte for byte intact."""
     from test_bagio import make_bag

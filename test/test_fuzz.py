@@ -410,6 +410,7 @@ def node_messages(n: int, seed: int = 3) -> list[tuple[str, Any]]:
     return out[:n]
 
 
+@pytest.mark.slow
 @pytest.mark.dds
 def test_node_survives_ten_thousand_fuzzed_messages(tmp_path: Path,
                                                     domain: int) -> None:  # noqa: F811

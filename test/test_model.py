@@ -36,6 +36,7 @@ def test_seed_first_order_effects_of_dtheta1():
     assert m[1] == pytest.approx(0.005 * -d[0] - 0.2 * d[0] * 0.01)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('rate, tol', [(0.05, 1e-6), (0.3, 1e-5)])
 def test_interval_model_matches_fine_integration(rate, tol):
     """

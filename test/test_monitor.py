@@ -570,6 +570,7 @@ class Probe:
         self.rclpy.try_shutdown(context=self.context)
 
 
+@pytest.mark.slow
 @pytest.mark.dds
 def test_monitor_survives_publisher_restart_and_silence(tmp_path: Path, domain: int) -> None:
     """
@@ -835,6 +836,7 @@ def chromium_exe() -> str:
 _DATA = "(document.getElementById('{}') || {{dataset: {{}}}}).dataset.value || ''"
 
 
+@pytest.mark.slow
 @pytest.mark.dds
 @pytest.mark.browser
 def test_page_shows_live_estimates(tmp_path: Path, domain: int, chromium_exe: str) -> None:

@@ -290,6 +290,7 @@ def latest_status(box: list, name: str) -> Optional[tuple[Any, dict[str, str]]]:
 
 # --- tests --------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_diagnostics_levels_and_keys(tmp_path: Path, domain: int, probe: Probe) -> None:
     """Diagnostics are DiagnosticStatus bytes levels, with the ICD keys and input health."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -515,6 +516,7 @@ def _compare(live: dict[int, np.ndarray], offline: dict[int, np.ndarray]) -> flo
     return diff
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('case', ['case2', 'case3', 'synthetic'])
 def test_live_equals_offline_reduction(tmp_path: Path, domain: int, case: str) -> None:
     """
@@ -587,6 +589,7 @@ def test_play_publishes_all_with_timing(tmp_path: Path, domain: int, probe: Prob
     assert stamps == sorted(stamps)
 
 
+@pytest.mark.slow
 def test_use_sim_time_with_played_clock(tmp_path: Path, domain: int, probe: Probe) -> None:
     """With ``use_sim_time`` and ``play --clock``, outputs carry the bag's clock."""
     from diagnostic_msgs.msg import DiagnosticArray

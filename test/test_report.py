@@ -176,6 +176,7 @@ def test_whiteness_and_nis_from_the_csv(reduced):
     assert value(page, 'nis-mean') == pytest.approx(fl['nis'].sum() / fl['nis_dof'].sum())
 
 
+@pytest.mark.slow
 def test_report_subcommand_rewrites_in_place(reduced, tmp_path, capsys):
     out = tmp_path / 'copy'
     shutil.copytree(reduced, out)
@@ -211,6 +212,7 @@ def truncated_copy(path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_incomplete_reduction_is_flagged(tmp_path, capsys):
     bag = truncated_copy(tmp_path / 'cut.mcap')
     out = tmp_path / 'out'

@@ -90,6 +90,7 @@ def test_clamp_at_zero_after_shutdown():
     assert i0 > np.trapezoid(e, t) + 1e-5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('zeta', [0.3, 0.6, 1.0, 2.0])
 @pytest.mark.parametrize('tau', [0.002, 0.0025])
 def test_first_order_lag_integrals_match_numerical_integration(zeta, tau):
