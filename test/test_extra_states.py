@@ -36,7 +36,6 @@ def thrust_error_flight():
     return res, sim_events(res)
 
 
-@pytest.mark.slow
 def test_estimated_thrust_factors_recover_the_thrust_levels(thrust_error_flight):
     res, events = thrust_error_flight
     truth = res.truth.states()
