@@ -361,7 +361,7 @@ def test_isp_calibration_brings_the_mass_to_mass_final():
     from kew_estimator.core.estimator import isp_scale_from_commands
     from kew_estimator.core.events import IruSample, ValveCommand
     from kew_estimator.sim.flight import SimOptions, simulate
-    from test_accuracy import sim_events
+    from helpers import sim_events
 
     nominal = load_params(CONFIG)
     veh = nominal.vehicle

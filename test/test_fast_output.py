@@ -505,7 +505,7 @@ def test_the_estimators_own_records_take_the_batch_path():
     from kew_estimator.core.estimator import Estimator
     from kew_estimator.sim.flight import SimOptions, simulate
     from kew_estimator.io.writers import RecordBatch
-    from test_accuracy import sim_events
+    from helpers import sim_events
 
     params = params_from_mapping(REFERENCE)
     est = Estimator(params)
@@ -525,7 +525,7 @@ def test_record_rows_give_the_files_their_records_give(tmp_path):
     from kew_estimator.core.estimator import Estimator, EventEncoder
     from kew_estimator.sim.flight import SimOptions, simulate
     from kew_estimator.io.writers import BATCH_ROWS
-    from test_accuracy import sim_events
+    from helpers import sim_events
 
     p = params_from_mapping(REFERENCE)
     est = Estimator(p)

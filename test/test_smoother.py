@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -30,8 +29,7 @@ from kew_estimator.apps.reduce import main as reduce_main
 from kew_estimator.sim.flight import SimOptions, simulate
 from kew_estimator.core.smoother import RtsSmoother
 
-sys.path.insert(0, os.path.dirname(__file__))
-from test_accuracy import sim_events  # noqa: E402
+from helpers import sim_events
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config' / 'reference.yaml'

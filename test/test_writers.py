@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import subprocess
 import sys
 import textwrap
@@ -19,8 +18,8 @@ from kew_estimator.core.diagnostics import Status
 from kew_estimator.core.events import Record
 from kew_estimator.io.writers import csv_columns, Outputs
 
-sys.path.insert(0, os.path.dirname(__file__))
-from test_adapters import REFERENCE  # noqa: E402
+from helpers import python_env
+from test_adapters import REFERENCE
 
 PARAMS = params_from_mapping(REFERENCE)
 NAMES = PARAMS.state_names
@@ -91,14 +90,14 @@ def test_kill_mid_reduction_leaves_previous_outputs(tmp_path):
     write(tmp_path, 10)
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
     script = textwrap.dedent(f'''
-        import os, sys
-        sys.path.insert(0, {os.path.dirname(__file__)!r})
+        import os
         from test_writers import write
         o = write({str(tmp_path)!r}, 3000, commit=False)
         o._csv_file.fh.flush()
         os.kill(os.getpid(), 9)
     ''')
-    proc = subprocess.run([sys.executable, '-c', script], capture_output=True)
+    proc = subprocess.run([sys.executable, '-c', script], capture_output=True,
+                          env=python_env())
     assert proc.returncode == -9, proc.stderr.decode()
     after = {p.name: p.read_bytes() for p in tmp_path.iterdir() if not p.name.startswith('.')}
     assert after == before
