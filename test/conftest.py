@@ -16,3 +16,10 @@ import pytest
 def domain() -> int:
     """Return a random private DDS domain id (1..200), so parallel runs never meet."""
     return random.SystemRandom().randint(1, 200)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark ``dds`` every test that takes a DDS domain, should its own marker be missing."""
+    for item in items:
+        if 'domain' in getattr(item, 'fixturenames', ()) and not item.get_closest_marker('dds'):
+            item.add_marker(pytest.mark.dds)
