@@ -1,19 +1,16 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
 """Compiled and plain-Python kernels are one implementation: they must agree."""
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from helpers import python_env, REPO
 
 SCRIPT = r'''
-import sys
-sys.path.insert(0, {test!r})
 import numpy as np
-from flights import self_flight
+from helpers import self_flight
 from kew_estimator.core.params import load_params
 from kew_estimator.core.estimator import Estimator
 p = load_params({config!r})
@@ -26,9 +23,8 @@ np.save({out!r}, np.array([np.concatenate([r.x, r.P.ravel()]) for r in recs]))
 
 def _run(tmp_path: Path, no_jit: bool) -> np.ndarray:
     out = tmp_path / ('plain.npy' if no_jit else 'jit.npy')
-    env = dict(os.environ, KEW_NO_JIT='1' if no_jit else '0')
-    code = SCRIPT.format(test=str(ROOT / 'test'), config=str(ROOT / 'config' / 'reference.yaml'),
-                         out=str(out))
+    env = python_env(KEW_NO_JIT='1' if no_jit else '0')
+    code = SCRIPT.format(config=str(REPO / 'config' / 'reference.yaml'), out=str(out))
     subprocess.run([sys.executable, '-c', code], check=True, env=env, timeout=600)
     return np.load(out)
 

@@ -23,6 +23,8 @@ import numpy as np
 import pytest
 import yaml
 
+pytestmark = pytest.mark.dds
+
 REPO = Path(__file__).resolve().parents[1]
 REFERENCE = REPO / 'config' / 'reference.yaml'
 #: s, patience for anything that waits on DDS discovery or a loaded 2-core machine
@@ -288,6 +290,7 @@ def latest_status(box: list, name: str) -> Optional[tuple[Any, dict[str, str]]]:
 
 # --- tests --------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_diagnostics_levels_and_keys(tmp_path: Path, domain: int, probe: Probe) -> None:
     """Diagnostics are DiagnosticStatus bytes levels, with the ICD keys and input health."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -513,6 +516,7 @@ def _compare(live: dict[int, np.ndarray], offline: dict[int, np.ndarray]) -> flo
     return diff
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('case', ['case2', 'case3', 'synthetic'])
 def test_live_equals_offline_reduction(tmp_path: Path, domain: int, case: str) -> None:
     """
@@ -585,6 +589,7 @@ def test_play_publishes_all_with_timing(tmp_path: Path, domain: int, probe: Prob
     assert stamps == sorted(stamps)
 
 
+@pytest.mark.slow
 def test_use_sim_time_with_played_clock(tmp_path: Path, domain: int, probe: Probe) -> None:
     """With ``use_sim_time`` and ``play --clock``, outputs carry the bag's clock."""
     from diagnostic_msgs.msg import DiagnosticArray

@@ -215,6 +215,7 @@ def test_page_text_is_escaped(reduced, tmp_path):
     assert '&lt;i&gt;x&lt;/i&gt;' in text
 
 
+@pytest.mark.slow
 def test_report_subcommand_rewrites_in_place(reduced, tmp_path, capsys):
     out = tmp_path / 'copy'
     shutil.copytree(reduced, out)
@@ -250,6 +251,7 @@ def truncated_copy(path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_incomplete_reduction_is_flagged(tmp_path, capsys):
     bag = truncated_copy(tmp_path / 'cut.mcap')
     out = tmp_path / 'out'
