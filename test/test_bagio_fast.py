@@ -17,7 +17,6 @@ from hypothesis import given, settings, strategies as st
 from rosbags.typesys import Stores, get_typestore
 
 from kew_estimator.io import bagio
-from kew_estimator.core import columns
 from kew_estimator.io.bagio import _BatchReorder, _McapIndexedSource, decode_imu_cdr, \
     decode_joint_state_cdr, InputBag
 from kew_estimator.io.cdrbatch import imu_columns, joint_state_columns

@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Optional, Sequence
+from typing import Any, Callable, cast, Iterable, Optional, Sequence
 
 import numpy as np
 
@@ -45,7 +45,7 @@ from kew_estimator.core.step import FilterState, LOG_FREEZE, LOG_GATED_RUN, make
 from kew_estimator.core.step import N_COV_IGNORED, N_DUPLICATE, N_GATED, N_NON_FINITE
 from kew_estimator.core.step import N_OUT_OF_ORDER, N_SIZE, N_V_LATE, N_V_NON_FINITE
 from kew_estimator.core.step import N_V_RANGE, N_V_UNKNOWN, N_VALVE_MESSAGES, Output
-from kew_estimator.core.step import bridge_gap, reset_rates, ST_FINITE, ST_FROZEN, ST_GATED_RUN
+from kew_estimator.core.step import bridge_gap, reset_rates, ST_FINITE
 from kew_estimator.core.step import ST_LAST, ST_MASS, ST_MODE_TIME, ST_NLOG, ST_PAUSE
 from kew_estimator.core.step import ST_SIZE, ST_T, step_interval, Tuning
 from kew_estimator.core.valve import ValveBank, ValveDynamics
@@ -264,7 +264,8 @@ class EventEncoder:
         ignored = np.zeros(m, dtype=np.bool_)
         pattern = np.zeros(m, dtype=np.int64)
         if cols is None:
-            self._encode_objects(list(events), range(m), kind, t, z, base, ignored, pattern)
+            self._encode_objects(cast(list, events), range(m), kind, t, z, base, ignored,
+                                 pattern)
         else:
             row = cols.row
             ii = np.flatnonzero(row == ROW_IRU)

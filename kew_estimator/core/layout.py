@@ -6,10 +6,10 @@ The state layout and the record layout, declared once.
 in which order (``Params.state_names``), what kind each is (rate, c.g., misalignment,
 thrust-level factor, structural deflection; estimated or considered), and how a state
 vector maps onto the model's input row. :class:`RecordColumns` says where each part of
-a record sits in the float64 row that the compiled steps write and the writers read. Every consumer (step, writers, diagnostics, report,
-monitor) takes them from here (the record's own layout is
-:class:`~kew_estimator.core.events.RecordLayout`, which fills :class:`RecordColumns`); the
-units and display scales of each kind of state are :func:`kew_estimator.icd.state_kind`'s.
+a record sits in the float64 row that the compiled steps write and the writers read
+(:class:`~kew_estimator.core.events.RecordLayout` fills it). Every consumer (step,
+writers, diagnostics, report, monitor) takes them from here; the units and display
+scales of each kind of state are :func:`kew_estimator.icd.state_kind`'s.
 """
 from __future__ import annotations
 

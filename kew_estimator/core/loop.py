@@ -24,8 +24,8 @@ from kew_estimator.core._jit import jit
 from kew_estimator.core.events import EV_IRU, EV_OTHER, EV_VALVE, WHY_DONE, WHY_ERROR  # noqa: F401
 from kew_estimator.core.events import WHY_EVENT, WHY_FULL, WHY_LOG, WHY_NON_FINITE, WHY_STOP
 from kew_estimator.core.layout import RecordColumns
-from kew_estimator.core.step import FilterState, Model, N_DUPLICATE, N_NON_FINITE
-from kew_estimator.core.step import N_OUT_OF_ORDER, N_V_LATE, N_V_NON_FINITE, N_V_RANGE
+from kew_estimator.core.step import FilterState, Model, N_NON_FINITE
+from kew_estimator.core.step import N_V_LATE, N_V_NON_FINITE, N_V_RANGE
 from kew_estimator.core.step import N_V_UNKNOWN, N_VALVE_MESSAGES, N_COV_IGNORED, Output
 from kew_estimator.core.step import ST_LAST, ST_NLOG, ST_FINITE, ST_T, step_interval
 from kew_estimator.core.step import Tuning, Work

@@ -34,7 +34,7 @@ import numpy as np
 
 from kew_estimator.core._jit import jit
 from kew_estimator.core.ekf import vecmat
-from kew_estimator.icd import MISALIGNMENT_NAMES
+from kew_estimator.icd import MISALIGNMENT_NAMES  # noqa: F401 - re-exported
 
 
 @dataclass(frozen=True)
@@ -358,7 +358,7 @@ def _interval_rows(z: np.ndarray, u: np.ndarray, dt: float, mass: float,
 
 @jit
 def _misalignments_present(z: np.ndarray) -> np.ndarray:
-    """The misalignments (0..7) not zero in some row: the others add nothing."""
+    """Return the misalignments (0..7) not zero in some row: the others add nothing."""
     mis = np.empty(8, dtype=np.int64)
     nm = 0
     for m in range(8):
@@ -387,9 +387,10 @@ def _factors_changed(z: np.ndarray, b: int) -> bool:
 def _thrust_terms(zb: np.ndarray, u: np.ndarray, C0: np.ndarray, C1: np.ndarray,
                   mis: np.ndarray, base: np.ndarray, dmat: np.ndarray) -> None:
     """
-    ``[F, M0]`` of each thrust integral without misalignment (``base``) and per
-    misalignment (``dmat[m]``, the nr * 6 coefficients row-major), with the row's
-    thrust-level factors.
+    Form ``[F, M0]`` of each thrust integral, without misalignment and per misalignment.
+
+    ``base`` gets the terms without misalignment, ``dmat[m]`` the nr * 6 coefficients of
+    misalignment ``m`` (row-major), both with the row's thrust-level factors.
     """
     nr = base.shape[0]
     factors = zb.size >= 22

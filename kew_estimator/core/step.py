@@ -45,7 +45,7 @@ import numpy as np
 
 from kew_estimator.core import ekf
 from kew_estimator.core._jit import jit
-from kew_estimator.core.layout import KIND_CG, KIND_CONSIDERED, KIND_FACTOR, KIND_FLEX
+from kew_estimator.core.layout import KIND_CG, KIND_FACTOR, KIND_FLEX
 from kew_estimator.core.layout import KIND_FLEX_CONSIDERED, KIND_MIS, KIND_RATE
 from kew_estimator.core.layout import DIVERT_AXES, MODE_ACTIVE, MODE_FROZEN, MODE_OFF
 from kew_estimator.core.layout import RecordColumns
@@ -520,7 +520,7 @@ def updatable_states(model: Model, tun: Tuning, inp: Inputs, frozen: bool,
 def gated_update(tun: Tuning, fs: FilterState, pred: Prediction, frozen: bool,
                  z: np.ndarray, R_known: np.ndarray, work: Work) -> Update:
     """
-    The NIS gate and the Joseph-form update of the interval's start state.
+    Gate the sample by its NIS and update the interval's start state (Joseph form).
 
     The inactive states are decoupled (their cross-covariances reset to zero: a
     block-diagonal part of a PSD matrix stays PSD) before the update and after it, and
@@ -562,7 +562,9 @@ def filter_step(model: Model, tun: Tuning, fs: FilterState, bank: BankArrays, wo
                 t0: float, t1: float, z: np.ndarray, base: np.ndarray
                 ) -> tuple[StepResult, np.ndarray, np.ndarray]:
     """
-    Steps 1 to 7 over ``[t0, t1]`` with the interval measurement ``z``; the state unchanged.
+    Run steps 1 to 7 over ``[t0, t1]`` with the interval measurement ``z``.
+
+    The filter's state is not changed (:func:`commit` does that).
 
     Returns
     -------
