@@ -376,11 +376,139 @@ class SimResult:
         }
 
 
+class _Streams(NamedTuple):
+    """Independent random streams, one per effect, all spawned from ``options.seed``."""
+
+    thrust: np.random.Generator
+    jitter: np.random.Generator
+    dither: np.random.Generator
+    noise: np.random.Generator
+    quant: np.random.Generator
+    latency: np.random.Generator
+
+
+class _Plant(NamedTuple):
+    """
+    What stays fixed over one flight: the clock (integer ns) and the vehicle's maps.
+
+    Attributes
+    ----------
+    T_ns, d_ns, h_ns : int
+        IRU period, IRU delay and integration step.
+    frame_ns, div_ns : int
+        ACS command frame and divert command period.
+    n_samples : int
+        IRU samples of the flight.
+    end_ns, cmd_end_ns : int
+        End of the integration (the last IRU stamp) and of the commands.
+    bounds_ns : ndarray of int64, shape (n_samples + 1,)
+        IRU interval boundaries (shifted by the delay for the first-order lag).
+    A_F, A_M : ndarray, shape (3, 8)
+        Body force and moment per N of thrust, acs1..acs4, dvt1..dvt4.
+    f_ss : ndarray, shape (8,)
+        True steady-state thrusts, N.
+    mdot_per_n : ndarray, shape (8,)
+        Mass flow per N of thrust, kg/s/N.
+    K, I0 : ndarray, shape (3,)
+        Inertia slope (m^2) and initial principal inertia (kg m^2).
+    m0 : float
+        Initial mass, kg.
+    g_vec : ndarray, shape (3,)
+        Gravity, inertial (z down), m/s^2.
+    """
+
+    T_ns: int
+    d_ns: int
+    h_ns: int
+    frame_ns: int
+    div_ns: int
+    n_samples: int
+    end_ns: int
+    cmd_end_ns: int
+    bounds_ns: np.ndarray
+    A_F: np.ndarray
+    A_M: np.ndarray
+    f_ss: np.ndarray
+    mdot_per_n: np.ndarray
+    K: np.ndarray
+    I0: np.ndarray
+    m0: float
+    g_vec: np.ndarray
+
+
+class _State(NamedTuple):
+    """True state at a frame boundary: rates, attitude, position, velocity, mass."""
+
+    w: np.ndarray
+    q: np.ndarray
+    pos: np.ndarray
+    vel: np.ndarray
+    m: float
+
+
+class _Segment(NamedTuple):
+    """
+    One frame integrated: values at its nodes and, ``*_mid``, at their mid-points.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Node times, s.
+    w, wd : ndarray, shape (n, 3)
+        Body rates and their derivatives.
+    q : ndarray, shape (n, 4)
+        Attitude quaternions.
+    pos, vel : ndarray, shape (n, 3)
+        Inertial position and velocity.
+    mass : ndarray, shape (n,)
+        kg.
+    thrust : ndarray, shape (n, 8)
+        N.
+    thrust_mid : ndarray, shape (n - 1, 8)
+        N, at the mid-points.
+    mass_mid : ndarray, shape (n - 1,)
+        kg, at the mid-points.
+    """
+
+    t: np.ndarray
+    w: np.ndarray
+    wd: np.ndarray
+    q: np.ndarray
+    pos: np.ndarray
+    vel: np.ndarray
+    mass: np.ndarray
+    thrust: np.ndarray
+    thrust_mid: np.ndarray
+    mass_mid: np.ndarray
+
+    def end(self) -> _State:
+        """Return the state at the frame's last node (the next frame's start)."""
+        return _State(self.w[-1], self.q[-1], self.pos[-1], self.vel[-1],
+                      float(self.mass[-1]))
+
+    def after_start(self) -> _Segment:
+        """Return the segment without its first node, the previous frame's last."""
+        return _Segment(*(a[1:] for a in self[:8]), self.thrust_mid, self.mass_mid)
+
+
 def _merge_nodes(t: np.ndarray) -> np.ndarray:
     """Sort node times and drop near-duplicates (closer than 1 ns)."""
     t = np.sort(t)
     keep = np.concatenate([[True], np.diff(t) > 1e-9])
     return t[keep]
+
+
+def _with_midpoints(nodes: np.ndarray) -> np.ndarray:
+    """Return the nodes with their mid-points in between, shape (2 n - 1,)."""
+    mids = 0.5 * (nodes[1:] + nodes[:-1])
+    dense = np.empty(2 * nodes.size - 1)
+    dense[0::2], dense[1::2] = nodes, mids
+    return dense
+
+
+def _jitter(rng: np.random.Generator, width: float) -> float:
+    """Draw one valve-edge timing error, uniform in ``[-width, width]`` s (0 for none)."""
+    return float(rng.uniform(-width, width)) if width > 0.0 else 0.0
 
 
 def simulate(params: Params, options: Optional[SimOptions] = None,
@@ -411,20 +539,39 @@ def simulate(params: Params, options: Optional[SimOptions] = None,
     truth = truth or Truth.seed_case(params)
     if len(truth.thrust_factors) != 8 or min(truth.thrust_factors) < 0.0:
         raise SimError('truth.thrust_factors: expected 8 non-negative factors')
-    ctl = opt.control
-    ss = np.random.SeedSequence(opt.seed)
-    rng_thrust, rng_jit, rng_dither, rng_noise, rng_quant, rng_lat = (
-        np.random.default_rng(s) for s in ss.spawn(6))
+    rng = _Streams(*(np.random.default_rng(s)
+                     for s in np.random.SeedSequence(opt.seed).spawn(6)))
+    truth = _flown_truth(truth, opt, rng.thrust)
+    plant = _plant(params, opt, truth)
+    segments, commands = _fly(params, opt, plant, rng)
+    track = _Segment(*(np.concatenate(parts) for parts in zip(*segments)))
+    inertia = plant.I0[None, :] + plant.K[None, :] * (track.mass - plant.m0)[:, None]
+    rate_mean, accel_mean = _iru_means(params, opt, truth, track.t, track.w, track.wd,
+                                       track.thrust, track.thrust_mid, track.mass,
+                                       track.mass_mid, plant.A_F, plant.bounds_ns / _NS)
+    iru_recs, cmd_recs = _messages(params, opt, rate_mean, accel_mean, commands, plant.T_ns,
+                                   plant.d_ns, rng.noise, rng.quant, rng.latency)
+    iru_t = (np.arange(1, plant.n_samples + 1) * plant.T_ns + plant.d_ns) / _NS
+    return SimResult(
+        params=params, options=opt, truth=truth, iru=iru_recs, commands=cmd_recs,
+        t=track.t, rates=track.w, quat=track.q, position=track.pos, velocity=track.vel,
+        mass=track.mass, inertia=inertia, thrust=track.thrust,
+        iru_true={'t': iru_t, 'rate': rate_mean, 'accel': accel_mean})
 
+
+def _flown_truth(truth: Truth, opt: SimOptions, rng: np.random.Generator) -> Truth:
+    """Return the truth with the drawn thrust-level errors applied to its factors."""
     factors = np.asarray(truth.thrust_factors, dtype=float)
     if opt.thrust_error > 0.0:
-        factors = factors * (1.0 + rng_thrust.uniform(-opt.thrust_error, opt.thrust_error, 8))
-    truth = replace(truth, thrust_factors=tuple(float(f) for f in factors))
+        factors = factors * (1.0 + rng.uniform(-opt.thrust_error, opt.thrust_error, 8))
+    return replace(truth, thrust_factors=tuple(float(f) for f in factors))
 
-    v, th, ip = params.vehicle, params.thrusters, params.iru
+
+def _plant(params: Params, opt: SimOptions, truth: Truth) -> _Plant:
+    """Fix the flight's clock and the vehicle's force, moment and mass-flow maps."""
+    v, th, ip, ctl = params.vehicle, params.thrusters, params.iru, opt.control
     T_ns = int(round(ip.sample_period * _NS))
     d_ns = int(round(ip.delay * _NS))
-    h_ns = int(round(opt.step * _NS))
     frame_ns = int(round(ctl.acs_period * _NS))
     div_ns = int(round(ctl.divert_period * _NS))
     if frame_ns <= 0 or div_ns % frame_ns:
@@ -432,143 +579,166 @@ def simulate(params: Params, options: Optional[SimOptions] = None,
     n_samples = int(math.floor(opt.duration / ip.sample_period + 1e-9))
     if n_samples < 1:
         raise SimError(f'duration: shorter than one IRU sample ({ip.sample_period} s)')
-    end_ns = n_samples * T_ns + d_ns
-    cmd_end_ns = int(round(opt.duration * _NS))
     lag_offset = 0 if opt.iru_lag == 'delay' else d_ns
-    bounds_ns = np.arange(n_samples + 1, dtype=np.int64) * T_ns + lag_offset
-
     A_F, A_M = force_moment_matrices(
         params, (truth.x_cg, truth.y_cg, truth.z_cg),
         (truth.dtheta1, truth.dpsi2, truth.dtheta3, truth.dpsi4),
         (truth.dphi1, truth.dphi2, truth.dphi3, truth.dphi4))
-    f_ss = np.array(th.acs_thrust + th.divert_thrust) * factors
-    mdot_per_n = np.array([1.0 / (G0 * v.isp_acs)] * 4 + [1.0 / (G0 * v.isp_divert)] * 4)
-    K = np.asarray(v.inertia_slope)
-    I0 = np.asarray(v.inertia_initial, dtype=float)
-    m0 = v.mass_initial
-    g_vec = np.array([0.0, 0.0, v.gravity])
+    return _Plant(
+        T_ns=T_ns, d_ns=d_ns, h_ns=int(round(opt.step * _NS)), frame_ns=frame_ns,
+        div_ns=div_ns, n_samples=n_samples, end_ns=n_samples * T_ns + d_ns,
+        cmd_end_ns=int(round(opt.duration * _NS)),
+        bounds_ns=np.arange(n_samples + 1, dtype=np.int64) * T_ns + lag_offset,
+        A_F=A_F, A_M=A_M,
+        f_ss=np.array(th.acs_thrust + th.divert_thrust) * np.asarray(truth.thrust_factors),
+        mdot_per_n=np.array([1.0 / (G0 * v.isp_acs)] * 4 + [1.0 / (G0 * v.isp_divert)] * 4),
+        K=np.asarray(v.inertia_slope), I0=np.asarray(v.inertia_initial, dtype=float),
+        m0=v.mass_initial, g_vec=np.array([0.0, 0.0, v.gravity]))
 
+
+def _valve_tracks(params: Params) -> list[ValveTrack]:
+    """Return the true valve models, acs1..acs4 then dvt1..dvt4."""
+    th = params.thrusters
     acs_resp = StepResponse(th.acs_natural_frequency, th.acs_damping)
     dvt_resp = StepResponse(th.divert_natural_frequency, th.divert_damping)
-    tracks = ([ValveTrack(th.acs_on_delay, th.acs_off_delay, acs_resp) for _ in range(4)]
-              + [ValveTrack(th.divert_on_delay, th.divert_off_delay, dvt_resp)
-                 for _ in range(4)])
+    return ([ValveTrack(th.acs_on_delay, th.acs_off_delay, acs_resp) for _ in range(4)]
+            + [ValveTrack(th.divert_on_delay, th.divert_off_delay, dvt_resp)
+               for _ in range(4)])
+
+
+def _fly(params: Params, opt: SimOptions, plant: _Plant, rng: _Streams
+         ) -> tuple[list[_Segment], list[tuple[int, tuple[str, ...], tuple[float, ...]]]]:
+    """
+    Fly frame by frame: command the valves, place the nodes, integrate.
+
+    Returns
+    -------
+    segments : list of _Segment
+        One per frame; each but the first without its first node (the previous end).
+    commands : list of (int, tuple of str, tuple of float)
+        Valve commands as ``(ns from start, names, positions)``, in command order.
+    """
+    tracks = _valve_tracks(params)
     bank = ValveBank(tracks)
-
     q0 = euler_to_quat(*params.initial.attitude)
-    controller = HoverController(params, ctl, q0, rng_dither)
-    w_c = np.asarray(params.initial.rates, dtype=float)
-    q_c = q0.copy()
-    pos_c = np.zeros(3)
-    vel_c = np.zeros(3)
-    m_c = m0
+    controller = HoverController(params, opt.control, q0, rng.dither)
+    state = _State(np.asarray(params.initial.rates, dtype=float), q0.copy(), np.zeros(3),
+                   np.zeros(3), plant.m0)
     commands: list[tuple[int, tuple[str, ...], tuple[float, ...]]] = []
-
-    def jitter(width: float) -> float:
-        return float(rng_jit.uniform(-width, width)) if width > 0.0 else 0.0
-
-    out_t, out_w, out_wd, out_q, out_pos, out_vel = [], [], [], [], [], []
-    out_m, out_thr, out_thr_mid, out_m_mid = [], [], [], []
+    segments: list[_Segment] = []
     start = 0
-    first = True
-    while start < end_ns:
-        stop = min(start + frame_ns, end_ns)
-        t0, t1 = start / _NS, stop / _NS
-        # --- commands for this frame, from the true state at its start
-        if start < cmd_end_ns and start % frame_ns == 0:
-            acs = controller.acs(q_c, w_c)
-            for i in range(4):
-                tracks[i].command(t0, acs[i], jitter(opt.acs_jitter))
-            commands.append((start, ACS_NAMES, tuple(float(a) for a in acs)))
-            if start % div_ns == 0:
-                width = controller.divert_width(-pos_c[2], -vel_c[2], m_c, tilt_cosine(q_c))
-                on = 1.0 if width > 0.0 else 0.0
-                tracks[4].command(t0, on, jitter(opt.divert_jitter))
-                commands.append((start, DIVERT_NAMES, (on, 0.0, 0.0, 0.0)))
-                w_ns = int(round(width * _NS))
-                if 0 < w_ns < div_ns and start + w_ns < cmd_end_ns:
-                    tracks[4].command((start + w_ns) / _NS, 0.0, jitter(opt.divert_jitter))
-                    commands.append((start + w_ns, DIVERT_NAMES, (0.0, 0.0, 0.0, 0.0)))
+    while start < plant.end_ns:
+        stop = min(start + plant.frame_ns, plant.end_ns)
+        if start < plant.cmd_end_ns and start % plant.frame_ns == 0:
+            commands += _command_frame(start, state, controller, tracks, plant, opt,
+                                       rng.jitter)
         bank.refresh()
-        # --- integration nodes of this frame
-        grid = np.arange(-(-start // h_ns) * h_ns, stop + 1, h_ns, dtype=np.int64)
-        inb = bounds_ns[(bounds_ns > start) & (bounds_ns < stop)]
-        base = [grid / _NS, inb / _NS, np.array([t0, t1])]
+        nodes, y_n, y_m = _frame_nodes(start, stop, plant, tracks, bank)
+        seg = _integrate_frame(nodes, y_n, y_m, state, plant)
+        segments.append(seg.after_start() if segments else seg)
+        state = seg.end()
         for tr in tracks:
-            base.append(np.array(tr.switches(t0, t1)))
-        nodes = _merge_nodes(np.concatenate(base))
-        nodes = nodes[(nodes >= t0 - 1e-12) & (nodes <= t1 + 1e-12)]
-        nodes[0], nodes[-1] = t0, t1
-        mids = 0.5 * (nodes[1:] + nodes[:-1])
-        dense = np.empty(2 * nodes.size - 1)
-        dense[0::2], dense[1::2] = nodes, mids
-        y_d = bank.levels(dense)
-        roots = bank.crossings(dense, y_d)
-        if roots.size:
-            nodes = _merge_nodes(np.concatenate([nodes, roots]))
-            nodes[0], nodes[-1] = t0, t1
-            mids = 0.5 * (nodes[1:] + nodes[:-1])
-            dense = np.empty(2 * nodes.size - 1)
-            dense[0::2], dense[1::2] = nodes, mids
-            y_d = bank.levels(dense)
-        y_n, y_m = y_d[0::2], y_d[1::2]
-        thr_n = np.maximum(y_n, 0.0) * f_ss
-        thr_m = np.maximum(y_m, 0.0) * f_ss
-        # --- mass (Simpson) and inertia
-        md_n = -(thr_n @ mdot_per_n)
-        md_m = -(thr_m @ mdot_per_n)
-        hh = np.diff(nodes)
-        dm = hh / 6 * (md_n[:-1] + 4 * md_m + md_n[1:])
-        m_n = m_c + np.concatenate([[0.0], np.cumsum(dm)])
-        m_m = m_n[:-1] + hh / 24 * (5 * md_n[:-1] + 8 * md_m - md_n[1:])
-        I_n = I0[None, :] + K[None, :] * (m_n - m0)[:, None]
-        I_m = I0[None, :] + K[None, :] * (m_m - m0)[:, None]
-        M_n = thr_n @ A_M.T
-        M_m = thr_m @ A_M.T
-        w, wd, q = integrate_rotation(nodes, M_n, M_m, I_n, I_m, w_c, q_c)
-        # --- translation (trapezoid: only the altitude loop and the record need it)
-        acc = np.einsum('nij,nj->ni', quat_to_matrix(q), (thr_n @ A_F.T) / m_n[:, None]) + g_vec
-        dv = 0.5 * hh[:, None] * (acc[:-1] + acc[1:])
-        vel = vel_c + np.concatenate([np.zeros((1, 3)), np.cumsum(dv, axis=0)])
-        dx = hh[:, None] * (vel[:-1] + hh[:, None] / 6 * (2 * acc[:-1] + acc[1:]))
-        pos = pos_c + np.concatenate([np.zeros((1, 3)), np.cumsum(dx, axis=0)])
-        sl = slice(0 if first else 1, None)
-        out_t.append(nodes[sl])
-        out_w.append(w[sl])
-        out_wd.append(wd[sl])
-        out_q.append(q[sl])
-        out_pos.append(pos[sl])
-        out_vel.append(vel[sl])
-        out_m.append(m_n[sl])
-        out_thr.append(thr_n[sl])
-        out_thr_mid.append(thr_m)
-        out_m_mid.append(m_m)
-        first = False
-        w_c, q_c, pos_c, vel_c, m_c = w[-1], q[-1], pos[-1], vel[-1], float(m_n[-1])
-        for tr in tracks:
-            tr.forget_before(t1)
+            tr.forget_before(stop / _NS)
         start = stop
+    return segments, commands
 
-    t = np.concatenate(out_t)
-    W = np.concatenate(out_w)
-    WD = np.concatenate(out_wd)
-    Q = np.concatenate(out_q)
-    mass = np.concatenate(out_m)
-    thrust = np.concatenate(out_thr)
-    thrust_mid = np.concatenate(out_thr_mid)
-    mass_mid = np.concatenate(out_m_mid)
-    inertia = I0[None, :] + K[None, :] * (mass - m0)[:, None]
 
-    rate_mean, accel_mean = _iru_means(params, opt, truth, t, W, WD, thrust, thrust_mid,
-                                       mass, mass_mid, A_F, bounds_ns / _NS)
-    iru_recs, cmd_recs = _messages(params, opt, rate_mean, accel_mean, commands, T_ns, d_ns,
-                                   rng_noise, rng_quant, rng_lat)
-    return SimResult(
-        params=params, options=opt, truth=truth, iru=iru_recs, commands=cmd_recs,
-        t=t, rates=W, quat=Q, position=np.concatenate(out_pos),
-        velocity=np.concatenate(out_vel), mass=mass, inertia=inertia, thrust=thrust,
-        iru_true={'t': (np.arange(1, n_samples + 1) * T_ns + d_ns) / _NS,
-                  'rate': rate_mean, 'accel': accel_mean})
+def _command_frame(start: int, state: _State, controller: HoverController,
+                   tracks: list[ValveTrack], plant: _Plant, opt: SimOptions,
+                   rng: np.random.Generator
+                   ) -> list[tuple[int, tuple[str, ...], tuple[float, ...]]]:
+    """
+    Command the valves for the frame starting at ``start`` ns, from the true state there.
+
+    The ACS valves every frame; divert 1 every divert period, with the pulse-end
+    command of PWM when the pulse ends inside the period and before the commands end.
+    Returns the commands as ``(ns from start, names, positions)``.
+    """
+    t0 = start / _NS
+    acs = controller.acs(state.q, state.w)
+    for i in range(4):
+        tracks[i].command(t0, acs[i], _jitter(rng, opt.acs_jitter))
+    commands = [(start, ACS_NAMES, tuple(float(a) for a in acs))]
+    if start % plant.div_ns:
+        return commands
+    width = controller.divert_width(-state.pos[2], -state.vel[2], state.m,
+                                    tilt_cosine(state.q))
+    on = 1.0 if width > 0.0 else 0.0
+    tracks[4].command(t0, on, _jitter(rng, opt.divert_jitter))
+    commands.append((start, DIVERT_NAMES, (on, 0.0, 0.0, 0.0)))
+    w_ns = int(round(width * _NS))
+    if 0 < w_ns < plant.div_ns and start + w_ns < plant.cmd_end_ns:
+        tracks[4].command((start + w_ns) / _NS, 0.0, _jitter(rng, opt.divert_jitter))
+        commands.append((start + w_ns, DIVERT_NAMES, (0.0, 0.0, 0.0, 0.0)))
+    return commands
+
+
+def _frame_nodes(start: int, stop: int, plant: _Plant, tracks: list[ValveTrack],
+                 bank: ValveBank) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """
+    Integration nodes of one frame and the valve levels at them and their mid-points.
+
+    The nodes are the uniform step, the IRU interval boundaries, every valve switching
+    instant and every zero crossing of a clamped thrust inside ``[start, stop]`` ns.
+
+    Returns
+    -------
+    nodes : ndarray, shape (n,)
+        s, from ``start`` to ``stop``.
+    y_n, y_m : ndarray, shape (n, 8) and (n - 1, 8)
+        Valve levels (unclamped) at the nodes and at their mid-points.
+    """
+    t0, t1 = start / _NS, stop / _NS
+    h_ns, bounds = plant.h_ns, plant.bounds_ns
+    grid = np.arange(-(-start // h_ns) * h_ns, stop + 1, h_ns, dtype=np.int64)
+    inb = bounds[(bounds > start) & (bounds < stop)]
+    base = [grid / _NS, inb / _NS, np.array([t0, t1])]
+    for tr in tracks:
+        base.append(np.array(tr.switches(t0, t1)))
+    nodes = _merge_nodes(np.concatenate(base))
+    nodes = nodes[(nodes >= t0 - 1e-12) & (nodes <= t1 + 1e-12)]
+    nodes[0], nodes[-1] = t0, t1
+    dense = _with_midpoints(nodes)
+    y_d = bank.levels(dense)
+    roots = bank.crossings(dense, y_d)
+    if roots.size:
+        nodes = _merge_nodes(np.concatenate([nodes, roots]))
+        nodes[0], nodes[-1] = t0, t1
+        dense = _with_midpoints(nodes)
+        y_d = bank.levels(dense)
+    return nodes, y_d[0::2], y_d[1::2]
+
+
+def _integrate_frame(nodes: np.ndarray, y_n: np.ndarray, y_m: np.ndarray, state: _State,
+                     plant: _Plant) -> _Segment:
+    """
+    Integrate mass, rotation and translation over one frame's nodes.
+
+    Mass by Simpson's rule on the clamped thrusts, rotation by RK4
+    (:func:`~kew_estimator.sim.vehicle.integrate_rotation`), translation by the
+    trapezoidal rule (only the altitude loop and the record need it).
+    """
+    thr_n = np.maximum(y_n, 0.0) * plant.f_ss
+    thr_m = np.maximum(y_m, 0.0) * plant.f_ss
+    md_n = -(thr_n @ plant.mdot_per_n)
+    md_m = -(thr_m @ plant.mdot_per_n)
+    hh = np.diff(nodes)
+    dm = hh / 6 * (md_n[:-1] + 4 * md_m + md_n[1:])
+    m_n = state.m + np.concatenate([[0.0], np.cumsum(dm)])
+    m_m = m_n[:-1] + hh / 24 * (5 * md_n[:-1] + 8 * md_m - md_n[1:])
+    I0, K, m0 = plant.I0, plant.K, plant.m0
+    I_n = I0[None, :] + K[None, :] * (m_n - m0)[:, None]
+    I_m = I0[None, :] + K[None, :] * (m_m - m0)[:, None]
+    M_n = thr_n @ plant.A_M.T
+    M_m = thr_m @ plant.A_M.T
+    w, wd, q = integrate_rotation(nodes, M_n, M_m, I_n, I_m, state.w, state.q)
+    acc = (np.einsum('nij,nj->ni', quat_to_matrix(q), (thr_n @ plant.A_F.T) / m_n[:, None])
+           + plant.g_vec)
+    dv = 0.5 * hh[:, None] * (acc[:-1] + acc[1:])
+    vel = state.vel + np.concatenate([np.zeros((1, 3)), np.cumsum(dv, axis=0)])
+    dx = hh[:, None] * (vel[:-1] + hh[:, None] / 6 * (2 * acc[:-1] + acc[1:]))
+    pos = state.pos + np.concatenate([np.zeros((1, 3)), np.cumsum(dx, axis=0)])
+    return _Segment(nodes, w, wd, q, pos, vel, m_n, thr_n, thr_m, m_m)
 
 
 def _iru_means(params: Params, opt: SimOptions, truth: Truth, t: np.ndarray, W: np.ndarray,
