@@ -9,6 +9,8 @@ Fixed-interval RTS smoothing (``kew_estimator.core.smoother``, ``reduce --smooth
   sigma is nowhere larger than the forward filter's and the time-averaged error of the
   parameters is smaller;
 - the disk-backed history gives the same numbers whatever the buffer and block sizes;
+- ``write_smoothed`` writes the smoothed rows in time order, every double exactly, with
+  interval-weighted averages and errors against a truth;
 - ``reduce --smooth`` writes smoothed.csv and a ``smoothed`` summary block and leaves
   the ICD outputs as the forward filter's.
 """
@@ -29,6 +31,7 @@ from kew_estimator.core.estimator import Estimator
 from kew_estimator.apps.reduce import main as reduce_main
 from kew_estimator.sim.flight import SimOptions, simulate
 from kew_estimator.core.smoother import RtsSmoother
+from kew_estimator.io.smoothed import write_smoothed
 
 sys.path.insert(0, os.path.dirname(__file__))
 from test_accuracy import sim_events  # noqa: E402
@@ -172,6 +175,39 @@ def test_non_finite_transition_is_dropped(tmp_path):
     rows = smoothed_forward(sm)
     assert [r.t for r in rows] == [1, 2, 3, 4, 5, 6]
     np.testing.assert_array_equal(rows[-1].x, x)
+
+
+def test_write_smoothed_to_a_path(tmp_path):
+    F, Q, H, R, m0, P0, zs = toy_problem(steps=7)
+    names = ['a', 'b', 'c', 'd']
+    sm = RtsSmoother(names, tmp_path)
+    toy_filter(sm, F, Q, H, R, m0, P0, zs)
+    rows = smoothed_forward(sm)
+    path = tmp_path / 'out.csv'
+    truth = {'a': 0.5, 'c': -1.0}
+    block = write_smoothed(sm, path=path, truth=truth)
+    sm.close()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['out.csv']   # nothing else left
+    got = read_csv(path)
+    assert list(got[0]) == ['t', *names, *(f'sigma_{s}' for s in names)]
+    assert [float(r['t']) for r in got] == [r.t for r in rows]
+    for r, row in zip(got, rows):
+        assert [float(r[s]) for s in names] == row.x.tolist()
+        assert [float(r[f'sigma_{s}']) for s in names] == np.sqrt(np.diagonal(row.P)).tolist()
+    w = np.array([r.dt for r in rows])
+    xs = np.array([r.x for r in rows])
+    xf = np.array([r.x_forward for r in rows])
+    assert block['file'] == 'smoothed.csv' and block['records'] == len(rows) == 7
+    assert block['t_start'] == rows[0].t and list(block['start'].values()) == rows[0].x.tolist()
+    np.testing.assert_allclose(list(block['time_average'].values()), w @ xs / w.sum(),
+                               rtol=1e-12)
+    np.testing.assert_allclose(list(block['forward_time_average'].values()),
+                               w @ xf / w.sum(), rtol=1e-12)
+    assert list(block['errors_time_average']) == ['a', 'c']
+    assert block['errors_time_average']['c'] == pytest.approx(
+        w @ np.abs(xs[:, 2] + 1.0) / w.sum(), rel=1e-12)
+    assert block['forward_errors_time_average']['a'] == pytest.approx(
+        w @ np.abs(xf[:, 0] - 0.5) / w.sum(), rel=1e-12)
 
 
 # ------------------------------------------------------------------ simulated flights

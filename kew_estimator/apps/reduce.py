@@ -354,6 +354,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     smoother = None
     if args.smooth:
         from kew_estimator.core.smoother import RtsSmoother
+        from kew_estimator.io.smoothed import write_smoothed
 
         # the guard hands the hook and the statistics on to a restarted estimator
         smoother = RtsSmoother(est.state_names, out_dir, resets=est.stats.resets)
@@ -427,7 +428,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                                  'core_errors': dict(sorted(guard.errors.items()))})
         if smoother is not None:
             # the ICD keys stay the forward filter's; smoothed.csv is committed with the rest
-            summary['smoothed'] = smoother.write(outputs, truth=summary.get('truth'))
+            summary['smoothed'] = write_smoothed(smoother, outputs, truth=summary.get('truth'))
         outputs.commit(summary)
     except OutputError as exc:
         outputs.abort()

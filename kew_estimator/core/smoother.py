@@ -8,8 +8,8 @@ stores each transition as one fixed-size binary record in an anonymous file (cre
 in the output folder and unlinked at once, so memory does not grow with the flight and
 nothing is left behind whatever way the process ends). After the forward pass
 :meth:`RtsSmoother.smooth` runs the RTS recursion backwards over the file (memory
-mapped) and :meth:`RtsSmoother.write` writes ``smoothed.csv``. The live node never
-smooths: it has no future data.
+mapped); :func:`kew_estimator.io.smoothed.write_smoothed` writes the result as
+``smoothed.csv``. The live node never smooths: it has no future data.
 
 Recursion
 ---------
@@ -67,7 +67,6 @@ regressed on the other states only).
 """
 from __future__ import annotations
 
-import math
 import os
 import tempfile
 from pathlib import Path
@@ -75,7 +74,6 @@ from typing import Any, Callable, Iterator, NamedTuple, Optional, Sequence
 
 import numpy as np
 
-SMOOTHED_NAME = 'smoothed.csv'
 #: transition flags
 RECORD, RESET, SEGMENT = 1, 2, 4
 _RATES = ('p', 'q', 'r')
@@ -248,6 +246,11 @@ class RtsSmoother:
         """Release the history file (it was never linked into the folder)."""
         self._fh.close()
 
+    @property
+    def directory(self) -> Optional[str]:
+        """Folder of the history file (None: the system's temporary folder)."""
+        return self._dir
+
     # ------------------------------------------------------------------ backward pass
     def smooth(self, block: int = 4096) -> Iterator[Smoothed]:
         """
@@ -307,113 +310,6 @@ class RtsSmoother:
                     nxt = (xs, Ps, rec['held'][sub].astype(bool))
         finally:
             del hist
-
-    def write(self, outputs: Any = None, path: Optional[str | Path] = None,
-              truth: Optional[dict] = None) -> dict[str, Any]:
-        """
-        Smooth, write ``smoothed.csv`` and return the ``summary.json`` block.
-
-        Parameters
-        ----------
-        outputs : kew_estimator.io.writers.Outputs, optional
-            A reduction's outputs: the file joins them and is moved into place with them
-            by ``outputs.commit`` (before ``summary.json``).
-        path : str or Path, optional
-            Without ``outputs``: write here, atomically (temporary file and rename).
-        truth : dict, optional
-            ``state: value`` of a simulated flight, for time-averaged errors.
-
-        Returns
-        -------
-        dict
-            ``file``, ``records``, ``t_start``, ``start`` and ``sigma_start`` (smoothed
-            estimate and 1-sigma at the first record), ``time_average`` and
-            ``sigma_time_average`` (means over the record weighted by interval length),
-            the forward filter's ``forward_time_average`` and
-            ``forward_sigma_time_average``, and with ``truth`` the time-averaged absolute
-            errors ``errors_time_average`` and ``forward_errors_time_average``.
-        """
-        from kew_estimator.io.csvtext import csv_lines
-        from kew_estimator.io.writers import AtomicFile, OutputError
-
-        n, names = self.n, self.state_names
-        rows = self.records or len(self)
-        # smoothed rows arrive latest first: collect them in a (disk-backed) table
-        table_fh = tempfile.TemporaryFile(dir=self._dir)
-        table = np.memmap(table_fh, dtype='<f8', mode='w+', shape=(max(rows, 1), 1 + 2 * n))
-        tv = None
-        if truth:
-            tv = np.array([truth.get(s, math.nan) for s in names], dtype=float)
-        acc = {k: np.zeros(n) for k in ('x', 's', 'xf', 'sf', 'e', 'ef')}
-        wsum = 0.0
-        i = rows
-        for sm in self.smooth():
-            i -= 1
-            with np.errstate(invalid='ignore'):
-                sig = np.sqrt(np.diagonal(sm.P))
-                sigf = np.sqrt(np.diagonal(sm.P_forward))
-            table[i, 0] = sm.t
-            table[i, 1:1 + n] = sm.x
-            table[i, 1 + n:] = sig
-            w = sm.dt
-            wsum += w
-            acc['x'] += w * sm.x
-            acc['s'] += w * sig
-            acc['xf'] += w * sm.x_forward
-            acc['sf'] += w * sigf
-            if tv is not None:
-                acc['e'] += w * np.abs(sm.x - tv)
-                acc['ef'] += w * np.abs(sm.x_forward - tv)
-        try:
-            if outputs is not None:
-                out = outputs._open(SMOOTHED_NAME, binary=False)  # committed with the rest
-            else:
-                out = AtomicFile(Path(path if path is not None else SMOOTHED_NAME))
-        except OSError as exc:
-            raise OutputError(f'{SMOOTHED_NAME}: cannot write ({exc.strerror})') from None
-        try:
-            fh = out.fh
-            fh.write(','.join(['t', *names, *(f'sigma_{s}' for s in names)]) + '\n')
-            # numbers as in estimates.csv: the shortest text that reads back as the
-            # same double
-            for r0 in range(0, rows, 1000):
-                fh.write(csv_lines(np.asarray(table[r0:min(rows, r0 + 1000)])).decode())
-            if outputs is None:
-                out.commit()
-        except OSError as exc:
-            if outputs is None:
-                out.abort()
-            raise OutputError(f'{SMOOTHED_NAME}: cannot write ({exc.strerror})') from None
-        except BaseException:
-            if outputs is None:
-                out.abort()
-            raise
-        first = table[0].tolist()
-        del table
-        table_fh.close()
-        wsum = wsum or 1.0
-
-        def named(v: Any) -> dict[str, float]:
-            return dict(zip(names, [float(a) for a in v]))
-
-        block: dict[str, Any] = {
-            'file': SMOOTHED_NAME,
-            'method': 'rts',
-            'records': rows,
-            't_start': first[0],
-            'start': named(first[1:1 + n]),
-            'sigma_start': named(first[1 + n:]),
-            'time_average': named(acc['x'] / wsum),
-            'sigma_time_average': named(acc['s'] / wsum),
-            'forward_time_average': named(acc['xf'] / wsum),
-            'forward_sigma_time_average': named(acc['sf'] / wsum),
-        }
-        if tv is not None:
-            keep = [k for k, s in enumerate(names) if s in truth]
-            block['errors_time_average'] = {names[k]: float(acc['e'][k] / wsum) for k in keep}
-            block['forward_errors_time_average'] = {names[k]: float(acc['ef'][k] / wsum)
-                                                    for k in keep}
-        return block
 
 
 def _rts_step(xs: np.ndarray, Ps: np.ndarray, cross: np.ndarray, x1: np.ndarray,
@@ -515,4 +411,4 @@ def _cut_rates(x1: np.ndarray, P1: np.ndarray, xp: np.ndarray, Pp: np.ndarray,
     return x1 + C @ d, 0.5 * (P + P.T)
 
 
-__all__ = ['RtsSmoother', 'Smoothed', 'SMOOTHED_NAME']
+__all__ = ['RtsSmoother', 'Smoothed']
