@@ -1,59 +1,183 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
 """
-``kew-estimator reduce BAG --params FILE --out DIR``: replay a bag through the filter.
+Replay a bag through the filter: :func:`reduce_bag` and ``kew-estimator reduce``.
 
-The bag's input topics are read in stamp order (:mod:`kew_estimator.io.bagio`) and fed to
-one :class:`~kew_estimator.core.estimator.Estimator` through the live node's guard
-(:class:`~kew_estimator.core.ordering.CoreGuard`): a batch of events at a time through the
-estimator's compiled event loop, and any event it leaves through the per-event call the
-node makes (with ``--smooth``, every event, for the smoother's hook). Every record is
+``reduce_bag(bag, params, out)`` reads the bag's input topics in stamp order
+(:mod:`kew_estimator.io.bagio`) and feeds them to the reducer's filter
+(:class:`~kew_estimator.core.replay.GuardedFilter`: one estimator behind the live node's
+guard, a batch of events at a time through its compiled loop, event by event where the
+guard must, and with ``smooth`` every event, for the smoother's hook). Every record is
 streamed to the outputs of ICD section 7 (:mod:`kew_estimator.io.writers`), with
 ``/diagnostics`` once per second of estimate time. Outputs replace earlier ones
-atomically, at the end.
+atomically, at the end; it returns a :class:`Summary`.
 
 When ``<bag>.truth.json`` (or ``truth.json`` inside a bag directory) exists, written by
 the simulator with ICD state names as keys, ``summary.json`` gains ``truth``,
 ``errors`` (final minus truth) and ``errors_sigma`` (errors in units of 1-sigma).
 
-Exit status:
+``kew-estimator reduce BAG --params FILE --out DIR`` (:func:`main`) calls it and maps
+its exceptions to the exit status:
 
 - 0: outputs written, bag read to its end;
-- 1: no IRU sample processed, or the outputs could not be written;
-- 2: usage error or a refused parameter file (nothing runs);
-- 3: unreadable bag, missing input topic, wrong message type (nothing written);
+- 1: no IRU sample processed (:class:`NoSamplesError`), the outputs could not be written
+  (:class:`~kew_estimator.io.writers.OutputError`) or the report not
+  (:class:`ReportFailed`);
+- 2: usage error or a refused parameter file (:class:`~kew_estimator.core.params.ParamError`;
+  nothing runs);
+- 3: unreadable bag, missing input topic, wrong message type
+  (:class:`~kew_estimator.io.bagio.BagError`; nothing written);
 - 4: the bag broke off part-way: outputs of what was readable are written and
-  ``summary.json`` says ``"complete": false``.
+  ``summary.json`` says ``"complete": false`` (``Summary.complete``); or it broke off
+  before the first IRU sample (:class:`~kew_estimator.io.bagio.BagTruncated`, nothing
+  written).
 
 Every failure prints one line ``kew-estimator reduce: <reason>`` on stderr.
 """
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import math
 import sys
 import time
 from collections import Counter
+from contextlib import closing
+from dataclasses import dataclass, field
 from pathlib import Path
-from types import SimpleNamespace
-from typing import Any, Optional, Sequence
+from typing import Any, Callable, Iterator, Optional, Sequence
 
 from numpy import ndarray as np_ndarray
 
 from kew_estimator import __version__
-from kew_estimator.io.bagio import BagError, BagTruncated, InputBag, OFFLINE_REORDER_WINDOW, TOPIC_IRU
-from kew_estimator.io.bagio import TOPIC_VALVE
-from kew_estimator.core.params import load_params, ParamError
 from kew_estimator.core.diagnostics import filter_status, NisMonitor
-from kew_estimator.core.events import IruSample, ValveCommand
+from kew_estimator.core.events import Event, IruSample, Record, ValveCommand
 from kew_estimator.core.ordering import clock_jump_threshold, CoreGuard
-from kew_estimator.io.writers import correlation, OutputError, Outputs
+from kew_estimator.core.params import load_params, ParamError, Params
+from kew_estimator.core.replay import calibrated_isp_scale, GuardedFilter
+from kew_estimator.io.bagio import (BagError, BagTruncated, InputBag, OFFLINE_REORDER_WINDOW,
+                                    TOPIC_IRU, TOPIC_VALVE)
+from kew_estimator.io.writers import (correlation, CSV_NAME, MCAP_NAME, OutputError, Outputs,
+                                      SUMMARY_NAME)
 
 PROG = 'kew-estimator reduce'
 EXIT_OK, EXIT_FAIL, EXIT_PARAMS, EXIT_BAG, EXIT_TRUNCATED = 0, 1, 2, 3, 4
 #: s of estimate time between /diagnostics messages (live rate)
 DIAGNOSTICS_PERIOD = 1.0
+#: progress callback of :func:`reduce_bag`: fraction of the bag's span read, samples used
+Progress = Callable[[float, int], None]
+
+
+class ReduceError(RuntimeError):
+    """A reduction wrote nothing usable; the message is one line naming the bag."""
+
+
+class NoSamplesError(ReduceError):
+    """The bag was read, but no IRU sample could be processed (nothing written)."""
+
+
+class ReportFailed(ReduceError):
+    """
+    The outputs were written, but ``report.html`` could not be.
+
+    Attributes
+    ----------
+    summary : Summary or None
+        The reduction, whose outputs stand.
+    """
+
+    summary: Optional['Summary'] = None
+
+
+@dataclass(frozen=True)
+class Summary:
+    """
+    What a reduction wrote: ``summary.json`` and where the files are.
+
+    Attributes
+    ----------
+    final, sigma : dict of str to float
+        Estimates and 1-sigma at the end of the record, by ICD state name (the forward
+        filter's, also with smoothing).
+    samples : dict of str to int
+        ``processed`` and ``rejected`` IRU samples.
+    complete : bool
+        Whether the bag was read to its end.
+    failure : str or None
+        Why not.
+    data : dict
+        The whole ``summary.json`` mapping.
+    out : Path
+        The output folder.
+    paths : dict of str to Path
+        The files written, by name (``estimates.csv``, ``summary.json``,
+        ``estimates.mcap``, and ``smoothed.csv``, ``report.html`` when asked for).
+    """
+
+    final: dict[str, float]
+    sigma: dict[str, float]
+    samples: dict[str, int]
+    complete: bool
+    failure: Optional[str]
+    data: dict[str, Any] = field(repr=False)
+    out: Path
+    paths: dict[str, Path] = field(default_factory=dict)
+
+    @classmethod
+    def from_data(cls, data: dict[str, Any], out: str | Path,
+                  paths: Optional[dict[str, Path]] = None) -> 'Summary':
+        """
+        Wrap a ``summary.json`` mapping.
+
+        Parameters
+        ----------
+        data : dict
+            The mapping.
+        out : str or Path
+            The output folder it belongs to.
+        paths : dict, optional
+            The files written; by default those of ``out`` the mapping names.
+
+        Returns
+        -------
+        Summary
+        """
+        out = Path(out)
+        if paths is None:
+            names = [CSV_NAME, SUMMARY_NAME, MCAP_NAME]
+            if isinstance(data.get('smoothed'), dict):
+                names.append(data['smoothed'].get('file', 'smoothed.csv'))
+            if (out / 'report.html').is_file():
+                names.append('report.html')
+            paths = {name: out / name for name in names}
+        return cls(final=data['final'], sigma=data['sigma'], samples=data['samples'],
+                   complete=bool(data.get('complete', True)), failure=data.get('failure'),
+                   data=data, out=out, paths=dict(paths))
+
+    @classmethod
+    def read(cls, out: str | Path) -> 'Summary':
+        """
+        Read the summary of an earlier reduction.
+
+        Parameters
+        ----------
+        out : str or Path
+            Its output folder.
+
+        Returns
+        -------
+        Summary
+
+        Raises
+        ------
+        ReduceError
+            When ``out/summary.json`` cannot be read.
+        """
+        path = Path(out) / SUMMARY_NAME
+        try:
+            data = json.loads(path.read_text())
+            return cls.from_data(data, out)
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            raise ReduceError(f'{path}: not a reduction summary ({exc})') from None
 
 
 def _load_core() -> Any:
@@ -63,54 +187,268 @@ def _load_core() -> Any:
     return estimator
 
 
-def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog=PROG, description='Replay a bag through the filter and write estimates.csv, '
-        'summary.json and estimates.mcap into DIR (ICD section 7).')
-    ap.add_argument('bag', metavar='BAG', help='rosbag2 directory, .mcap file or ROS 1 .bag')
-    ap.add_argument('--params', required=True, metavar='FILE', help='ROS 2 parameter file')
-    ap.add_argument('--out', required=True, metavar='DIR', help='output folder')
-    ap.add_argument('--no-progress', action='store_true',
-                    help='no progress display (it is shown only when stderr is a terminal)')
-    ap.add_argument('--quiet', action='store_true', help='no summary on stdout')
-    ap.add_argument('--smooth', action='store_true',
-                    help='also write DIR/smoothed.csv, a fixed-interval (RTS) smoothing of the '
-                    'whole record, and a "smoothed" block in summary.json')
-    ap.add_argument('--report', action='store_true',
-                    help='also write DIR/report.html and DIR/report/*.png (kew-estimator report)')
-    return ap
+def reduce_bag(bag: str | Path, params: Params | str | Path, out: str | Path, *,
+               smooth: bool = False, report: bool = False, progress: Optional[Progress] = None,
+               truth: Optional[str | Path] = None) -> Summary:
+    """
+    Reduce one flight: replay the bag through the filter and write the outputs.
+
+    Parameters
+    ----------
+    bag : str or Path
+        rosbag2 directory, ``.mcap`` file or ROS 1 ``.bag`` with the input topics.
+    params : Params or str or Path
+        The parameters (``load_params``), or their ROS 2 parameter file.
+    out : str or Path
+        Output folder: ``estimates.csv``, ``summary.json`` and ``estimates.mcap`` (ICD
+        section 7) replace earlier ones there atomically.
+    smooth : bool
+        Also write ``smoothed.csv``, a fixed-interval (RTS) smoothing of the whole
+        record, and a ``smoothed`` block in ``summary.json``.
+    report : bool
+        Also write ``report.html`` and ``report/*.png`` (``kew-estimator report``).
+    progress : callable, optional
+        Called after each batch of the bag with the fraction of its span read (nan when
+        unknown) and the IRU samples used so far.
+    truth : str or Path, optional
+        Truth file to compare with (``state: value`` JSON, as the simulator writes);
+        by default ``<bag>.truth.json`` or ``<bag>/truth.json`` when there is one.
+
+    Returns
+    -------
+    Summary
+        ``complete`` is False when the bag broke off part-way (its readable part was
+        reduced and written).
+
+    Raises
+    ------
+    ParamError
+        A refused parameter file (nothing runs).
+    BagError
+        An unreadable bag, a missing input topic or a wrong message type (nothing
+        written); :class:`~kew_estimator.io.bagio.BagTruncated` when it broke off
+        before the first IRU sample.
+    NoSamplesError
+        No IRU sample could be processed (nothing written).
+    OutputError
+        The outputs could not be written (earlier ones are left as they were).
+    ReportFailed
+        The outputs were written (``exc.summary``), the report could not be.
+    """
+    if not isinstance(params, Params):
+        params = load_params(params)
+    bag_path, out_dir = Path(bag), Path(out)
+    truth_path = Path(truth) if truth is not None else find_truth(bag_path)
+    core = _load_core()
+    source = _open_bag(bag_path, params)
+    try:
+        isp_scale = _isp_scale(core, params, bag_path)
+        filt = GuardedFilter(params, isp_scale, core=core)
+        outputs = Outputs(out_dir, params, filt.estimator.state_names)
+    except BaseException:
+        source.close()
+        raise
+    run = _Reduction(filt, source, outputs, out_dir if smooth else None)
+    try:
+        run.read(progress)
+        data = run.finish(params, bag_path, isp_scale, truth_path)
+        outputs.commit(data)
+    except BaseException:
+        outputs.abort()
+        raise
+    finally:
+        run.close()
+    summary = Summary.from_data(data, out_dir, run.paths(out_dir))
+    if report:
+        summary = _report(summary, bag_path, params)
+    return summary
 
 
-def _fail(reason: str, code: int) -> int:
-    print(f'{PROG}: {reason}', file=sys.stderr)
-    return code
+def _open_bag(bag_path: Path, params: Params) -> InputBag:
+    """Open the bag for the reduction's pass."""
+    # offline, stamps are put in order over OFFLINE_REORDER_WINDOW (5 s of stamps); a
+    # stamp further off than twice that is a clock jump, not a late message
+    return InputBag(bag_path, jump=max(clock_jump_threshold(params),
+                                       2.0 * OFFLINE_REORDER_WINDOW))
 
 
-class _Progress:
-    """Cheap one-line progress on stderr: percent of the bag's span and samples/s."""
+def _topic_events(bag_path: Path, topic: str, kind: type) -> Iterator[Event]:
+    """Events of one kind from one topic, in stamp order; the bag opens on the first."""
+    with InputBag(bag_path) as bag:
+        for ev in bag.events(topics=(topic,)):
+            if isinstance(ev, kind):
+                yield ev
 
-    def __init__(self, enabled: bool) -> None:
-        self.enabled = enabled
-        self.t0 = time.monotonic()
-        self.next = self.t0 + 0.5
-        self.shown = False
 
-    def update(self, bag: InputBag, samples: int) -> None:
-        now = time.monotonic()
-        if now < self.next:
-            return
-        self.next = now + 0.5
-        frac = bag.progress
-        pct = f'{100 * frac:5.1f}%' if math.isfinite(frac) else '  ?  '
-        rate = samples / max(now - self.t0, 1e-9)
-        sys.stderr.write(f'\r{PROG}: {pct}  {samples} samples  {rate:,.0f} samples/s ')
-        sys.stderr.flush()
-        self.shown = True
+def _isp_scale(core: Any, params: Params, bag_path: Path) -> float:
+    """Offline Isp calibration (ICD section 2): two extra streaming passes over the bag."""
+    iru_times = (ev.t for ev in _topic_events(bag_path, TOPIC_IRU, IruSample))
+    try:
+        with closing(_topic_events(bag_path, TOPIC_VALVE, ValveCommand)) as commands:
+            return calibrated_isp_scale(params, iru_times, commands, core=core)
+    except BagTruncated as exc:
+        # before the reduction proper, a broken bag is refused as unreadable
+        raise BagError(str(exc)) from None
+
+
+def _report(summary: Summary, bag_path: Path, params: Params) -> Summary:
+    """Write the report of a committed reduction; return the summary with its path."""
+    from kew_estimator.apps.report import ReportError, write_report
+
+    try:
+        html = write_report(summary.out, bag=bag_path, params=params)
+    except ReportError as exc:
+        failed = ReportFailed(f'outputs written, but no report: {exc}')
+        failed.summary = summary
+        raise failed from None
+    return Summary.from_data(summary.data, summary.out, {**summary.paths, html.name: html})
+
+
+class _Reduction:
+    """
+    One pass over a bag: filter it, write every record, diagnostics once per second.
+
+    Parameters
+    ----------
+    filt : GuardedFilter
+        The filter.
+    bag : InputBag
+        The open bag (closed at the end of :meth:`read`).
+    outputs : Outputs
+        Where the records go.
+    smooth_dir : Path, optional
+        With it, an RTS smoother takes the filter history (its scratch file there).
+    """
+
+    def __init__(self, filt: GuardedFilter, bag: InputBag, outputs: Outputs,
+                 smooth_dir: Optional[Path]) -> None:
+        self.filter, self.bag, self.outputs = filt, bag, outputs
+        self.nis = NisMonitor()
+        self.record: Optional[Record] = None     # latest record, if made
+        self.last_rows: Optional[np_ndarray] = None   # rows of the latest records, if any
+        self.t_start: Optional[float] = None
+        self.next_diag = -math.inf
+        self.truncation: Optional[BagTruncated] = None
+        self.write_record = outputs.write_record
+        self.smoother = None
+        if smooth_dir is not None:
+            from kew_estimator.core.smoother import RtsSmoother
+
+            # the guard hands the hook and the statistics on to a restarted estimator
+            est = filt.estimator
+            self.smoother = RtsSmoother(est.state_names, smooth_dir, resets=est.stats.resets)
+            est.history = self.smoother.append
+            self.write_record = self.smoother.recording(self.write_record)
+
+    def read(self, progress: Optional[Progress]) -> None:
+        """Filter the whole bag; a break-off part-way ends it as :attr:`truncation`."""
+        bag = self.bag
+        try:
+            for batch in bag.column_batches():
+                self.feed(batch)
+                if progress is not None:
+                    progress(bag.progress, self.filter.estimator.stats.processed)
+        except BagTruncated as exc:
+            self.truncation = exc
+        finally:
+            bag.close()
+
+    def feed(self, batch: Any) -> None:
+        """Filter one batch of the bag and write what it gives."""
+        for item in self.filter.feed(batch, self._next_diag):
+            if type(item) is np_ndarray:
+                t_last = self._take_rows(item)
+            else:
+                t_last = self._take_record(item)
+            if t_last >= self.next_diag:
+                record = self.latest()
+                self.outputs.write_diagnostics([self.status(record)], record.t)
+                self.next_diag = record.t + DIAGNOSTICS_PERIOD
+
+    def _next_diag(self) -> float:
+        return self.next_diag
+
+    def _take_rows(self, rows: np_ndarray) -> float:
+        """Write record rows; return the estimate time of the last."""
+        lay = self.filter.estimator.layout
+        self.outputs.write_rows(rows)
+        self.nis.update_many(rows[:, lay.nis], rows[:, lay.nis_dof])
+        # made a record only when one is needed
+        self.last_rows, self.record = rows, None
+        if self.t_start is None:
+            self.t_start = float(rows[0, lay.t])
+        return float(rows[-1, lay.t])
+
+    def _take_record(self, record: Record) -> float:
+        """Write one record; return its estimate time."""
+        self.record, self.last_rows = record, None
+        self.write_record(record)
+        self.nis.update(record)
+        if self.t_start is None:
+            self.t_start = record.t
+        return record.t
+
+    def latest(self) -> Optional[Record]:
+        """Return the latest record (None before the first)."""
+        if self.record is None and self.last_rows is not None:
+            self.record = self.filter.estimator.layout.record(self.last_rows[-1])
+        return self.record
+
+    def status(self, record: Record) -> Any:
+        """Return the ``/diagnostics`` status at ``record``."""
+        return filter_status(self.filter.estimator, record,
+                             extra=_input_values(self.bag, self.filter.guard),
+                             nis_monitor=self.nis,
+                             valve_seen=self.bag.stats.valve_messages > 0)
+
+    def finish(self, params: Params, bag_path: Path, isp_scale: float,
+               truth_path: Optional[Path]) -> dict[str, Any]:
+        """
+        Write the closing diagnostics (and ``smoothed.csv``); return ``summary.json``.
+
+        Raises
+        ------
+        BagTruncated
+            The bag broke off before the first processed IRU sample.
+        NoSamplesError
+            No IRU sample was processed.
+        """
+        record = self.latest()
+        if record is None:
+            if self.truncation is not None:
+                raise self.truncation
+            raise NoSamplesError(f'{bag_path}: no IRU sample could be processed')
+        est, guard, bag = self.filter.estimator, self.filter.guard, self.bag
+        status = self.status(record)
+        self.outputs.write_diagnostics([status], record.t)  # the state at the end of the record
+        failure = None if self.truncation is None else str(self.truncation)
+        summary = build_summary(est, record, params=params, bag=bag, complete=failure is None,
+                                failure=failure, t_start=self.t_start, status=status,
+                                isp_scale=isp_scale, truth_path=truth_path)
+        summary['input'].update({'reordered': bag.reordered, 'clock_jumps': bag.clock_jumps,
+                                 'gaps': guard.gaps, 'longest_gap_s': guard.longest_gap,
+                                 'core_errors': dict(sorted(guard.errors.items()))})
+        if self.smoother is not None:
+            from kew_estimator.io.smoothed import write_smoothed
+
+            # the ICD keys stay the forward filter's; smoothed.csv is committed with the rest
+            summary['smoothed'] = write_smoothed(self.smoother, self.outputs,
+                                                 truth=summary.get('truth'))
+        return summary
+
+    def paths(self, out_dir: Path) -> dict[str, Path]:
+        """Return the files the reduction wrote, by name."""
+        names = [CSV_NAME, SUMMARY_NAME, MCAP_NAME]
+        if self.smoother is not None:
+            from kew_estimator.io.smoothed import SMOOTHED_NAME
+
+            names.append(SMOOTHED_NAME)
+        return {name: out_dir / name for name in names}
 
     def close(self) -> None:
-        if self.shown:
-            sys.stderr.write('\r' + ' ' * 72 + '\r')
-            sys.stderr.flush()
+        """Release the smoother's scratch file, if any."""
+        if self.smoother is not None:
+            self.smoother.close()
 
 
 def find_truth(bag: Path) -> Optional[Path]:
@@ -150,29 +488,6 @@ def _truth_values(doc: Any, names: Sequence[str]) -> dict[str, float]:
             if found:
                 return found
     return {}
-
-
-def _isp_scale(core: Any, params: Any, bag_path: Path) -> float:
-    """Offline Isp calibration (ICD section 2): two extra streaming passes over the bag."""
-    func = getattr(core, 'isp_scale_from_commands', None)
-    if func is None or not params.filter.calibrate_isp or params.vehicle.mass_final <= 0.0:
-        return 1.0
-    first = last = None
-    with InputBag(bag_path) as bag:
-        for ev in bag.events(topics=(TOPIC_IRU,)):
-            if isinstance(ev, IruSample) and math.isfinite(ev.t):
-                first = ev.t if first is None else min(first, ev.t)
-                last = ev.t if last is None else max(last, ev.t)
-    if first is None:
-        return 1.0
-    T, offset = params.iru.sample_period, params.estimate_time_offset
-    t_start, t_end = first - T - offset, last - offset
-    with InputBag(bag_path) as bag:
-        commands = (ev for ev in bag.events(topics=(TOPIC_VALVE,))
-                    if isinstance(ev, ValveCommand))
-        if 't_start' in inspect.signature(func).parameters:
-            return float(func(params, commands, t_start, t_end))
-        return float(func(params, list(commands), t_end))
 
 
 def build_summary(est: Any, record: Any, *, params: Any, bag: InputBag, complete: bool,
@@ -256,18 +571,23 @@ def build_summary(est: Any, record: Any, *, params: Any, bag: InputBag, complete
         'tool': {'name': 'kew_estimator', 'version': __version__},
     }
     if truth_path is not None:
-        try:
-            truth = _truth_values(json.loads(truth_path.read_text()), names)
-        except (OSError, ValueError):
-            truth = {}
-        if truth:
-            errs = {k: out['final'][k] - v for k, v in truth.items()}
-            out['truth'] = truth
-            out['truth_file'] = str(truth_path)
-            out['errors'] = errs
-            out['errors_sigma'] = {k: (e / out['sigma'][k] if out['sigma'][k] > 0 else None)
-                                   for k, e in errs.items()}
+        out.update(_truth_comparison(truth_path, out['final'], out['sigma']))
     return out
+
+
+def _truth_comparison(truth_path: Path, final: dict[str, float], sigma: dict[str, float]
+                      ) -> dict[str, Any]:
+    """Return the ``truth``, ``truth_file``, ``errors`` and ``errors_sigma`` keys, if any."""
+    try:
+        truth = _truth_values(json.loads(truth_path.read_text()), list(final))
+    except (OSError, ValueError):
+        truth = {}
+    if not truth:
+        return {}
+    errs = {k: final[k] - v for k, v in truth.items()}
+    return {'truth': truth, 'truth_file': str(truth_path), 'errors': errs,
+            'errors_sigma': {k: (e / sigma[k] if sigma[k] > 0 else None)
+                             for k, e in errs.items()}}
 
 
 def _input_values(bag: InputBag, guard: CoreGuard) -> dict[str, str]:
@@ -287,6 +607,57 @@ def _input_values(bag: InputBag, guard: CoreGuard) -> dict[str, str]:
     return vals
 
 
+# ------------------------------------------------------------------ command line
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog=PROG, description='Replay a bag through the filter and write estimates.csv, '
+        'summary.json and estimates.mcap into DIR (ICD section 7).')
+    ap.add_argument('bag', metavar='BAG', help='rosbag2 directory, .mcap file or ROS 1 .bag')
+    ap.add_argument('--params', required=True, metavar='FILE', help='ROS 2 parameter file')
+    ap.add_argument('--out', required=True, metavar='DIR', help='output folder')
+    ap.add_argument('--no-progress', action='store_true',
+                    help='no progress display (it is shown only when stderr is a terminal)')
+    ap.add_argument('--quiet', action='store_true', help='no summary on stdout')
+    ap.add_argument('--smooth', action='store_true',
+                    help='also write DIR/smoothed.csv, a fixed-interval (RTS) smoothing of the '
+                    'whole record, and a "smoothed" block in summary.json')
+    ap.add_argument('--report', action='store_true',
+                    help='also write DIR/report.html and DIR/report/*.png (kew-estimator report)')
+    return ap
+
+
+def _fail(reason: str, code: int) -> int:
+    print(f'{PROG}: {reason}', file=sys.stderr)
+    return code
+
+
+class _Progress:
+    """Cheap one-line progress on stderr: percent of the bag's span and samples/s."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.t0 = time.monotonic()
+        self.next = self.t0 + 0.5
+        self.shown = False
+
+    def update(self, frac: float, samples: int) -> None:
+        now = time.monotonic()
+        if now < self.next:
+            return
+        self.next = now + 0.5
+        pct = f'{100 * frac:5.1f}%' if math.isfinite(frac) else '  ?  '
+        rate = samples / max(now - self.t0, 1e-9)
+        sys.stderr.write(f'\r{PROG}: {pct}  {samples} samples  {rate:,.0f} samples/s ')
+        sys.stderr.flush()
+        self.shown = True
+
+    def close(self) -> None:
+        if self.shown:
+            sys.stderr.write('\r' + ' ' * 72 + '\r')
+            sys.stderr.flush()
+            self.shown = False
+
+
 def _print_summary(summary: dict[str, Any], out_dir: Path) -> None:
     s = summary['samples']
     state = 'complete' if summary['complete'] else 'INCOMPLETE'
@@ -301,6 +672,29 @@ def _print_summary(summary: dict[str, Any], out_dir: Path) -> None:
             line += f'   truth {truth[name]: .6e} ({summary["errors_sigma"][name]:+.1f} sigma)' \
                 if summary['errors_sigma'].get(name) is not None else ''
         print(line)
+
+
+def exit_status(exc: BaseException) -> int:
+    """
+    Return the exit status of ``kew-estimator reduce`` for an exception of :func:`reduce_bag`.
+
+    Parameters
+    ----------
+    exc : BaseException
+        What :func:`reduce_bag` raised.
+
+    Returns
+    -------
+    int
+        ``EXIT_*`` (see the module docstring).
+    """
+    if isinstance(exc, ParamError):
+        return EXIT_PARAMS
+    if isinstance(exc, BagTruncated):
+        return EXIT_TRUNCATED
+    if isinstance(exc, BagError):
+        return EXIT_BAG
+    return EXIT_FAIL
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -318,135 +712,23 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         Exit status (see the module docstring).
     """
     args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    progress = _Progress(sys.stderr.isatty() and not args.no_progress)
     try:
-        params = load_params(args.params)
+        summary = reduce_bag(args.bag, args.params, args.out, smooth=args.smooth,
+                             report=args.report,
+                             progress=progress.update if progress.enabled else None)
     except ParamError as exc:
         return _fail(f'refused parameter file: {exc}', EXIT_PARAMS)
-    bag_path = Path(args.bag)
-    out_dir = Path(args.out)
-    core = _load_core()
-    try:
-        # offline, stamps are put in order over OFFLINE_REORDER_WINDOW (5 s of stamps); a
-        # stamp further off than twice that is a clock jump, not a late message
-        bag = InputBag(bag_path, jump=max(clock_jump_threshold(params),
-                                          2.0 * OFFLINE_REORDER_WINDOW))
-    except BagError as exc:
-        return _fail(str(exc), EXIT_BAG)
-    try:
-        isp_scale = _isp_scale(core, params, bag_path)
-        # the live node's guard: restarts on a long forward jump or a non-finite state,
-        # counts an exception of the core as a rejection of that event
-        guard = CoreGuard(lambda: core.Estimator(params, isp_scale=isp_scale),
-                          sample_period=params.iru.sample_period)
-        est = guard.estimator
-        outputs = Outputs(out_dir, params, est.state_names)
-    except (BagError, OutputError) as exc:
-        bag.close()
-        return _fail(str(exc), EXIT_BAG if isinstance(exc, BagError) else EXIT_FAIL)
-
-    progress = _Progress(sys.stderr.isatty() and not args.no_progress)
-    nis = NisMonitor()
-    complete, failure = True, None
-    record = None
-    t_start: Optional[float] = None
-    next_diag = -math.inf
-    write_record = outputs.write_record
-    smoother = None
-    if args.smooth:
-        from kew_estimator.core.smoother import RtsSmoother
-        from kew_estimator.io.smoothed import write_smoothed
-
-        # the guard hands the hook and the statistics on to a restarted estimator
-        smoother = RtsSmoother(est.state_names, out_dir, resets=est.stats.resets)
-        est.history = smoother.append
-        write_record = smoother.recording(write_record)
-    # a core without the compiled loop (a test seam): the guard goes event by event
-    encode = core.EventEncoder(est).encode if hasattr(core, 'EventEncoder') else \
-        (lambda events: SimpleNamespace(events=events))
-    process_batch = guard.process_batch
-    write_rows = outputs.write_rows
-    nis_update, nis_many = nis.update, nis.update_many
-    last_rows = None                    # rows of the latest records, until one is needed
-    try:
-        try:
-            for batch in bag.column_batches():
-                arrays = encode(batch)
-                k, m = 0, len(batch)
-                while k < m:
-                    k, out = process_batch(arrays, k, next_diag)
-                    for item in out:
-                        if type(item) is np_ndarray:
-                            lay = guard.estimator.layout
-                            write_rows(item)
-                            nis_many(item[:, lay.nis], item[:, lay.nis_dof])
-                            last_rows, record = item, None
-                            t_last = float(item[-1, lay.t])
-                            if t_start is None:
-                                t_start = float(item[0, lay.t])
-                        else:
-                            record, last_rows = item, None
-                            write_record(item)
-                            nis_update(item)
-                            t_last = item.t
-                            if t_start is None:
-                                t_start = item.t
-                        if t_last >= next_diag:
-                            if record is None:
-                                record = guard.estimator.layout.record(last_rows[-1])
-                            status = filter_status(guard.estimator, record,
-                                                   extra=_input_values(bag, guard),
-                                                   nis_monitor=nis,
-                                                   valve_seen=bag.stats.valve_messages > 0)
-                            outputs.write_diagnostics([status], record.t)
-                            next_diag = record.t + DIAGNOSTICS_PERIOD
-                if progress.enabled:
-                    progress.update(bag, guard.estimator.stats.processed)
-        except BagTruncated as exc:
-            complete, failure = False, str(exc)
-        except BagError as exc:
-            progress.close()
-            outputs.abort()
-            return _fail(str(exc), EXIT_BAG)
-        finally:
-            progress.close()
-            bag.close()
-        if last_rows is not None:
-            record = guard.estimator.layout.record(last_rows[-1])
-        if record is None:
-            outputs.abort()
-            reason = failure or f'{bag_path}: no IRU sample could be processed'
-            return _fail(reason, EXIT_TRUNCATED if failure else EXIT_FAIL)
-        est = guard.estimator
-        status = filter_status(est, record, extra=_input_values(bag, guard), nis_monitor=nis,
-                               valve_seen=bag.stats.valve_messages > 0)
-        outputs.write_diagnostics([status], record.t)   # the state at the end of the record
-        summary = build_summary(est, record, params=params, bag=bag, complete=complete,
-                                failure=failure, t_start=t_start, status=status,
-                                isp_scale=isp_scale, truth_path=find_truth(bag_path))
-        summary['input'].update({'reordered': bag.reordered, 'clock_jumps': bag.clock_jumps,
-                                 'gaps': guard.gaps, 'longest_gap_s': guard.longest_gap,
-                                 'core_errors': dict(sorted(guard.errors.items()))})
-        if smoother is not None:
-            # the ICD keys stay the forward filter's; smoothed.csv is committed with the rest
-            summary['smoothed'] = write_smoothed(smoother, outputs, truth=summary.get('truth'))
-        outputs.commit(summary)
-    except OutputError as exc:
-        outputs.abort()
-        return _fail(str(exc), EXIT_FAIL)
-    except BaseException:
-        outputs.abort()
-        raise
-    if args.report:
-        from kew_estimator.apps.report import ReportError, write_report
-
-        try:
-            write_report(out_dir, bag=bag_path, params=params)
-        except ReportError as exc:
-            return _fail(f'outputs written, but no report: {exc}', EXIT_FAIL)
+    except (BagError, OutputError, ReduceError) as exc:
+        progress.close()
+        return _fail(str(exc), exit_status(exc))
+    finally:
+        progress.close()
     if not args.quiet:
-        _print_summary(summary, out_dir)
-    if not complete:
-        return _fail(f'{failure}; outputs written and marked incomplete', EXIT_TRUNCATED)
+        _print_summary(summary.data, summary.out)
+    if not summary.complete:
+        return _fail(f'{summary.failure}; outputs written and marked incomplete',
+                     EXIT_TRUNCATED)
     return EXIT_OK
 
 
