@@ -10,9 +10,10 @@ from kew_estimator.sim.control import ControlOptions
 from kew_estimator.sim.flight import (CASES, CommandRecord, IruRecord, SimError, SimOptions,
                                       SimResult, Truth, TRUTH_STATES, simulate)
 from kew_estimator.sim.iru import VibrationMode, default_vibration
+from kew_estimator.sim.api import simulate_flight
 
 __all__ = [
     'CASES', 'CommandRecord', 'ControlOptions', 'IruRecord', 'SimError', 'SimOptions',
     'SimResult', 'TRUTH_STATES', 'Truth', 'VibrationMode', 'default_vibration', 'simulate',
-    'to_events', 'truth_dict', 'write_bag', 'write_truth',
+    'simulate_flight', 'to_events', 'truth_dict', 'write_bag', 'write_truth',
 ]

@@ -17,7 +17,8 @@ import sys
 import time
 from typing import Optional, Sequence
 
-from kew_estimator.sim.flight import CASES, SimError, SimOptions, Truth, simulate
+from kew_estimator.sim.api import simulate_flight
+from kew_estimator.sim.flight import CASES, SimError, Truth
 
 
 class _Parser(argparse.ArgumentParser):
@@ -126,9 +127,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     control=ControlOptions(divert_mode=args.divert_mode))
         if args.iru_lag:
             over['iru_lag'] = args.iru_lag
-        options = SimOptions.for_case(args.case, **over)
         t0 = time.perf_counter()
-        result = simulate(params, options, truth)
+        result = simulate_flight(params, args.case, truth=truth, **over)
         elapsed = time.perf_counter() - t0
         bag = write_bag(result, args.out)
         js, _ = write_truth(result, bag, history=not args.no_history)

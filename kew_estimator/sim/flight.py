@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
 from typing import NamedTuple, Optional
 
 import numpy as np
@@ -295,6 +296,9 @@ class SimResult:
     iru_true : dict of ndarray
         ``t`` (sample stamps, s from start), ``rate`` and ``accel`` (N, 3): the IRU
         outputs before noise and quantisation (with lag and vibration).
+    bag, truth_file : Path or None
+        Where :func:`~kew_estimator.sim.api.simulate_flight` wrote the bag and its
+        ``.truth.json``, if it did.
     """
 
     params: Params
@@ -311,6 +315,8 @@ class SimResult:
     inertia: np.ndarray
     thrust: np.ndarray
     iru_true: dict
+    bag: Optional[Path] = None
+    truth_file: Optional[Path] = None
 
     @property
     def start_time_ns(self) -> int:
