@@ -2,9 +2,9 @@
 """
 End-to-end throughput of ``kew-estimator reduce``, as marginal speed over real time.
 
-Simulates a short and a long case-2 flight, writes them as rosbag2 mcap bags, and times
-``kew-estimator reduce`` on each as a separate process pinned to one core (bag in,
-estimates.csv / summary.json / estimates.mcap out). The marginal throughput
+Simulates a short and a long case-2 flight (``kew.simulate_flight``), writes them as
+rosbag2 mcap bags, and times ``kew-estimator reduce`` on each as a separate process pinned
+to one core (bag in, estimates.csv / summary.json / estimates.mcap out). The marginal throughput
 ``(T_long - T_short) / (wall_long - wall_short)`` cancels process start-up.
 
 Usage: python benchmarks/bench_reduce.py [--short 2] [--long 30 [600]] [--repeat 5]
@@ -29,9 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from kew_estimator.core.params import load_params
-from kew_estimator.sim.bagwriter import write_bag
-from kew_estimator.sim.flight import SimOptions, simulate
+import kew_estimator as kew
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -62,13 +60,14 @@ def main() -> int:
     ap.add_argument('--target', type=float, default=300.0,
                     help='marginal throughput to reach, x real time')
     a = ap.parse_args()
-    params = load_params(ROOT / 'config' / 'reference.yaml')
+    params = kew.load_params(ROOT / 'config' / 'reference.yaml')
     work = Path(tempfile.mkdtemp(prefix='kew_bench_'))
     try:
         bags = {}
         for dur in [a.short] + a.long:
-            res = simulate(params, SimOptions.for_case('2', duration=dur, seed=1))
-            bags[dur] = write_bag(res, work / f'flight_{dur:g}s')
+            res = kew.simulate_flight(params, '2', duration=dur, seed=1,
+                                      out=work / f'flight_{dur:g}s', history=False)
+            bags[dur] = res.bag
         best: dict[float, list[float]] = {d: [math.inf, math.inf] for d in bags}
         # interleaved, so that a change in machine load hits every duration alike;
         # the best of the repeats is the least disturbed run

@@ -3,7 +3,10 @@
 The ``kew-estimator`` command: one entry point, one sub-command per job.
 
 Sub-commands import their module lazily so that ``reduce`` never pays for rclpy and
-``--help`` is instant.
+``--help`` is instant. Each is a thin layer over a library function (``reduce`` over
+:func:`kew_estimator.apps.reduce.reduce_bag`, ``simulate`` over
+:func:`kew_estimator.sim.api.simulate_flight`) that maps its exceptions to the exit
+status and a one-line reason on stderr.
 """
 from __future__ import annotations
 
@@ -15,14 +18,16 @@ from typing import Optional, Sequence
 
 from kew_estimator.ros.args import split_ros_args  # noqa: F401 - re-exported
 
-#: sub-command -> (module, one-line help)
+#: sub-command -> (module, one-line help); each module has ``main(argv) -> int``
 COMMANDS = {
-    'reduce': ('kew_estimator.apps.reduce', 'replay a bag through the filter and write the results'),
+    'reduce': ('kew_estimator.apps.reduce',
+               'replay a bag through the filter and write the results'),
     'simulate': ('kew_estimator.sim.cli', 'simulate hover flights and write ICD bags + truth'),
     'node': ('kew_estimator.ros.node', 'run the live ROS 2 node (same as ros2 run ... node)'),
     'play': ('kew_estimator.ros.play', "publish a bag's input topics over DDS with their timing"),
     'report': ('kew_estimator.apps.report', 'write the post-flight HTML report of a reduction'),
-    'monitor': ('kew_estimator.apps.monitor', 'serve the live monitor page for the test conductor'),
+    'monitor': ('kew_estimator.apps.monitor',
+                'serve the live monitor page for the test conductor'),
 }
 #: sub-commands whose process ends without the interpreter's teardown (:func:`_exit_now`)
 QUICK_EXIT = ('reduce',)
