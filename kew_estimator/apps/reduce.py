@@ -44,13 +44,13 @@ from collections import Counter
 from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Optional, Sequence
+from typing import Any, Callable, Generator, Optional, Sequence
 
 from numpy import ndarray as np_ndarray
 
 from kew_estimator import __version__
 from kew_estimator.core.diagnostics import filter_status, NisMonitor
-from kew_estimator.core.events import Event, IruSample, Record, ValveCommand
+from kew_estimator.core.events import IruSample, Record, ValveCommand
 from kew_estimator.core.ordering import clock_jump_threshold, CoreGuard
 from kew_estimator.core.params import load_params, ParamError, Params
 from kew_estimator.core.replay import calibrated_isp_scale, GuardedFilter
@@ -272,7 +272,7 @@ def _open_bag(bag_path: Path, params: Params) -> InputBag:
                                        2.0 * OFFLINE_REORDER_WINDOW))
 
 
-def _topic_events(bag_path: Path, topic: str, kind: type) -> Iterator[Event]:
+def _topic_events(bag_path: Path, topic: str, kind: type) -> Generator[Any, None, None]:
     """Events of one kind from one topic, in stamp order; the bag opens on the first."""
     with InputBag(bag_path) as bag:
         for ev in bag.events(topics=(topic,)):
@@ -329,7 +329,7 @@ class _Reduction:
         self.t_start: Optional[float] = None
         self.next_diag = -math.inf
         self.truncation: Optional[BagTruncated] = None
-        self.write_record = outputs.write_record
+        self.write_record: Callable[[Any], None] = outputs.write_record
         self.smoother = None
         if smooth_dir is not None:
             from kew_estimator.core.smoother import RtsSmoother
@@ -356,12 +356,11 @@ class _Reduction:
     def feed(self, batch: Any) -> None:
         """Filter one batch of the bag and write what it gives."""
         for item in self.filter.feed(batch, self._next_diag):
-            if type(item) is np_ndarray:
+            if isinstance(item, np_ndarray):
                 t_last = self._take_rows(item)
             else:
                 t_last = self._take_record(item)
-            if t_last >= self.next_diag:
-                record = self.latest()
+            if t_last >= self.next_diag and (record := self.latest()) is not None:
                 self.outputs.write_diagnostics([self.status(record)], record.t)
                 self.next_diag = record.t + DIAGNOSTICS_PERIOD
 

@@ -29,6 +29,12 @@ def _never() -> float:
     return math.inf
 
 
+def _estimator_module() -> ModuleType:
+    from kew_estimator.core import estimator
+
+    return estimator
+
+
 class GuardedFilter:
     """
     The reducer's filter: an estimator behind the guard, fed batches of events.
@@ -51,11 +57,10 @@ class GuardedFilter:
 
     def __init__(self, params: Params, isp_scale: float = 1.0,
                  core: Optional[ModuleType | Any] = None) -> None:
-        if core is None:
-            from kew_estimator.core import estimator as core
-        self.guard = CoreGuard(lambda: core.Estimator(params, isp_scale=isp_scale),
+        mod: Any = core if core is not None else _estimator_module()
+        self.guard = CoreGuard(lambda: mod.Estimator(params, isp_scale=isp_scale),
                                sample_period=params.iru.sample_period)
-        encoder = getattr(core, 'EventEncoder', None)
+        encoder = getattr(mod, 'EventEncoder', None)
         # a core without the compiled loop (a test seam): the guard goes event by event
         self._encode = encoder(self.guard.estimator).encode if encoder is not None else \
             (lambda events: SimpleNamespace(events=events))
@@ -118,18 +123,14 @@ def calibrated_isp_scale(params: Params, iru_times: Iterable[float],
     float
         The factor on both Isp values.
     """
-    if core is None:
-        from kew_estimator.core import estimator as core
-    func = getattr(core, 'isp_scale_from_commands', None)
+    func = getattr(core if core is not None else _estimator_module(),
+                   'isp_scale_from_commands', None)
     if func is None or not params.filter.calibrate_isp or params.vehicle.mass_final <= 0.0:
         return 1.0
-    first = last = None
-    for t in iru_times:
-        if math.isfinite(t):
-            first = t if first is None else min(first, t)
-            last = t if last is None else max(last, t)
-    if first is None:
+    finite = [t for t in iru_times if math.isfinite(t)]
+    if not finite:
         return 1.0
+    first, last = min(finite), max(finite)
     T, offset = params.iru.sample_period, params.estimate_time_offset
     return float(func(params, commands, first - T - offset, last - offset))
 
@@ -169,7 +170,7 @@ def run_estimator(events: Iterable[Event], params: Params, *,
     records: list[Record] = []
     for i in range(0, len(events), BATCH):
         for item in filt.feed(events[i:i + BATCH]):
-            if type(item) is np.ndarray:
+            if isinstance(item, np.ndarray):
                 as_record = filt.estimator.layout.record
                 records.extend(as_record(row) for row in item)
             else:

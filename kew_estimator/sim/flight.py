@@ -494,7 +494,13 @@ class _Segment(NamedTuple):
 
     def after_start(self) -> _Segment:
         """Return the segment without its first node, the previous frame's last."""
-        return _Segment(*(a[1:] for a in self[:8]), self.thrust_mid, self.mass_mid)
+        return self._replace(t=self.t[1:], w=self.w[1:], wd=self.wd[1:], q=self.q[1:],
+                             pos=self.pos[1:], vel=self.vel[1:], mass=self.mass[1:],
+                             thrust=self.thrust[1:])
+
+
+#: a valve command as the simulator keeps it: (ns from start, names, positions)
+_Command = tuple[int, tuple[str, ...], tuple[float, ...]]
 
 
 def _merge_nodes(t: np.ndarray) -> np.ndarray:
@@ -613,7 +619,7 @@ def _valve_tracks(params: Params) -> list[ValveTrack]:
 
 
 def _fly(params: Params, opt: SimOptions, plant: _Plant, rng: _Streams
-         ) -> tuple[list[_Segment], list[tuple[int, tuple[str, ...], tuple[float, ...]]]]:
+         ) -> tuple[list[_Segment], list[_Command]]:
     """
     Fly frame by frame: command the valves, place the nodes, integrate.
 
@@ -630,7 +636,7 @@ def _fly(params: Params, opt: SimOptions, plant: _Plant, rng: _Streams
     controller = HoverController(params, opt.control, q0, rng.dither)
     state = _State(np.asarray(params.initial.rates, dtype=float), q0.copy(), np.zeros(3),
                    np.zeros(3), plant.m0)
-    commands: list[tuple[int, tuple[str, ...], tuple[float, ...]]] = []
+    commands: list[_Command] = []
     segments: list[_Segment] = []
     start = 0
     while start < plant.end_ns:
@@ -652,7 +658,7 @@ def _fly(params: Params, opt: SimOptions, plant: _Plant, rng: _Streams
 def _command_frame(start: int, state: _State, controller: HoverController,
                    tracks: list[ValveTrack], plant: _Plant, opt: SimOptions,
                    rng: np.random.Generator
-                   ) -> list[tuple[int, tuple[str, ...], tuple[float, ...]]]:
+                   ) -> list[_Command]:
     """
     Command the valves for the frame starting at ``start`` ns, from the true state there.
 
@@ -664,7 +670,7 @@ def _command_frame(start: int, state: _State, controller: HoverController,
     acs = controller.acs(state.q, state.w)
     for i in range(4):
         tracks[i].command(t0, acs[i], _jitter(rng, opt.acs_jitter))
-    commands = [(start, ACS_NAMES, tuple(float(a) for a in acs))]
+    commands: list[_Command] = [(start, ACS_NAMES, tuple(float(a) for a in acs))]
     if start % plant.div_ns:
         return commands
     width = controller.divert_width(-state.pos[2], -state.vel[2], state.m,

@@ -153,8 +153,9 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def integrate_rotation(t: np.ndarray, M_node: np.ndarray, M_mid: np.ndarray,
-                       I_node: np.ndarray, I_mid: np.ndarray, w0: Sequence[float],
-                       q0: Sequence[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                       I_node: np.ndarray, I_mid: np.ndarray, w0: np.ndarray | Sequence[float],
+                       q0: np.ndarray | Sequence[float]
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     Integrate Euler's equations and the quaternion with RK4 over given nodes.
 
