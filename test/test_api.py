@@ -186,3 +186,23 @@ def test_simulate_flight_is_simulate_with_the_case_options():
         kew.simulate_flight(params, '1', duration=0.3, no_such_option=1)
     with pytest.raises(SimError, match='dphi9'):
         kew.simulate_flight(params, '1', duration=0.3, truth={'dphi9': 0.0})
+
+
+def test_isp_calibration_is_the_same_in_both(tmp_path):
+    # the offline Isp calibration (ICD section 2): two passes over the bag in reduce_bag,
+    # over the event list in run_estimator
+    text = CONFIG.read_text()
+    assert 'mass_final: 0.0 ' in text and 'calibrate_isp: false' in text
+    path = tmp_path / 'isp.yaml'
+    path.write_text(text.replace('mass_final: 0.0 ', 'mass_final: 96.15 ')
+                    .replace('calibrate_isp: false', 'calibrate_isp: true'))
+    params = kew.load_params(path)
+    bag = ROOT / 'bags' / 'case2'
+    summary = kew.reduce_bag(bag, params, tmp_path / 'out')
+    assert summary.data['isp_scale'] == pytest.approx(0.98760, abs=1e-4)
+    with InputBag(bag) as source:
+        events = list(source.events())
+    last = kew.run_estimator(events, params)[-1]
+    assert dict(zip(params.state_names, last.x.tolist())) == summary.final
+    plain = kew.run_estimator(events, params, isp_scale=1.0)[-1]
+    assert plain.mass != last.mass
