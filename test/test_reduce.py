@@ -188,3 +188,36 @@ def test_cli_exits_with_its_outputs_written_and_its_summary_printed(tmp_path):
     check_outputs(out)
     assert sorted(p.name for p in out.iterdir()) == ['estimates.csv', 'estimates.mcap',
                                                      'summary.json']
+
+
+def test_no_sample_processed_exits_1_and_writes_nothing(tmp_path, fake_core,
+                                                        monkeypatch, capsys):
+    monkeypatch.setattr(FakeEstimator, 'process', lambda self, ev: None)
+    bag = make_bag(tmp_path, seconds=0.5)
+    code, out = run(tmp_path, bag)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1 and 'no IRU sample could be processed' in err[0]
+    assert list(out.iterdir()) == []          # the folder may be made, nothing left in it
+    with pytest.raises(reduce.NoSamplesError):
+        reduce.reduce_bag(bag, params_file(tmp_path), tmp_path / 'out2')
+    assert list((tmp_path / 'out2').iterdir()) == []
+
+
+def test_report_failure_exits_1_with_the_outputs_written(tmp_path, fake_core, monkeypatch,
+                                                         capsys):
+    from kew_estimator.apps import report
+
+    def refuse(*args, **kwargs):
+        raise report.ReportError('no room for the plots')
+
+    monkeypatch.setattr(report, 'write_report', refuse)
+    bag = make_bag(tmp_path, seconds=0.5)
+    code, out = run(tmp_path, bag, '--report')
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1
+    assert err[0] == 'kew-estimator reduce: outputs written, but no report: no room for the plots'
+    assert (out / 'summary.json').is_file()
+    with pytest.raises(reduce.ReportFailed) as info:
+        reduce.reduce_bag(bag, params_file(tmp_path), tmp_path / 'out2', report=True)
+    assert info.value.summary.samples['processed'] == 50
+    assert info.value.summary.paths['summary.json'].is_file()
