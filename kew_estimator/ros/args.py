@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from typing import Optional, Sequence
 
+
 def split_ros_args(argv: Optional[Sequence[str]]) -> tuple[list[str], list[str]]:
     """
     Split a sub-command's arguments at ``--ros-args``.
@@ -25,4 +26,3 @@ def split_ros_args(argv: Optional[Sequence[str]]) -> tuple[list[str], list[str]]
         return args, []
     i = args.index('--ros-args')
     return args[:i], args[i:]
-
