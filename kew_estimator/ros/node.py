@@ -4,268 +4,78 @@ The live ROS 2 node ``kew_estimator`` (``ros2 run kew_estimator node``).
 
 A thin shell around the same core the offline reducer runs: DDS messages become events
 (:mod:`msg_adapters`), a :class:`kew_estimator.core.ordering.ReorderBuffer` releases them in
-header-stamp order after ``filter.reorder_window`` seconds, the single
-:class:`kew_estimator.core.estimator.Estimator` turns each IRU sample into a record, and the
-record becomes the ICD section 5 messages. Fed the same messages in the same arrival
-order, the node therefore publishes what ``kew-estimator reduce`` writes.
+header-stamp order after ``filter.reorder_window`` seconds, the
+:class:`kew_estimator.core.ordering.CoreGuard` passes each to the single
+:class:`kew_estimator.core.estimator.Estimator`, which turns each IRU sample into a record,
+and the record becomes the ICD section 5 messages. Fed the same messages in the same
+arrival order, the node therefore publishes what ``kew-estimator reduce`` writes.
 
 Release is driven by newer arrivals; when the input stops, a timer releases the tail
 once no message has arrived for a full window (checked on two successive ticks, so a
 node that was descheduled takes its queued messages before it decides the input has
 stopped). A message older than one already released is *late*: counted and dropped.
 
+When the node falls behind its input (a loaded machine), the queue is bounded by age: an
+IRU sample that waited longer than ``node.max_queue_age`` in the input queue (as
+:class:`kew_estimator.ros.health.BacklogMeter` estimates it) is *shed*: counted as
+``shed_iru``, recorded, not filtered (the filter coasts over it as over a lost sample).
+What the node publishes is then never much older than that bound, where a backlog would
+otherwise grow to seconds. Valve commands are cheap and carry state: never shed.
+
 Parameters come from the ICD parameter file (``--ros-args --params-file F``) and are
 validated by :func:`kew_estimator.core.params.params_from_mapping`, exactly as offline; a
 refused file stops start-up with one error line naming the key. Node-only settings live
-under ``node`` (see :class:`NodeSettings`).
+under ``node`` (see :class:`kew_estimator.ros.settings.NodeSettings`).
 
 Diagnostics (1 Hz by default): the filter status of
 :func:`kew_estimator.core.diagnostics.filter_status`, with the input-health values of this
-node added, and a ``kew_estimator: inputs`` status that is WARN while the valve topic is
-silent (rates are still estimated, c.g. and misalignments are not) and ERROR while no
-IRU sample arrives.
+node added (:mod:`kew_estimator.ros.health`), and a ``kew_estimator: inputs`` status that
+is WARN while the valve topic is silent (rates are still estimated, c.g. and
+misalignments are not) or samples are being shed, and ERROR while no IRU sample arrives.
 """
 from __future__ import annotations
 
-import collections
+import dataclasses
+import functools
+import gc
+import hashlib
 import math
 import os
+import signal
 import sys
 import time
-from dataclasses import dataclass
-from typing import Any, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import Imu, JointState
+
+from kew_estimator.core.params import nest, ParamError, params_from_mapping
+from kew_estimator.icd import T_DIAG_ARRAY, T_IMU, T_JOINT_STATE, TOPIC_DIAGNOSTICS, \
+    TOPIC_IRU, TOPIC_VALVE
+from kew_estimator.io.bagio import decode_imu_cdr, decode_joint_state_cdr
+from kew_estimator.ros.health import BacklogMeter, InputHealth, Throttle
+from kew_estimator.ros.recorder import Recorder
+from kew_estimator.ros.settings import NodeError, node_settings, NodeSettings
+from kew_estimator.ros.startup import coerce_mixed_lists, init_error, make_executor, \
+    params_files
+from msg_adapters import (AdapterError, diagnostics_to_msg, EstimateMessages, import_types,
+                          imu_to_event, iru_event, joint_state_to_event, valve_event)
 
 NODE_NAME = 'kew_estimator'
-TOPIC_IRU = '/kew/iru'
-TOPIC_VALVE = '/kew/valve_cmd'
-T_IMU = 'sensor_msgs/msg/Imu'
-T_JOINT_STATE = 'sensor_msgs/msg/JointState'
-#: Messages kept in the DDS history of each input before the executor takes them.
+#: Messages kept in the DDS history of each input before the executor takes them; the
+#: age bound (``node.max_queue_age``) sheds IRU samples long before this fills at 1 kHz.
 INPUT_DEPTH = 1000
-#: Latencies kept for the percentiles in the diagnostics.
-LATENCY_SAMPLES = 2000
 
-
-class NodeError(RuntimeError):
-    """The node cannot start; the message names the key or file."""
-
-
-@dataclass(frozen=True)
-class NodeSettings:
-    """
-    The node's own settings (parameter section ``node``, ignored offline).
-
-    Attributes
-    ----------
-    record_bag : str
-        When not empty, a rosbag2 (mcap) directory to create, holding every input
-        message as received (log time = receipt time) and every output.
-    diagnostics_period : float
-        s between ``/diagnostics`` messages (ICD: at most 1 s).
-    input_timeout : float
-        s without a message after which an input counts as silent.
-    iru_reliable : bool
-        Subscribe to ``/kew/iru`` reliably (only reliable publishers then connect);
-        by default best effort, which both kinds of publisher reach.
-    warn_period : float
-        s between repeated warnings of one kind (throttling).
-    executor : str
-        ``events`` (rclpy's C++ events executor) or ``single``
-        (``SingleThreadedExecutor``); see :func:`_executor`.
-    """
-
-    record_bag: str = ''
-    diagnostics_period: float = 1.0
-    input_timeout: float = 2.0
-    iru_reliable: bool = False
-    warn_period: float = 5.0
-    executor: str = 'events'
-
-
-def node_settings(section: Any) -> NodeSettings:
-    """
-    Validate the ``node`` parameter section.
-
-    Parameters
-    ----------
-    section : Mapping or None
-        ``node`` keys to values.
-
-    Returns
-    -------
-    NodeSettings
-        The settings.
-
-    Raises
-    ------
-    kew_estimator.core.params.ParamError
-        Naming the offending key.
-    """
-    from kew_estimator.core.params import ParamError
-
-    if section is None:
-        return NodeSettings()
-    if not hasattr(section, 'items'):
-        raise ParamError(f'node: expected a mapping of keys, got {section!r}')
-    vals: dict[str, Any] = {}
-    for key, value in section.items():
-        full = f'node.{key}'
-        if key == 'record_bag':
-            if not isinstance(value, str):
-                raise ParamError(f'{full}: expected a path string, got {value!r}')
-        elif key in ('diagnostics_period', 'input_timeout', 'warn_period'):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                    or not math.isfinite(value) or not value > 0.0:
-                raise ParamError(f'{full}: expected a number > 0, got {value!r}')
-            if key == 'diagnostics_period' and value > 1.0:
-                raise ParamError(f'{full}: the ICD needs diagnostics at least every 1 s, '
-                                 f'got {value!r}')
-            value = float(value)
-        elif key == 'executor':
-            if value not in ('events', 'single'):
-                raise ParamError(f"{full}: expected 'events' or 'single', got {value!r}")
-        elif key == 'iru_reliable':
-            if not isinstance(value, bool):
-                raise ParamError(f'{full}: expected true or false, got {value!r}')
-        else:
-            raise ParamError(f'{full}: unknown key')
-        vals[key] = value
-    return NodeSettings(**vals)
-
-
-class _Throttle:
-    """Log a kind of warning at most once per period, saying how many were suppressed."""
-
-    def __init__(self, logger: Any, period: float) -> None:
-        self._logger = logger
-        self._period = period
-        self._last: dict[str, float] = {}
-        self._suppressed: collections.Counter = collections.Counter()
-
-    def warn(self, kind: str, text: str) -> None:
-        now = time.monotonic()
-        last = self._last.get(kind)
-        if last is not None and now - last < self._period:
-            self._suppressed[kind] += 1
-            return
-        n = self._suppressed.pop(kind, 0)
-        self._last[kind] = now
-        more = f' ({n} more since the last warning of this kind)' if n else ''
-        self._logger.warning(f'{text}{more}')
-
-
-class _RateMeter:
-    """Message rate over the last ``span`` seconds of receipt times (perf_counter s)."""
-
-    def __init__(self, span: float = 5.0) -> None:
-        self._span = span
-        self._times: collections.deque = collections.deque()
-        self.count = 0
-        self.first: Optional[float] = None
-        self.last: Optional[float] = None
-
-    def tick(self, t: float) -> None:
-        """Count one message received at ``t``."""
-        self._times.append(t)
-        self.count += 1
-        if self.first is None:
-            self.first = t
-        self.last = t
-        self._trim(t)
-
-    def _trim(self, now: float) -> None:
-        while self._times and self._times[0] < now - self._span:
-            self._times.popleft()
-
-    def rate(self, now: float) -> float:
-        """Return messages per second over the span (shorter right after the first)."""
-        self._trim(now)
-        if self.first is None:
-            return 0.0
-        elapsed = min(self._span, now - self.first)
-        return len(self._times) / elapsed if elapsed > 0.0 else 0.0
-
-
-def _percentiles(values: Sequence[float]) -> tuple[float, float]:
-    """Return p50 and p99 of ``values`` (NaN when empty)."""
-    if not values:
-        return math.nan, math.nan
-    import numpy as np
-
-    p50, p99 = np.percentile(np.asarray(values, dtype=float), [50.0, 99.0])
-    return float(p50), float(p99)
-
-
-class Recorder:
-    """
-    Record raw CDR messages into a rosbag2 mcap bag (``node.record_bag``).
-
-    Parameters
-    ----------
-    path : str
-        Bag directory to create; it must not exist yet.
-    """
-
-    def __init__(self, path: str) -> None:
-        from rosbags.rosbag2 import StoragePlugin, Writer
-        from rosbags.typesys import Stores, get_typestore
-
-        if os.path.exists(path):
-            raise NodeError(f'node.record_bag: {path} exists already; give a new path')
-        self.path = path
-        self._typestore = get_typestore(Stores.ROS2_JAZZY)
-        self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self._writer.open()
-        self._conns: dict[str, Any] = {}
-        self.written = 0
-        self.errors = 0
-
-    def add(self, topic: str, msgtype: str) -> None:
-        """Declare a topic and its type (before its first message)."""
-        if topic not in self._conns:
-            self._conns[topic] = self._writer.add_connection(topic, msgtype,
-                                                             typestore=self._typestore)
-
-    @property
-    def types(self) -> Any:
-        """The rosbags type map (name to class) the recorded outputs are built from."""
-        return self._typestore.types
-
-    def write(self, topic: str, data: bytes, log_ns: int) -> None:
-        """Write one serialised message with log time ``log_ns``."""
-        self._writer.write(self._conns[topic], int(log_ns), data)
-        self.written += 1
-
-    def write_message(self, topic: str, msg: Any, log_ns: int) -> None:
-        """
-        Serialise a rosbags message and write it.
-
-        ``rclpy.serialization.serialize_message`` reports 8 bytes more than the CDR of
-        some types (``JointState`` in Jazzy), which strict readers refuse, so outputs are
-        recorded as the reducer writes them: built from the rosbags types.
-        """
-        conn = self._conns[topic]
-        self.write(topic, self._typestore.serialize_cdr(msg, conn.msgtype), log_ns)
-
-    def close(self) -> None:
-        """Finish the bag (idempotent)."""
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
-
-
-def _type_name(msg_cls: type) -> str:
-    """Return ``pkg/msg/Name`` of an rclpy message class."""
-    return f'{msg_cls.__module__.split(".")[0]}/msg/{msg_cls.__name__}'
-
-
-def _params_files(args: Sequence[str]) -> list[str]:
-    """Return the ``--params-file`` arguments of a ROS command line."""
-    out = []
-    for i, a in enumerate(args):
-        if a == '--params-file' and i + 1 < len(args):
-            out.append(args[i + 1])
-    return out
+__all__ = ['KewEstimatorNode', 'main', 'NODE_NAME', 'NodeError', 'NodeSettings',
+           'node_settings']
 
 
 def _ros_param_value(value: Any) -> Any:
@@ -278,6 +88,7 @@ def _ros_param_value(value: Any) -> Any:
 
 
 def _flatten(nested: Any, prefix: str = '') -> dict[str, Any]:
+    """Return ``{'a.b': v}`` of ``{'a': {'b': v}}``."""
     out: dict[str, Any] = {}
     for k, v in nested.items():
         name = f'{prefix}{k}'
@@ -288,519 +99,518 @@ def _flatten(nested: Any, prefix: str = '') -> dict[str, Any]:
     return out
 
 
-def _make_node_class() -> type:
-    """Define the rclpy node class (rclpy is imported only when the node runs)."""
-    from rclpy.node import Node
-    from rclpy.serialization import deserialize_message
+def _callback(method: Callable) -> Callable:
+    """Mark a node method as an executor callback, for the backlog estimate."""
+    @functools.wraps(method)
+    def wrapper(self: KewEstimatorNode, *args: Any) -> None:
+        self.backlog.begin(time.perf_counter())
+        try:
+            method(self, *args)
+        finally:
+            self.backlog.end()
+    return wrapper
 
-    from kew_estimator.io.bagio import decode_imu_cdr, decode_joint_state_cdr
-    from msg_adapters import (AdapterError, imu_to_event, iru_event, joint_state_to_event,
-                              valve_event)
 
-    class KewEstimatorNode(Node):
+def _sha256(path: str) -> str:
+    """Return the hex digest of a file, '' when it cannot be read."""
+    try:
+        with open(path, 'rb') as fh:
+            return hashlib.sha256(fh.read()).hexdigest()
+    except OSError:
+        return ''
+
+
+class KewEstimatorNode(Node):
+    """
+    The live estimator node: inputs to ordered events to the core to published records.
+
+    Construct it, then call :meth:`start`; :meth:`close` before destroying it.
+
+    Raises
+    ------
+    kew_estimator.core.params.ParamError
+        From :meth:`start` when the parameters are refused.
+    NodeError
+        From :meth:`start` when the record bag cannot be created.
+    """
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self._recorder: Optional[Recorder] = None
+        self.buffer: Any = None
+        self.health = InputHealth()
+        self.backlog = BacklogMeter()
+
+    def start(self, argv: Sequence[str] = ()) -> None:
         """
-        The live estimator node.
+        Validate the parameters, then create the core, topics and timers.
 
-        Raises
-        ------
-        kew_estimator.core.params.ParamError
-            From the constructor when the parameters are refused.
-        NodeError
-            When the record bag cannot be created.
+        Parameters
+        ----------
+        argv : sequence of str
+            The ROS command line (for the provenance of ``--params-file``).
         """
+        self.params, self.settings = self._load_parameters(argv)
+        self._throttle = Throttle(self.get_logger(), self.settings.warn_period)
+        self._make_core()
+        self._make_outputs()
+        self._open_recorder()
+        self._subscribe()
+        self._make_timers()
+        path = self.settings.record_bag
+        self.get_logger().info(
+            f'estimating {", ".join(self.params.state_names)}; reorder window '
+            f'{self.window:g} s' + (f'; recording to {path}' if path else ''))
 
-        def __init__(self) -> None:
-            super().__init__(NODE_NAME)
-            self._recorder: Optional[Recorder] = None
-            self.buffer = None
+    # --- parameters ----------------------------------------------------------------
 
-        def start(self, argv: Sequence[str] = ()) -> None:
-            """
-            Validate the parameters, then create the core, topics and timers.
+    def _load_parameters(self, argv: Sequence[str]) -> tuple[Any, NodeSettings]:
+        """Validate the parameters rcl read as the reducer does; declare them."""
+        overrides = getattr(self, '_parameter_overrides', {})
+        flat = {name: _ros_param_value(p.value) for name, p in overrides.items()}
+        nested = nest(flat)
+        files = params_files(argv)
+        one = files[0] if len(files) == 1 else ''
+        params = params_from_mapping(nested, source_sha256=_sha256(one) if one else '',
+                                     source_path=one)
+        settings = node_settings(nested.get('node'))
+        self._declare_parameters(params, settings)
+        return params, settings
 
-            Parameters
-            ----------
-            argv : sequence of str
-                The ROS command line (for the provenance of ``--params-file``).
-            """
-            self.params, self.settings = self._load_parameters(argv)
-            self._setup()
+    def _declare_parameters(self, params: Any, settings: NodeSettings) -> None:
+        """Declare every parameter with its validated value, read-only."""
+        try:
+            from kew_estimator.core import params as _config
+            kinds: dict[str, tuple] = {}
+            for sec, schema in getattr(_config, '_MUST', {}).items():
+                kinds.update({f'{sec}.{k}': v for k, v in schema.items()})
+            kinds.update({f'filter.{k}': v
+                          for k, v in getattr(_config, '_FILTER_KINDS', {}).items()})
+        except Exception:  # ranges are informational only
+            kinds = {}
+        values = _flatten(params.to_dict())
+        values.update(_flatten({'node': dataclasses.asdict(settings)}))
+        for name, value in values.items():
+            if isinstance(value, tuple):
+                value = list(value)
+            if isinstance(value, list) and not value:
+                continue   # rclpy cannot hold an empty array of unknown type
+            desc = ParameterDescriptor(
+                name=name, read_only=True, dynamic_typing=True,
+                description='validated at start-up like the offline reducer does; '
+                            'restart the node to change it')
+            kind = kinds.get(name, (None, None))
+            if isinstance(value, float) and kind[1] is None and kind[0] in ('pos', 'nonneg'):
+                desc.floating_point_range = [FloatingPointRange(
+                    from_value=0.0, to_value=math.inf, step=0.0)]
+            self.declare_parameter(name, value, desc, ignore_override=True)
 
-        # --- parameters ----------------------------------------------------------------
+    # --- set-up --------------------------------------------------------------------
 
-        def _load_parameters(self, argv: Sequence[str]) -> tuple[Any, NodeSettings]:
-            import hashlib
+    def _make_core(self) -> None:
+        """Load the filter kernels, then create the guarded estimator and the buffer."""
+        log = self.get_logger()
+        # the first start after an install compiles the kernels for a minute or more:
+        # say so before, so that a silent start is not taken for a hang
+        log.info('loading the filter kernels (compiled on the first start after an '
+                 'install, which takes a minute or more)')
+        t0 = time.perf_counter()
+        from kew_estimator.core.estimator import Estimator, warm_up
+        from kew_estimator.core.ordering import clock_jump_threshold, CoreGuard, \
+            ReorderBuffer
 
-            from kew_estimator.core.params import nest, params_from_mapping
+        params = self.params
+        # compile/load before subscribing, so the first samples of a flight are not
+        # held up (and counted late or shed) by a first-run compilation
+        warm_up(params)
+        log.info(f'filter kernels ready in {time.perf_counter() - t0:.1f} s')
+        self.core = CoreGuard(lambda: Estimator(params), sample_period=params.iru.sample_period)
+        self.window = float(params.filter.reorder_window)
+        self.buffer = ReorderBuffer(self.window, clock_jump_threshold(params))
 
-            overrides = getattr(self, '_parameter_overrides', {})
-            flat = {name: _ros_param_value(p.value) for name, p in overrides.items()}
-            nested = nest(flat)
-            files = _params_files(argv)
-            sha = ''
-            if len(files) == 1:
-                try:
-                    with open(files[0], 'rb') as fh:
-                        sha = hashlib.sha256(fh.read()).hexdigest()
-                except OSError:
-                    pass
-            params = params_from_mapping(nested, source_sha256=sha,
-                                         source_path=files[0] if len(files) == 1 else '')
-            settings = node_settings(nested.get('node'))
-            self._declare(params, settings, overrides)
-            return params, settings
+    def _make_outputs(self) -> None:
+        """Create the estimate and diagnostics publishers and the byte template."""
+        from kew_estimator.core.diagnostics import NisMonitor
 
-        def _declare(self, params: Any, settings: NodeSettings, overrides: dict) -> None:
-            """Declare every parameter with its validated value, read-only."""
-            from dataclasses import asdict
+        self.nis_monitor = NisMonitor()
+        self._types = import_types()
+        self._builder = EstimateMessages(self.params, self._types)
+        self._framer = self._make_framer()
+        out_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                             reliability=ReliabilityPolicy.RELIABLE)
+        self._pubs = {topic: self.create_publisher(self._types[tname], topic, out_qos)
+                      for topic, tname in self._builder.topics()}
+        self._diag_pub = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
 
-            from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+    def _make_framer(self) -> Any:
+        """
+        Return the reducer's byte template of the estimate messages, or None.
 
+        Verified against rosbags' serialiser at start: publishing its CDR payloads skips
+        building and converting six rclpy messages per sample, most of the node's work.
+        """
+        try:
+            from rosbags.typesys import get_typestore, Stores
+
+            from kew_estimator.io.cdrtemplate import RecordFramer
+            store = get_typestore(Stores.ROS2_JAZZY)
+            framer = RecordFramer(EstimateMessages(self.params, store.types), store,
+                                  list(range(len(self._builder.topics()))))
+            return framer if framer.ok else None
+        except Exception as exc:  # the message path still works
+            self.get_logger().warn(f'publishing built messages ({exc!r})')
+            return None
+
+    def _open_recorder(self) -> None:
+        """Create the record bag when ``node.record_bag`` names one."""
+        path = self.settings.record_bag
+        if not path:
+            return
+        self._recorder = rec = Recorder(path)
+        rec.add(TOPIC_IRU, T_IMU)
+        rec.add(TOPIC_VALVE, T_JOINT_STATE)
+        for topic, tname in self._builder.topics():
+            rec.add(topic, tname)
+        rec.add(TOPIC_DIAGNOSTICS, T_DIAG_ARRAY)
+        self._rec_builder = EstimateMessages(self.params, rec.types)
+
+    def _subscribe(self) -> None:
+        """Subscribe to the inputs as raw CDR (the bytes the reducer reads)."""
+        def qos(reliability: ReliabilityPolicy) -> QoSProfile:
+            # a deep history, so that a busy executor does not lose samples a
+            # best-effort publisher already sent (the age bound sheds them instead)
+            return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=INPUT_DEPTH,
+                              reliability=reliability, durability=DurabilityPolicy.VOLATILE)
+
+        reliable = qos(ReliabilityPolicy.RELIABLE)
+        iru_qos = reliable if self.settings.iru_reliable else qos(ReliabilityPolicy.BEST_EFFORT)
+        self.create_subscription(Imu, TOPIC_IRU, self._on_iru, iru_qos, raw=True)
+        self.create_subscription(JointState, TOPIC_VALVE, self._on_valve, reliable, raw=True)
+
+    def _make_timers(self) -> None:
+        """Create the tail-release and diagnostics timers on the steady clock."""
+        self._arrivals = 0
+        self._arrivals_at_tick = -1
+        self._last_arrival = time.monotonic()
+        # steady clock: with use_sim_time the ROS clock stops with /clock, but the tail
+        # must still be released and the diagnostics still say that input stopped
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        tick = min(max(self.window / 2.0, 0.01), 0.1)
+        self._release_timer = self.create_timer(tick, self._on_release_timer, clock=steady)
+        self._diag_timer = self.create_timer(self.settings.diagnostics_period,
+                                             self._on_diagnostics, clock=steady)
+
+    # --- input ---------------------------------------------------------------------
+
+    @_callback
+    def _on_iru(self, data: bytes) -> None:
+        self._on_input('iru', TOPIC_IRU, data, self._iru_event)
+
+    @_callback
+    def _on_valve(self, data: bytes) -> None:
+        self._on_input('valve', TOPIC_VALVE, data, self._valve_event)
+
+    def _iru_event(self, data: bytes, receipt: float) -> Any:
+        """Convert a serialised ``Imu`` into an IRU event (the reducer's decoder first)."""
+        f = decode_imu_cdr(data)
+        if f is not None:
+            return iru_event(f[0], f[1], f[2], f[3], f[4], receipt, self.health.notes)
+        return imu_to_event(deserialize_message(data, Imu), receipt=receipt,
+                            notes=self.health.notes)
+
+    def _valve_event(self, data: bytes, receipt: float) -> Any:
+        """Convert a serialised ``JointState`` into a valve event."""
+        f = decode_joint_state_cdr(data)
+        if f is not None:
+            return valve_event(f[0], f[1], f[2], receipt)
+        return joint_state_to_event(deserialize_message(data, JointState), receipt=receipt)
+
+    def _on_input(self, kind: str, topic: str, data: bytes,
+                  convert: Callable[[bytes, float], Any]) -> None:
+        """Count, record, convert, maybe shed, and order one input message."""
+        start = time.perf_counter()
+        health = self.health
+        self._arrivals += 1
+        self._last_arrival = time.monotonic()
+        (health.iru_rate if kind == 'iru' else health.valve_rate).tick(start)
+        self._record(topic, data)
+        try:
             try:
-                from kew_estimator.core import params as _config
-                kinds: dict[str, tuple] = {}
-                for sec, schema in getattr(_config, '_MUST', {}).items():
-                    kinds.update({f'{sec}.{k}': v for k, v in schema.items()})
-                kinds.update({f'filter.{k}': v
-                              for k, v in getattr(_config, '_FILTER_KINDS', {}).items()})
-            except Exception:  # ranges are informational only
-                kinds = {}
-            values = _flatten(params.to_dict())
-            values.update(_flatten({'node': asdict(settings)}))
-            for name, value in values.items():
-                if isinstance(value, tuple):
-                    value = list(value)
-                if isinstance(value, list) and not value:
-                    continue   # rclpy cannot hold an empty array of unknown type
-                desc = ParameterDescriptor(
-                    name=name, read_only=True, dynamic_typing=True,
-                    description='validated at start-up like the offline reducer does; '
-                                'restart the node to change it')
-                kind = kinds.get(name, (None, None))
-                if isinstance(value, float) and kind[1] is None and kind[0] in ('pos', 'nonneg'):
-                    desc.floating_point_range = [FloatingPointRange(
-                        from_value=0.0, to_value=math.inf, step=0.0)]
-                self.declare_parameter(name, value, desc, ignore_override=True)
-
-        # --- set-up --------------------------------------------------------------------
-
-        def _setup(self) -> None:
-            from diagnostic_msgs.msg import DiagnosticArray
-            from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
-                                   ReliabilityPolicy)
-            from sensor_msgs.msg import Imu, JointState
-
-            from kew_estimator.core.diagnostics import NisMonitor
-            from kew_estimator.core.estimator import Estimator, warm_up
-            from kew_estimator.core.ordering import clock_jump_threshold, CoreGuard, ReorderBuffer
-            from msg_adapters import EstimateMessages, import_types
-
-            self._Imu = Imu
-            self._JointState = JointState
-            params = self.params
-            # compile/load the filter's kernels before subscribing, so the first samples
-            # of a flight are not held up (and counted late) by a first-run compilation
-            spent = warm_up(params)
-            if spent > 1.0:
-                self.get_logger().info(f'filter kernels compiled in {spent:.1f} s')
-            self.core = CoreGuard(lambda: Estimator(params),
-                                  sample_period=params.iru.sample_period)
-            self.window = float(self.params.filter.reorder_window)
-            self.buffer = ReorderBuffer(self.window, clock_jump_threshold(self.params))
-            self._types = import_types()
-            self._builder = EstimateMessages(self.params, self._types)
-            # the reducer's byte template of the estimate messages (verified against
-            # rosbags' serialiser at start): publishing its CDR payloads skips building
-            # and converting six rclpy messages per sample, most of the node's latency
-            self._framer = None
-            try:
-                from rosbags.typesys import get_typestore, Stores
-
-                from kew_estimator.io.cdrtemplate import RecordFramer
-                store = get_typestore(Stores.ROS2_JAZZY)
-                framer = RecordFramer(EstimateMessages(self.params, store.types), store,
-                                      list(range(len(self._builder.topics()))))
-                if framer.ok:
-                    self._framer = framer
-            except Exception as exc:  # the message path below still works
-                self.get_logger().warn(f'publishing built messages ({exc!r})')
-            self._throttle = _Throttle(self.get_logger(), self.settings.warn_period)
-
-            reliable = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=INPUT_DEPTH,
-                                  reliability=ReliabilityPolicy.RELIABLE,
-                                  durability=DurabilityPolicy.VOLATILE)
-            # sensor-data profile (best effort, volatile) with a deep history, so that a
-            # busy executor does not lose samples a best-effort publisher already sent
-            best_effort = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=INPUT_DEPTH,
-                                     reliability=ReliabilityPolicy.BEST_EFFORT,
-                                     durability=DurabilityPolicy.VOLATILE)
-            out_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                                 reliability=ReliabilityPolicy.RELIABLE)
-
-            self._pubs: dict[str, Any] = {}
-            for topic, tname in self._builder.topics():
-                self._pubs[topic] = self.create_publisher(self._types[tname], topic, out_qos)
-            self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-
-            path = self.settings.record_bag
-            if path:
-                self._recorder = Recorder(path)
-                self._recorder.add(TOPIC_IRU, T_IMU)
-                self._recorder.add(TOPIC_VALVE, T_JOINT_STATE)
-                for topic, tname in self._builder.topics():
-                    self._recorder.add(topic, tname)
-                self._recorder.add('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
-                self._rec_builder = EstimateMessages(self.params, self._recorder.types)
-
-            # counters and meters for the input-health diagnostics
-            self.adapter_rejected: collections.Counter = collections.Counter()
-            self.notes: collections.Counter = collections.Counter()
-            self.late: collections.Counter = collections.Counter()
-            self.errors: collections.Counter = collections.Counter()
-            self.iru_rate = _RateMeter()
-            self.valve_rate = _RateMeter()
-            self.latency: collections.deque = collections.deque(maxlen=LATENCY_SAMPLES)
-            self.processing: collections.deque = collections.deque(maxlen=LATENCY_SAMPLES)
-            self.published = 0
-            self.nis_monitor = NisMonitor()
-            self._arrivals = 0
-            self._iru_outages = 0
-            self._iru_silent = False
-            self._arrivals_at_tick = -1
-            self._last_arrival = time.monotonic()
-            self._start = time.monotonic()
-
-            self.create_subscription(Imu, TOPIC_IRU, self._on_iru,
-                                     reliable if self.settings.iru_reliable else best_effort,
-                                     raw=True)
-            self.create_subscription(JointState, TOPIC_VALVE, self._on_valve, reliable,
-                                     raw=True)
-            tick = min(max(self.window / 2.0, 0.01), 0.1)
-            # steady clock: with use_sim_time the ROS clock stops with /clock, but the tail
-            # must still be released and the diagnostics still say that input stopped
-            from rclpy.clock import Clock, ClockType
-
-            steady = Clock(clock_type=ClockType.STEADY_TIME)
-            self._release_timer = self.create_timer(tick, self._on_release_timer, clock=steady)
-            self._diag_timer = self.create_timer(self.settings.diagnostics_period,
-                                                 self._on_diagnostics, clock=steady)
-            self.get_logger().info(
-                f'estimating {", ".join(self.params.state_names)}; reorder window '
-                f'{self.window:g} s' + (f'; recording to {path}' if path else ''))
-
-        # --- input ---------------------------------------------------------------------
-
-        def _record(self, topic: str, data: bytes) -> None:
-            if self._recorder is None:
+                # the same bytes become the same event as in the reducer
+                event = convert(data, start)
+            except AdapterError as exc:
+                health.adapter_rejected[f'{kind}_{exc.reason}'] += 1
+                what = 'sample' if kind == 'iru' else 'command'
+                self._throttle.warn(f'{kind}_adapter', f'{topic}: {what} rejected ({exc})')
                 return
-            try:
-                self._recorder.write(topic, data, self.get_clock().now().nanoseconds)
-            except Exception as exc:  # a full disk must not stop the estimator
-                self._recorder.errors += 1
-                self._throttle.warn('record', f'node.record_bag: write failed ({exc})')
-
-        def _on_iru(self, data: bytes) -> None:
-            receipt = time.perf_counter()
-            self._arrival(receipt)
-            self.iru_rate.tick(receipt)
-            self._record(TOPIC_IRU, data)
-            try:
-                try:
-                    # the reducer's decoder: the same bytes become the same event
-                    f = decode_imu_cdr(data)
-                    if f is not None:
-                        event = iru_event(f[0], f[1], f[2], f[3], f[4], receipt, self.notes)
-                    else:
-                        event = imu_to_event(deserialize_message(data, self._Imu),
-                                             receipt=receipt, notes=self.notes)
-                except AdapterError as exc:
-                    self.adapter_rejected[f'iru_{exc.reason}'] += 1
-                    self._throttle.warn('iru_adapter', f'{TOPIC_IRU}: sample rejected ({exc})')
+            if kind == 'iru':
+                event = self._unless_shed(event, start)
+                if event is None:
                     return
-                self._push(event, receipt)
-            except Exception as exc:  # never die on one message
-                self.errors['iru'] += 1
-                self._throttle.warn('iru_error', f'{TOPIC_IRU}: message dropped ({exc!r})')
+            self._push(event, start)
+        except Exception as exc:  # never die on one message
+            health.errors[kind] += 1
+            self._throttle.warn(f'{kind}_error', f'{topic}: message dropped ({exc!r})')
 
-        def _on_valve(self, data: bytes) -> None:
-            receipt = time.perf_counter()
-            self._arrival(receipt)
-            self.valve_rate.tick(receipt)
-            self._record(TOPIC_VALVE, data)
-            try:
-                try:
-                    f = decode_joint_state_cdr(data)
-                    if f is not None:
-                        event = valve_event(f[0], f[1], f[2], receipt)
-                    else:
-                        event = joint_state_to_event(
-                            deserialize_message(data, self._JointState), receipt=receipt)
-                except AdapterError as exc:
-                    self.adapter_rejected[f'valve_{exc.reason}'] += 1
-                    self._throttle.warn('valve_adapter',
-                                        f'{TOPIC_VALVE}: command rejected ({exc})')
-                    return
-                self._push(event, receipt)
-            except Exception as exc:  # never die on one message
-                self.errors['valve'] += 1
-                self._throttle.warn('valve_error', f'{TOPIC_VALVE}: message dropped ({exc!r})')
+    def _unless_shed(self, event: Any, start: float) -> Any:
+        """Return the IRU event with its receipt moved back by its queue wait, or None."""
+        age = self.backlog.iru_age(start, event.t)
+        self.health.queue_age.append(age)
+        if age > self.settings.max_queue_age:
+            self.health.note_shed('iru', start)
+            self._throttle.warn('shed', f'{TOPIC_IRU}: sample shed after about '
+                                f'{age * 1e3:.0f} ms in the input queue (the node is '
+                                'behind its input)')
+            return None
+        # so that the latency counts from the arrival, not from the callback
+        return dataclasses.replace(event, receipt=start - age)
 
-        def _arrival(self, receipt: float) -> None:
-            self._arrivals += 1
-            self._last_arrival = time.monotonic()
+    def _record(self, topic: str, data: bytes) -> None:
+        """Write an input message to the record bag, when recording."""
+        if self._recorder is None:
+            return
+        try:
+            self._recorder.write(topic, data, self.get_clock().now().nanoseconds)
+        except Exception as exc:  # a full disk must not stop the estimator
+            self._recorder.errors += 1
+            self._throttle.warn('record', f'node.record_bag: write failed ({exc})')
 
-        # --- ordering ------------------------------------------------------------------
+    # --- ordering ------------------------------------------------------------------
 
-        def _push(self, event: Any, trigger: float) -> None:
-            released, late = self.buffer.push(event)
-            for ev in late:
-                kind = 'iru' if hasattr(ev, 'rate') else 'valve'
-                self.late[kind] += 1
-                topic = TOPIC_IRU if kind == 'iru' else TOPIC_VALVE
-                self._throttle.warn(f'late_{kind}', f'{topic}: message stamped {ev.t:.6f} '
-                                    'arrived after later ones were processed (reorder '
-                                    f'window {self.window:g} s); dropped')
-                # the estimator counts it as the reducer's does (and uses none of it)
-                self._process(ev, trigger)
-            for ev in released:
-                self._process(ev, trigger)
+    def _push(self, event: Any, trigger: float) -> None:
+        """Order one event; process what the buffer releases."""
+        released, late = self.buffer.push(event)
+        for ev in late:
+            kind = 'iru' if hasattr(ev, 'rate') else 'valve'
+            self.health.late[kind] += 1
+            topic = TOPIC_IRU if kind == 'iru' else TOPIC_VALVE
+            self._throttle.warn(f'late_{kind}', f'{topic}: message stamped {ev.t:.6f} '
+                                'arrived after later ones were processed (reorder '
+                                f'window {self.window:g} s); dropped')
+            # the estimator counts it as the reducer's does (and uses none of it)
+            self._process(ev, trigger)
+        for ev in released:
+            self._process(ev, trigger)
 
-        def _on_release_timer(self) -> None:
-            # Flush only after a whole tick without arrivals seen by two ticks: a node that
-            # was descheduled takes its queued messages before deciding the input stopped.
-            idle = self._arrivals == self._arrivals_at_tick
-            self._arrivals_at_tick = self._arrivals
-            if idle and time.monotonic() - self._last_arrival >= self.window:
-                self.flush(final=False)
+    @_callback
+    def _on_release_timer(self) -> None:
+        # Flush only after a whole tick without arrivals seen by two ticks: a node that
+        # was descheduled takes its queued messages before deciding the input stopped.
+        idle = self._arrivals == self._arrivals_at_tick
+        self._arrivals_at_tick = self._arrivals
+        if idle and time.monotonic() - self._last_arrival >= self.window:
+            self.flush(final=False)
 
-        @property
-        def estimator(self) -> Any:
-            """Return the current core (a fresh one after a restart by the guard)."""
-            return self.core.estimator
+    def flush(self, final: bool = True) -> None:
+        """
+        Release and process everything still held in the reorder buffer.
 
-        def flush(self, final: bool = True) -> None:
-            """
-            Release and process everything still held in the reorder buffer.
+        Parameters
+        ----------
+        final : bool
+            End of input: a stamp discontinuity nothing confirmed is dropped.
+        """
+        try:
+            released = self.buffer.flush(final)
+        except Exception as exc:
+            self.health.errors['flush'] += 1
+            self._throttle.warn('flush', f'reorder buffer flush failed ({exc!r})')
+            return
+        now = time.perf_counter()
+        for ev in released:
+            self._process(ev, now)
 
-            Parameters
-            ----------
-            final : bool
-                End of input: a stamp discontinuity nothing confirmed is dropped.
-            """
-            try:
-                released = self.buffer.flush(final)
-            except Exception as exc:
-                self.errors['flush'] += 1
-                self._throttle.warn('flush', f'reorder buffer flush failed ({exc!r})')
-                return
-            now = time.perf_counter()
-            for ev in released:
-                self._process(ev, now)
+    # --- estimation ----------------------------------------------------------------
 
-        def _process(self, event: Any, trigger: float) -> None:
-            core = self.core
-            n_err, n_restart = sum(core.errors.values()), core.restarts
-            try:
-                record = core.process(event)
-            except Exception as exc:  # a core bug must not take the node down
-                self.errors['estimator'] += 1
-                self._throttle.warn('estimator', f'estimator failed on the event stamped '
-                                    f'{getattr(event, "t", math.nan):.6f} ({exc!r}); dropped')
-                return
-            if sum(core.errors.values()) != n_err:
-                self._throttle.warn('estimator', f'estimator failed on the event stamped '
-                                    f'{event.t:.6f} ({core.last_error}); dropped')
-            if core.restarts != n_restart:
-                t, reason = self.estimator.stats.resets[-1]
-                self._throttle.warn('restart', f'estimator restarted at {t:.6f} ({reason})')
-            if record is None:
-                return
-            self.nis_monitor.update(record)
-            self._publish_record(record)
-            done = time.perf_counter()
-            receipt = getattr(event, 'receipt', None)
-            if receipt is not None:
-                self.latency.append(done - receipt)
-                self.processing.append(done - max(trigger, receipt))
+    @property
+    def estimator(self) -> Any:
+        """Return the current core (a fresh one after a restart by the guard)."""
+        return self.core.estimator
 
-        def _publish_record(self, record: Any) -> None:
-            if self._framer is not None and self._publish_raw(record):
-                return
-            try:
-                msgs = self._builder.build(record)
-            except Exception as exc:
-                self.errors['output'] += 1
-                self._throttle.warn('output', f'cannot build the outputs of the sample '
-                                    f'stamped {record.stamp:.6f} ({exc!r})')
-                return
-            for topic, msg in msgs:
-                pub = self._pubs[topic]
-                try:
-                    # the C-side conversion and DDS write are a third of the work per
-                    # sample: skip topics nobody subscribes to (the record bag has them all)
-                    if pub.get_subscription_count():
-                        pub.publish(msg)
-                except Exception as exc:  # e.g. the context was shut down meanwhile
-                    self.errors['publish'] += 1
-                    self._throttle.warn('publish', f'{topic}: publish failed ({exc!r})')
-            self.published += 1
-            self._record_outputs(record)
+    def _process(self, event: Any, trigger: float) -> None:
+        """Give one ordered event to the core; publish the record of an IRU sample."""
+        core = self.core
+        n_err, n_restart = sum(core.errors.values()), core.restarts
+        try:
+            record = core.process(event)
+        except Exception as exc:  # a core bug must not take the node down
+            self.health.errors['estimator'] += 1
+            self._throttle.warn('estimator', f'estimator failed on the event stamped '
+                                f'{getattr(event, "t", math.nan):.6f} ({exc!r}); dropped')
+            return
+        if sum(core.errors.values()) != n_err:
+            self._throttle.warn('estimator', f'estimator failed on the event stamped '
+                                f'{event.t:.6f} ({core.last_error}); dropped')
+        if core.restarts != n_restart:
+            t, reason = self.estimator.stats.resets[-1]
+            self._throttle.warn('restart', f'estimator restarted at {t:.6f} ({reason})')
+        if record is None:
+            return
+        self.nis_monitor.update(record)
+        self._publish_record(record)
+        done = time.perf_counter()
+        receipt = getattr(event, 'receipt', None)
+        if receipt is not None:
+            self.health.latency.append(done - receipt)
+            self.health.processing.append(done - max(trigger, receipt))
 
-        def _record_outputs(self, record: Any) -> None:
-            """Write the record's outputs to the record bag, when recording."""
-            if self._recorder is None:
-                return
-            try:
-                now = self.get_clock().now().nanoseconds
-                for topic, msg in self._rec_builder.build(record):
-                    self._recorder.write_message(topic, msg, now)
-            except Exception as exc:
-                self._recorder.errors += 1
-                self._throttle.warn('record', f'node.record_bag: write failed ({exc!r})')
+    # --- publishing ----------------------------------------------------------------
 
-        def _publish_raw(self, record: Any) -> bool:
-            """Publish the record's serialised messages from the byte template."""
-            from kew_estimator.io.mcapwriter import MESSAGE_HEADER
+    def _publish_record(self, record: Any) -> None:
+        """Publish a record's estimate messages (to subscribed topics) and record them."""
+        if self._framer is None or not self._publish_raw(record):
+            self._publish_built(record)
+        self._record_outputs(record)
 
-            try:
-                block = self._framer.frame(record, 0, 0)
-            except Exception:
-                return False
-            head = MESSAGE_HEADER.size
-            layout = self._framer.layout
-            for (topic, _), (_, start, end) in zip(self._builder.topics(), layout):
-                pub = self._pubs[topic]
-                try:
-                    if pub.get_subscription_count():
-                        pub.publish(block[start + head:end])
-                except Exception as exc:  # e.g. the context was shut down meanwhile
-                    self.errors['publish'] += 1
-                    self._throttle.warn('publish', f'{topic}: publish failed ({exc!r})')
-            self.published += 1
-            self._record_outputs(record)
-            return True
+    def _publish_built(self, record: Any) -> None:
+        """Publish rclpy messages built from the record."""
+        try:
+            msgs = self._builder.build(record)
+        except Exception as exc:
+            self.health.errors['output'] += 1
+            self._throttle.warn('output', f'cannot build the outputs of the sample '
+                                f'stamped {record.stamp:.6f} ({exc!r})')
+            return
+        for topic, msg in msgs:
+            self._publish(topic, msg)
+        self.health.published += 1
 
-        # --- diagnostics ---------------------------------------------------------------
+    def _publish_raw(self, record: Any) -> bool:
+        """Publish the record's serialised messages from the byte template."""
+        from kew_estimator.io.mcapwriter import MESSAGE_HEADER
 
-        def input_values(self) -> list[tuple[str, str]]:
-            """Input-health key/values added to the filter status."""
-            now = time.perf_counter()
-            p50, p99 = _percentiles(self.latency)
-            q50, q99 = _percentiles(self.processing)
-            core = getattr(getattr(self.estimator, 'stats', None), 'rejected', {}) or {}
-            vals = [
-                ('iru_rate_hz', f'{self.iru_rate.rate(now):.1f}'),
-                ('valve_rate_hz', f'{self.valve_rate.rate(now):.1f}'),
-                ('iru_received', str(self.iru_rate.count)),
-                ('valve_received', str(self.valve_rate.count)),
-                ('late_iru', str(self.late['iru'])),
-                ('late_valve', str(self.late['valve'])),
-                ('reorder_window_s', f'{self.window:g}'),
-                ('reorder_held', str(len(self.buffer))),
-                ('reorder_max_held', str(self.buffer.max_size)),
-                ('latency_p50_ms', f'{p50 * 1e3:.3f}'),
-                ('latency_p99_ms', f'{p99 * 1e3:.3f}'),
-                ('processing_latency_p50_ms', f'{q50 * 1e3:.3f}'),
-                ('processing_latency_p99_ms', f'{q99 * 1e3:.3f}'),
-                ('published_records', str(self.published)),
-            ]
-            vals += [(f'rejected_adapter_{k}', str(n)) for k, n in sorted(
-                self.adapter_rejected.items())]
-            vals += [(f'rejected_core_{k}', str(n)) for k, n in sorted(dict(core).items())]
-            vals += [(f'rejected_stamp_outlier_{k}', str(n))
-                     for k, n in sorted(self.buffer.outliers.items())]
-            vals += [('clock_jumps', str(self.buffer.jumps)),
-                     ('reordered', str(self.buffer.reordered)),
-                     ('iru_gaps', str(self.core.gaps)),
-                     ('iru_longest_gap_s', f'{self.core.longest_gap:.3f}'),
-                     ('iru_outages', str(self._iru_outages)),
-                     ('resets', str(len(getattr(self.estimator.stats, 'resets', ())))),
-                     ('restarts_by_guard', str(self.core.restarts))]
-            vals += [(f'note_{k}', str(n)) for k, n in sorted(self.notes.items())]
-            vals += [(f'error_{k}', str(n)) for k, n in sorted(self.errors.items())]
-            vals += [(f'error_core_{k}', str(n)) for k, n in sorted(self.core.errors.items())]
+        try:
+            block = self._framer.frame(record, 0, 0)
+        except Exception:
+            return False
+        head = MESSAGE_HEADER.size
+        for (topic, _), (_, start, end) in zip(self._builder.topics(), self._framer.layout):
+            self._publish(topic, block[start + head:end])
+        self.health.published += 1
+        return True
+
+    def _publish(self, topic: str, msg: Any) -> None:
+        """Publish one message or payload, when anybody subscribes."""
+        pub = self._pubs[topic]
+        try:
+            # the C-side conversion and DDS write are a third of the work per sample:
+            # skip topics nobody subscribes to (the record bag has them all)
+            if pub.get_subscription_count():
+                pub.publish(msg)
+        except Exception as exc:  # e.g. the context was shut down meanwhile
+            self.health.errors['publish'] += 1
+            self._throttle.warn('publish', f'{topic}: publish failed ({exc!r})')
+
+    def _record_outputs(self, record: Any) -> None:
+        """Write the record's outputs to the record bag, when recording."""
+        if self._recorder is None:
+            return
+        try:
+            now = self.get_clock().now().nanoseconds
+            for topic, msg in self._rec_builder.build(record):
+                self._recorder.write_message(topic, msg, now)
+        except Exception as exc:
+            self._recorder.errors += 1
+            self._throttle.warn('record', f'node.record_bag: write failed ({exc!r})')
+
+    # --- diagnostics ---------------------------------------------------------------
+
+    def input_values(self) -> list[tuple[str, str]]:
+        """Input-health key/values added to the filter status."""
+        health, buffer, core = self.health, self.buffer, self.core
+        stats = getattr(self.estimator, 'stats', None)
+        rejected = dict(getattr(stats, 'rejected', {}) or {})
+        vals = health.counter_values()
+        vals += [('max_queue_age_s', f'{self.settings.max_queue_age:g}'),
+                 ('reorder_window_s', f'{self.window:g}'),
+                 ('reorder_held', str(len(buffer))),
+                 ('reorder_max_held', str(buffer.max_size))]
+        vals += health.timing_values()
+        vals += [(f'rejected_core_{k}', str(n)) for k, n in sorted(rejected.items())]
+        vals += [(f'rejected_stamp_outlier_{k}', str(n))
+                 for k, n in sorted(buffer.outliers.items())]
+        vals += [('clock_jumps', str(buffer.jumps)),
+                 ('reordered', str(buffer.reordered)),
+                 ('iru_gaps', str(core.gaps)),
+                 ('iru_longest_gap_s', f'{core.longest_gap:.3f}'),
+                 ('iru_outages', str(health.iru_outages)),
+                 ('resets', str(len(getattr(stats, 'resets', ())))),
+                 ('restarts_by_guard', str(core.restarts))]
+        vals += [(f'note_{k}', str(n)) for k, n in sorted(health.notes.items())]
+        vals += [(f'error_{k}', str(n)) for k, n in sorted(health.errors.items())]
+        vals += [(f'error_core_{k}', str(n)) for k, n in sorted(core.errors.items())]
+        if self._recorder is not None:
+            vals += [('record_bag', self._recorder.path),
+                     ('record_errors', str(self._recorder.errors))]
+        return vals
+
+    def statuses(self) -> list:
+        """Return the filter status and the inputs status."""
+        from kew_estimator.core.diagnostics import filter_status
+
+        values = self.input_values()
+        inputs = self.health.inputs_status(self.settings.input_timeout, values)
+        record = getattr(self.estimator, 'last_record', None)
+        filt = filter_status(self.estimator, record, extra=dict(values),
+                             nis_monitor=self.nis_monitor,
+                             valve_seen=self.health.valve_rate.count > 0,
+                             warnings=[inputs.message] if inputs.level else [])
+        return [filt, inputs]
+
+    @_callback
+    def _on_diagnostics(self) -> None:
+        try:
+            statuses = self.statuses()
+            t = self.get_clock().now().nanoseconds
+            self._diag_pub.publish(diagnostics_to_msg(statuses, t * 1e-9, self._types))
             if self._recorder is not None:
-                vals += [('record_bag', self._recorder.path),
-                         ('record_errors', str(self._recorder.errors))]
-            return vals
+                self._recorder.write_message(
+                    TOPIC_DIAGNOSTICS,
+                    diagnostics_to_msg(statuses, t * 1e-9, self._recorder.types), t)
+        except Exception as exc:
+            self.health.errors['diagnostics'] += 1
+            self._throttle.warn('diagnostics', f'/diagnostics failed ({exc!r})')
 
-        def inputs_status(self) -> Any:
-            """Return the ``kew_estimator: inputs`` status (0 OK, 1 WARN, 2 ERROR)."""
-            from kew_estimator.core.diagnostics import Status
+    # --- shutdown ------------------------------------------------------------------
 
-            now = time.perf_counter()
-            timeout = self.settings.input_timeout
-            up = time.monotonic() - self._start
-            iru_age = math.inf if self.iru_rate.last is None else now - self.iru_rate.last
-            valve_age = math.inf if self.valve_rate.last is None else now - self.valve_rate.last
-            silent = iru_age > timeout
-            if silent and not self._iru_silent and math.isfinite(iru_age):
-                self._iru_outages += 1   # the IRU stream stopped after it had started
-            self._iru_silent = silent
-            if silent:
-                level = 2
-                text = (f'no IRU sample on {TOPIC_IRU} for {iru_age:.1f} s'
-                        if math.isfinite(iru_age) else f'no IRU sample on {TOPIC_IRU} yet')
-            elif valve_age > timeout:
-                level = 1
-                text = (f'no valve command on {TOPIC_VALVE} for {min(valve_age, up):.1f} s: '
-                        'body rates are estimated, c.g. and misalignments are not')
-            else:
-                level, text = 0, 'IRU samples and valve commands arriving'
-            late = self.late['iru'] + self.late['valve']
-            bad = sum(self.adapter_rejected.values()) + sum(self.errors.values())
-            if level == 0 and (late or bad):
-                text += f' ({late} late, {bad} malformed or failed so far)'
-            keep = ('iru_rate_hz', 'valve_rate_hz', 'iru_received', 'valve_received',
-                    'late_iru', 'late_valve', 'reorder_window_s', 'iru_outages', 'iru_gaps',
-                    'clock_jumps', 'reordered')
-            vals = [('iru_age_s', f'{iru_age:.3f}'), ('valve_age_s', f'{valve_age:.3f}')]
-            vals += [(k, v) for k, v in self.input_values()
-                     if k in keep or k.startswith(('rejected_adapter_', 'error_'))]
-            return Status(level=level, name='kew_estimator: inputs', message=text,
-                          values=vals)
-
-        def _on_diagnostics(self) -> None:
-            from msg_adapters import diagnostics_to_msg
-
+    def close(self) -> None:
+        """Flush the reorder buffer and close the record bag (idempotent)."""
+        if self.buffer is not None:
+            self.flush()
+        if self._recorder is not None:
             try:
-                statuses = self.statuses()
-                t = self.get_clock().now().nanoseconds
-                self._diag_pub.publish(diagnostics_to_msg(statuses, t * 1e-9, self._types))
-                if self._recorder is not None:
-                    self._recorder.write_message(
-                        '/diagnostics',
-                        diagnostics_to_msg(statuses, t * 1e-9, self._recorder.types), t)
+                self._recorder.close()
             except Exception as exc:
-                self.errors['diagnostics'] += 1
-                self._throttle.warn('diagnostics', f'/diagnostics failed ({exc!r})')
+                self.get_logger().error(f'node.record_bag: cannot close ({exc})')
+            self._recorder = None
 
-        def statuses(self) -> list:
-            """Return the filter status and the inputs status."""
-            from kew_estimator.core.diagnostics import filter_status
 
-            inputs = self.inputs_status()
-            record = getattr(self.estimator, 'last_record', None)
-            filt = filter_status(self.estimator, record, extra=dict(self.input_values()),
-                                 nis_monitor=self.nis_monitor,
-                                 valve_seen=self.valve_rate.count > 0,
-                                 warnings=[inputs.message] if inputs.level else [])
-            return [filt, inputs]
+def _init(args: list[str]) -> bool:
+    """``rclpy.init`` with the node's argument fixes; False after one error line."""
+    # rcl refuses a list that mixes integers and floats ([1557, 1557.0]), which the
+    # reducer accepts: hand rcl a copy with such lists written as floats
+    ros_args, temps = coerce_mixed_lists(args)
+    try:
+        rclpy.init(args=[NODE_NAME] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:
+        print(f'{NODE_NAME}: {init_error(exc, args, NODE_NAME)}', file=sys.stderr)
+        return False
+    finally:
+        for path in temps:
+            os.unlink(path)
+    return True
 
-        # --- shutdown ------------------------------------------------------------------
 
-        def close(self) -> None:
-            """Flush the reorder buffer and close the record bag (idempotent)."""
-            if getattr(self, 'buffer', None) is not None:
-                self.flush()
-            if self._recorder is not None:
-                try:
-                    self._recorder.close()
-                except Exception as exc:
-                    self.get_logger().error(f'node.record_bag: cannot close ({exc})')
-                self._recorder = None
-
-    return KewEstimatorNode
+def _spin(node: KewEstimatorNode, executor: Any, stop: list[int]) -> None:
+    """Spin until a signal arrived or the context was shut down."""
+    executor.add_node(node)
+    # start-up objects never die: keep the collector from walking them on every pass,
+    # which shows as millisecond latency spikes
+    gc.collect()
+    gc.freeze()
+    # the node's timers wake the wait at least every 0.1 s, so a signal is seen soon
+    while not stop and rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -826,50 +636,20 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     int
         0 after a clean shutdown, 1 when start-up was refused (one error line).
     """
-    import signal
-
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
-
-    from kew_estimator.core.params import ParamError
-
     args = list(sys.argv[1:] if argv is None else argv)
-    # rcl refuses a list that mixes integers and floats ([1557, 1557.0]), which the
-    # reducer accepts: hand rcl a copy with such lists written as floats
-    ros_args, temps = _coerce_mixed_lists(args)
-    try:
-        rclpy.init(args=[NODE_NAME] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:
-        print(f'{NODE_NAME}: {_init_error(exc, args)}', file=sys.stderr)
+    if not _init(args):
         return 1
-    finally:
-        for path in temps:
-            os.unlink(path)
-
     stop: list[int] = []
-
-    def on_signal(signum: int, frame: Any) -> None:
-        stop.append(signum)
-
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    node = None
+    previous = {sig: signal.signal(sig, lambda signum, frame: stop.append(signum))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    node: Optional[KewEstimatorNode] = None
     executor = None
     status = 0
     try:
-        node = _make_node_class()()
+        node = KewEstimatorNode()
         node.start(args)
-        executor = _executor(node.settings.executor, SingleThreadedExecutor)
-        executor.add_node(node)
-        import gc
-
-        # start-up objects never die: keep the collector from walking them on every pass,
-        # which shows as millisecond latency spikes
-        gc.collect()
-        gc.freeze()
-        # the node's timers wake the wait at least every 0.1 s, so a signal is seen soon
-        while not stop and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        executor = make_executor(node.settings.executor)
+        _spin(node, executor, stop)
     except (ParamError, NodeError) as exc:
         logger = node.get_logger() if node is not None else rclpy.logging.get_logger(NODE_NAME)
         logger.error(f'refusing to start: {exc}')
@@ -888,133 +668,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return status
-
-
-def _executor(kind: str, fallback: type) -> Any:
-    """
-    Return the executor ``node.executor`` names.
-
-    ``events`` (default): rclpy's C++ events executor, which halves the node's CPU at
-    100 Hz and keeps up with 1 kHz, where the Python executor's per-wait bookkeeping of
-    every publisher's QoS event handlers costs more than the filter. ``single``: the
-    classic ``SingleThreadedExecutor``, also used when the events executor is missing.
-    """
-    if kind == 'events':
-        try:
-            from rclpy.experimental import EventsExecutor
-            return EventsExecutor()
-        except ImportError:
-            pass
-    return fallback()
-
-
-def _init_error(exc: Exception, args: Sequence[str]) -> str:
-    """One line for an rclpy.init failure, naming the key when our loader can."""
-    from kew_estimator.core.params import ParamError, load_params
-
-    for path in _params_files(args):
-        try:
-            load_params(path, NODE_NAME)
-        except ParamError as perr:
-            return f'refusing to start: {perr}'
-    import re
-
-    text = ' '.join(str(exc).split())
-    if 'Sequence should be of same type' in text:
-        found = re.search(r'line_num (\d+)', text)
-        files = _params_files(args)
-        key = None
-        if found and len(files) == 1:
-            key = _key_at_line(files[0], int(found.group(1)))
-        return (f'refusing to start: {key or files[0] if files else "parameter file"}: a list '
-                'mixes integers and floats, which ROS 2 parameters cannot hold (write every '
-                'element as a float, e.g. 1557.0)')
-    return f'cannot start ROS 2: {text}'
-
-
-def _coerce_mixed_lists(args: Sequence[str]) -> tuple[list[str], list[str]]:
-    """
-    Replace parameter files holding lists of mixed ints and floats by float copies.
-
-    Parameters
-    ----------
-    args : sequence of str
-        The ROS command line.
-
-    Returns
-    -------
-    args : list of str
-        The command line, ``--params-file`` arguments pointing at copies where needed.
-    temps : list of str
-        Copies to delete once rcl has read them.
-    """
-    import tempfile
-
-    import yaml
-
-    from kew_estimator.core.params import yaml_load
-
-    def fix(node: Any) -> tuple[Any, bool]:
-        if isinstance(node, dict):
-            changed = False
-            out = {}
-            for k, v in node.items():
-                out[k], c = fix(v)
-                changed |= c
-            return out, changed
-        if isinstance(node, list):
-            kinds = {type(v) for v in node}
-            if kinds == {int, float}:
-                return [float(v) for v in node], True
-        return node, False
-
-    out, temps = list(args), []
-    for i, a in enumerate(args[:-1]):
-        if a != '--params-file':
-            continue
-        try:
-            with open(args[i + 1], 'rb') as fh:
-                doc, changed = fix(yaml_load(fh))
-        except Exception:
-            continue   # rcl reports unreadable files itself
-        if changed:
-            fd, path = tempfile.mkstemp(prefix='kew_estimator_params_', suffix='.yaml')
-            with os.fdopen(fd, 'w') as fh:
-                yaml.safe_dump(doc, fh)
-            out[i + 1] = path
-            temps.append(path)
-    return out, temps
-
-
-def _key_at_line(path: str, line: int) -> Optional[str]:
-    """Return the dotted parameter name whose value spans 1-based ``line`` of a YAML file."""
-    import yaml
-
-    try:
-        with open(path, 'rb') as fh:
-            root = yaml.compose(fh)
-    except Exception:
-        return None
-    best: Optional[str] = None
-
-    def walk(node: Any, prefix: str) -> None:
-        nonlocal best
-        if not isinstance(node, yaml.MappingNode):
-            return
-        for k, v in node.value:
-            name = f'{prefix}{k.value}'
-            # rcl counts lines from 1 and may report the line after a flow sequence
-            if k.start_mark.line + 1 <= line <= v.end_mark.line + 1:
-                if isinstance(v, yaml.MappingNode):
-                    walk(v, name + '.')
-                else:
-                    best = name
-    walk(root, '')
-    if best is not None:
-        parts = best.split('.')
-        if len(parts) > 2 and parts[1] == 'ros__parameters':
-            best = '.'.join(parts[2:])
-    return best
 
 
 if __name__ == '__main__':
