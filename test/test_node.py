@@ -529,10 +529,12 @@ def test_live_equals_offline_reduction(tmp_path: Path, domain: int, case: str) -
         if not bag.exists():
             pytest.skip(f'bags/{case} not shipped')
     rec = tmp_path / 'rec'
-    # reliable IRU subscription: on a loaded machine a best-effort sample could be lost,
-    # which is not what this test is about (the other tests use the default best effort)
+    # reliable IRU subscription and no shedding: on a loaded machine a best-effort sample
+    # could be lost, or one held up behind a descheduled node shed, which is not what this
+    # test is about (test_backlog_is_shed_and_counted is; the others use the defaults)
     params = write_params(tmp_path / 'p.yaml', node={'record_bag': str(rec),
-                                                     'iru_reliable': True})
+                                                     'iru_reliable': True,
+                                                     'max_queue_age': 60.0})
     _reduce(bag, params, tmp_path / 'offline')
     offline = _estimates(tmp_path / 'offline' / 'estimates.mcap')
     assert len(offline) > 100
@@ -626,3 +628,82 @@ def test_use_sim_time_with_played_clock(tmp_path: Path, domain: int, probe: Prob
         conns = [c for c in reader.connections if c.topic == '/kew/estimate/cg']
         logs = [ns * 1e-9 for _, ns, _ in reader.messages(connections=conns)]
     assert logs and first - 1.0 <= min(logs) and max(logs) <= last + 1.0
+
+
+def test_backlog_is_shed_and_counted(tmp_path: Path, domain: int, probe: Probe) -> None:
+    """A node behind its input sheds samples older than the bound, counts and reports them."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from sensor_msgs.msg import Imu
+
+    params = write_params(tmp_path / 'p.yaml', node={'iru_reliable': True,
+                                                     'max_queue_age': 0.005,
+                                                     'input_timeout': 5.0})
+    node = NodeProcess(params, ros_env(domain), tmp_path / 'node.log')
+    try:
+        diags = probe.subscribe('/diagnostics', DiagnosticArray)
+        iru = probe.publisher('/kew/iru', Imu)
+        assert probe.spin_until(lambda: iru.get_subscription_count() > 0
+                                and len(diags) > 0), node.output()
+        # a burst: 300 samples sent at once, stamped 0.1 ms apart, so that each waits
+        # behind the work of those before it far longer than the stamps advance
+        msgs = [m for _, t, m in flight_messages(duration=3.0) if t == '/kew/iru']
+        for k, msg in enumerate(msgs):
+            ns = int(T0 * 1e9) + 100_000 * k
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            iru.publish(msg)
+        n = len(diags)
+        assert probe.spin_until(lambda: len(diags) >= n + 2
+                                and int(latest_status(diags, 'kew_estimator: filter')[1]
+                                        .get('iru_received', 0)) == len(msgs)), node.output()
+        lvl, vals = latest_status(diags, 'kew_estimator: filter')
+        shed = int(vals['shed_iru'])
+        assert 0 < shed < len(msgs), vals
+        assert float(vals['queue_age_p99_ms']) >= 0.0
+        level, inputs = latest_status(diags, 'kew_estimator: inputs')
+        assert inputs['shed_iru'] == str(shed)
+        assert level == DiagnosticStatus.WARN, inputs
+        assert any('shed' in s.message for s in diags[-1].status
+                   if s.name == 'kew_estimator: inputs'), diags[-1]
+        assert 'shed after about' in node.output()
+        assert node.proc.poll() is None, node.output()
+    finally:
+        rc = node.stop()
+    assert rc == 0, node.output()
+
+
+# --- the node's pieces without DDS --------------------------------------------------------
+
+def test_node_settings_queue_bound() -> None:
+    """``node.max_queue_age`` is a number > 0 s, 0.5 s by default."""
+    from kew_estimator.core.params import ParamError
+    from kew_estimator.ros.settings import node_settings
+
+    assert node_settings(None).max_queue_age == 0.5
+    assert node_settings({'max_queue_age': 1}).max_queue_age == 1.0
+    for bad in (0.0, -1.0, float('nan'), True, 'soon'):
+        with pytest.raises(ParamError, match='node.max_queue_age'):
+            node_settings({'max_queue_age': bad})
+
+
+def test_backlog_meter() -> None:
+    """The queue-wait estimate: 0 after idle, grows with a backlog, bounded by the busy time."""
+    from kew_estimator.ros.health import BacklogMeter
+
+    meter = BacklogMeter(idle_gap=1e-3)
+    meter._run_delay = lambda: 0.0   # never descheduled: every gap is idle time
+
+    def handle(t: float, stamp: float, work: float) -> float:
+        meter.begin(t)
+        age = meter.iru_age(t, stamp)
+        meter._end, meter._delay_end = t + work, 0.0   # as end() at t + work
+        return age
+
+    # keeping up: 1 ms of work per 10 ms sample, the executor waits between them
+    assert [handle(0.01 * k, 0.01 * k, 0.001) for k in range(5)] == [0.0] * 5
+    # falling behind: 20 ms of work per 10 ms sample, back to back from t = 1 s
+    ages = [handle(1.0 + 0.02 * k, 1.0 + 0.01 * k, 0.02) for k in range(10)]
+    assert ages[0] == 0.0
+    assert ages == pytest.approx([0.01 * k for k in range(10)])
+    # a stamp far ahead (a clock jump) gives no negative wait; the busy time bounds it
+    assert handle(1.2, 500.0, 0.02) == 0.0
+    assert handle(1.22, 0.0, 0.02) == pytest.approx(0.22)
