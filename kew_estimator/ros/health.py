@@ -17,6 +17,7 @@ than ``node.max_queue_age`` is shed.
 from __future__ import annotations
 
 import collections
+import gc
 import math
 import os
 import time
@@ -155,6 +156,52 @@ class BacklogMeter:
         return max(0.0, min(span, span - (stamp - self._stamp0)))
 
 
+class PauseMeter:
+    """
+    Time the garbage collector's passes and the node's diagnostics callback.
+
+    Either runs on the executor thread and holds up the sample that arrives meanwhile;
+    the diagnostics show the longest of each, in wall time and in the thread's CPU time
+    (wall much longer than CPU: the node was descheduled meanwhile, not busy), so that a
+    latency spike can be told from them.
+    """
+
+    def __init__(self) -> None:
+        self.gc_passes = 0
+        self.gc_max = 0.0
+        self.gc_cpu_max = 0.0
+        self.diag_max = 0.0
+        self.diag_cpu_max = 0.0
+        self._gc_start = (0.0, 0.0)
+        gc.callbacks.append(self._on_gc)
+
+    def _on_gc(self, phase: str, info: dict) -> None:
+        if phase == 'start':
+            self._gc_start = (time.perf_counter(), time.thread_time())
+            return
+        self.gc_passes += 1
+        self.gc_max = max(self.gc_max, time.perf_counter() - self._gc_start[0])
+        self.gc_cpu_max = max(self.gc_cpu_max, time.thread_time() - self._gc_start[1])
+
+    def diagnostics_took(self, wall: float, cpu: float) -> None:
+        """Note the duration of one diagnostics callback, s."""
+        self.diag_max = max(self.diag_max, wall)
+        self.diag_cpu_max = max(self.diag_cpu_max, cpu)
+
+    def close(self) -> None:
+        """Stop timing the collector."""
+        if self._on_gc in gc.callbacks:
+            gc.callbacks.remove(self._on_gc)
+
+    def values(self) -> list[tuple[str, str]]:
+        """The pause key/values, ms."""
+        return [('gc_passes', str(self.gc_passes)),
+                ('gc_pause_max_ms', f'{self.gc_max * 1e3:.3f}'),
+                ('gc_pause_cpu_max_ms', f'{self.gc_cpu_max * 1e3:.3f}'),
+                ('diagnostics_time_max_ms', f'{self.diag_max * 1e3:.3f}'),
+                ('diagnostics_cpu_max_ms', f'{self.diag_cpu_max * 1e3:.3f}')]
+
+
 def percentiles(values: Sequence[float]) -> tuple[float, float]:
     """Return p50 and p99 of ``values`` (NaN when empty)."""
     if not values:
@@ -192,6 +239,7 @@ class InputHealth:
         self.processing: collections.deque = collections.deque(maxlen=LATENCY_SAMPLES)
         self.queue_age: collections.deque = collections.deque(maxlen=LATENCY_SAMPLES)
         self.published = 0
+        self.pauses = PauseMeter()
         self.last_shed = -math.inf
         self.iru_outages = 0
         self._iru_silent = False
@@ -209,8 +257,9 @@ class InputHealth:
                          ('queue_age', self.queue_age)):
             p50, p99 = percentiles(box)
             vals += [(f'{key}_p50_ms', f'{p50 * 1e3:.3f}'), (f'{key}_p99_ms', f'{p99 * 1e3:.3f}')]
-        return vals + [('queue_age_max_ms', f'{max(self.queue_age, default=math.nan) * 1e3:.3f}'),
-                       ('published_records', str(self.published))]
+        vals += [('queue_age_max_ms', f'{max(self.queue_age, default=math.nan) * 1e3:.3f}'),
+                 ('published_records', str(self.published))]
+        return vals + self.pauses.values()
 
     def counter_values(self) -> list[tuple[str, str]]:
         """Receipts, late, shed, refused and failed messages."""

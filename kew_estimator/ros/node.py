@@ -559,6 +559,7 @@ class KewEstimatorNode(Node):
 
     @_callback
     def _on_diagnostics(self) -> None:
+        start, cpu = time.perf_counter(), time.thread_time()
         try:
             statuses = self.statuses()
             t = self.get_clock().now().nanoseconds
@@ -570,11 +571,14 @@ class KewEstimatorNode(Node):
         except Exception as exc:
             self.health.errors['diagnostics'] += 1
             self._throttle.warn('diagnostics', f'/diagnostics failed ({exc!r})')
+        self.health.pauses.diagnostics_took(time.perf_counter() - start,
+                                            time.thread_time() - cpu)
 
     # --- shutdown ------------------------------------------------------------------
 
     def close(self) -> None:
         """Flush the reorder buffer and close the record bag (idempotent)."""
+        self.health.pauses.close()
         if self.buffer is not None:
             self.flush()
         if self._recorder is not None:
