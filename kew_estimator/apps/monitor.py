@@ -667,7 +667,8 @@ def health_rows(values: Mapping[str, str], inputs: Optional[_Status],
         n = _int(values, key)
         if n is not None:
             add(key, label, str(n))
-    for key, label in (('late_iru', 'late IRU samples'), ('late_valve', 'late valve commands')):
+    for key, label in (('late_iru', 'late IRU samples'), ('late_valve', 'late valve commands'),
+                       ('shed_iru', 'IRU samples shed (node behind its input)')):
         n = _int(values, key)
         if n is not None:
             add(key, label, str(n), 'warn' if n else 'ok')
@@ -686,7 +687,8 @@ def health_rows(values: Mapping[str, str], inputs: Optional[_Status],
         add('valve_rejected', 'valve entries dropped', str(bad_valves),
             'warn' if bad_valves else 'ok')
     for key, label in (('latency', 'latency receipt to publish'),
-                       ('processing_latency', 'processing latency')):
+                       ('processing_latency', 'processing latency'),
+                       ('queue_age', 'wait in the input queue')):
         p50 = _num(values.get(f'{key}_p50_ms'))
         p99 = _num(values.get(f'{key}_p99_ms'))
         if p50 is not None or p99 is not None:
