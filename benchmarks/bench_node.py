@@ -7,25 +7,37 @@ Runs ``kew-estimator node`` as a subprocess on a private ``ROS_DOMAIN_ID`` with
 sample is processed as it arrives), publishes a hover stream from this process (IRU at
 the test rate, valve commands at 100 Hz with dvt1 pulses) and measures:
 
-- receipt-to-publish latency p50/p99 inside the node (from its ``/diagnostics``:
-  receipt of the IRU message to the last estimate topic published),
+- receipt-to-publish latency p50/p99 inside the node (from its ``/diagnostics``: DDS
+  receipt of the IRU message, so time waiting in the node's input queue counts, to the
+  last estimate topic published), and of it the queue wait and the processing,
 - end-to-end latency p50/p99 (this process's publish to its receipt of
   ``/kew/estimate/state``: two DDS hops plus the node),
-- CPU of the node process (user + system time over the run, % of one core),
-- at 1 kHz: whether every IRU sample yields an estimate (no drops, no backlog).
+- CPU of the node process (user + system time over the run, % of one core), and how
+  often the kernel took the CPU from it (involuntary context switches per second),
+- at 1 kHz: how many IRU samples gave an estimate, and how many the node shed because
+  they waited longer than ``node.max_queue_age`` (the bound on a backlog),
+- what else the machine was doing: load average and steal time (``/proc/stat``),
+  sampled every second of each run.
+
+The machine's speed moves (a shared 2-core host gave 100 Hz p99 from 1.4 to 11.5 ms in
+six runs within an hour), so every case runs ``--repeat`` times, each with a new node;
+the spread is printed and the median judged.
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_node.py [--seconds 20] [--fast-seconds 10]
+    .venv/bin/python benchmarks/bench_node.py [--repeat 3] [--seconds 20] [--fast-seconds 10]
 
-Exit status 1 when the node's p99 at 100 Hz exceeds 2 ms or it drops samples at 1 kHz.
+Exit status 1 when the median of the node's p99 at 100 Hz exceeds 2 ms, or when at
+1 kHz the median run gave no estimate for some samples (shed or lost).
 """
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import random
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
@@ -41,6 +53,8 @@ from kew_estimator.core.params import load_params
 
 REPO = Path(__file__).resolve().parents[1]
 P99_LIMIT_MS = 2.0
+#: s; the first start after an install compiles the filter kernels for a minute or more
+START_TIMEOUT = 300.0
 
 
 def _params(path: Path, sample_period: float) -> Path:
@@ -57,6 +71,50 @@ def _cpu_seconds(pid: int) -> float:
     """User + system CPU seconds of a process (Linux /proc)."""
     fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _preemptions(pid: int) -> int:
+    """Involuntary context switches of all threads of a process so far (Linux /proc)."""
+    total = 0
+    for status in Path(f'/proc/{pid}/task').glob('*/status'):
+        try:
+            for line in status.read_text().splitlines():
+                if line.startswith('nonvoluntary_ctxt_switches:'):
+                    total += int(line.split()[1])
+        except OSError:
+            pass   # a thread ended meanwhile
+    return total
+
+
+def _cpu_times() -> list[int]:
+    """The machine's aggregate CPU jiffies: user nice system idle iowait irq softirq steal."""
+    return [int(v) for v in Path('/proc/stat').read_text().split('\n', 1)[0].split()[1:9]]
+
+
+class MachineSampler:
+    """Sample the load average and the CPU steal every second in a background thread."""
+
+    def __init__(self) -> None:
+        self.loads: list[float] = []
+        self._t0 = _cpu_times()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(1.0):
+            self.loads.append(os.getloadavg()[0])
+
+    def stop(self) -> dict[str, float]:
+        """End sampling; return load (mean and max of 1-min average), steal and busy %."""
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        d = [b - a for a, b in zip(self._t0, _cpu_times())]
+        total = sum(d) or 1
+        loads = self.loads or [os.getloadavg()[0]]
+        return {'load_mean': float(np.mean(loads)), 'load_max': float(max(loads)),
+                'steal_percent': 100.0 * d[7] / total,
+                'busy_percent': 100.0 * (total - d[3] - d[4]) / total}
 
 
 class Bench:
@@ -82,7 +140,10 @@ class Bench:
         self.recv: dict[int, float] = {}
         self.diags: list = []
         self._lock = threading.Lock()
-        self.node.create_subscription(JointState, '/kew/estimate/state', self._on_state, qos)
+        # raw: this process must not spend on deserialising what it only times, or it
+        # measures its own backlog (in Python, beside the publishing loop) as latency
+        self.node.create_subscription(JointState, '/kew/estimate/state', self._on_state, qos,
+                                      raw=True)
         if all_topics:
             # like a recorder or the monitor: every estimate topic has a subscriber
             from geometry_msgs.msg import PointStamped, Vector3Stamped
@@ -93,7 +154,7 @@ class Bench:
                                ('/kew/estimate/covariance', Float64MultiArray),
                                ('/kew/estimate/rates', Vector3Stamped),
                                ('/kew/estimate/innovation', JointState)):
-                self.node.create_subscription(cls, topic, lambda m: None, qos)
+                self.node.create_subscription(cls, topic, lambda m: None, qos, raw=True)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self.diags.append, 10)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
@@ -106,19 +167,23 @@ class Bench:
         while not self._stop and self.ctx.ok():
             self.executor.spin_once(timeout_sec=0.05)
 
-    def _on_state(self, msg: Any) -> None:
+    def _on_state(self, data: bytes) -> None:
         now = time.perf_counter()
-        key = _key(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+        # CDR: 4 bytes of encapsulation, then header.stamp (int32 sec, uint32 nanosec)
+        sec, nanosec = struct.unpack_from('<iI', data, 4)
+        key = _key(sec * 1_000_000_000 + nanosec)
         with self._lock:
             self.recv[key] = now
 
-    def wait_matched(self, timeout: float = 60.0) -> None:
+    def wait_matched(self, timeout: float = START_TIMEOUT) -> float:
+        """Wait for the node on DDS; return s waited (its start-up, kernels included)."""
+        t0 = time.monotonic()
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.iru.get_subscription_count() and self.valve.get_subscription_count() \
                     and self.node.count_publishers('/kew/estimate/state'):
                 time.sleep(1.0)
-                return
+                return time.monotonic() - t0 - 1.0
             time.sleep(0.05)
         raise RuntimeError('the node did not appear on DDS')
 
@@ -132,11 +197,12 @@ class Bench:
         t0 = time.perf_counter()
         for k in range(n):
             target = t0 + k * period
-            while True:
-                wait = target - time.perf_counter()
-                if wait <= 0:
-                    break
-                time.sleep(wait - 0.0003 if wait > 0.001 else 0.0)
+            # sleep, never spin: a spinning publisher takes one of the machine's cores
+            # from the node, and the GIL from this process's receiving thread (which
+            # then waits for the 5 ms switch interval)
+            wait = target - time.perf_counter()
+            if wait > 0.0:
+                time.sleep(wait)
             t = t_wall0 + k * period
             if k % valve_every == 0:
                 js = self.JointState()
@@ -186,6 +252,48 @@ def _filter_values(diags: list) -> dict[str, str]:
     return {}
 
 
+def _start_node(params: Path, env: dict[str, str], log: Any) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, '-m', 'kew_estimator.apps.cli', 'node',
+                             '--ros-args', '--params-file', str(params)],
+                            env=env, stdout=log, stderr=subprocess.STDOUT)
+
+
+def _stop_node(proc: subprocess.Popen) -> None:
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def _measure(bench: Bench, proc: subprocess.Popen, rate_hz: float, seconds: float,
+             delay: float) -> dict[str, float]:
+    """Publish, wait for the tail and the next diagnostics; return the raw numbers."""
+    sampler = MachineSampler()
+    cpu0, pre0, wall0 = _cpu_seconds(proc.pid), _preemptions(proc.pid), time.monotonic()
+    n = bench.run(rate_hz, seconds, delay)
+    # let the node finish; a node that keeps up has everything within a second, and
+    # one that sheds has nothing older than node.max_queue_age
+    deadline = time.monotonic() + 5.0
+    last = -1
+    while len(bench.recv) < n and time.monotonic() < deadline:
+        if len(bench.recv) == last:
+            break   # nothing more came in 0.5 s: the rest was shed or lost
+        last = len(bench.recv)
+        time.sleep(0.5)
+    elapsed = time.monotonic() - wall0
+    out = {'sent': n, 'tail_s': max(elapsed - seconds, 0.0),
+           'cpu_percent': 100.0 * (_cpu_seconds(proc.pid) - cpu0) / elapsed,
+           'preempt_per_s': (_preemptions(proc.pid) - pre0) / elapsed}
+    out.update(sampler.stop())
+    n_diag = len(bench.diags)
+    deadline = time.monotonic() + 3.0
+    while len(bench.diags) <= n_diag + 1 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return out
+
+
 def run_case(rate_hz: float, seconds: float, all_topics: bool = True) -> dict[str, float]:
     """Run one node at ``rate_hz`` for ``seconds``; return the measured numbers."""
     domain = random.SystemRandom().randint(1, 200)
@@ -195,70 +303,107 @@ def run_case(rate_hz: float, seconds: float, all_topics: bool = True) -> dict[st
         # header stamp minus estimate time: iru.delay with the pure-delay model, 0 with
         # the first-order lag (the reference's), where the estimate keeps the stamp
         delay = load_params(params).estimate_time_offset
-        log = open(Path(tmp) / 'node.log', 'wb')
-        proc = subprocess.Popen([sys.executable, '-m', 'kew_estimator.apps.cli', 'node',
-                                 '--ros-args', '--params-file', str(params)],
-                                env=env, stdout=log, stderr=subprocess.STDOUT)
-        bench = Bench(domain, all_topics)
-        try:
-            bench.wait_matched()
-            cpu0, wall0 = _cpu_seconds(proc.pid), time.monotonic()
-            n = bench.run(rate_hz, seconds, delay)
-            # let the node finish; a node that keeps up has everything within a second
-            deadline = time.monotonic() + 5.0
-            while len(bench.recv) < n and time.monotonic() < deadline:
-                time.sleep(0.05)
-            backlog_s = time.monotonic() - wall0 - seconds
-            cpu = (_cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - wall0)
-            n_diag = len(bench.diags)
-            deadline = time.monotonic() + 3.0
-            while len(bench.diags) <= n_diag + 1 and time.monotonic() < deadline:
-                time.sleep(0.05)
-            vals = _filter_values(bench.diags)
-        finally:
-            bench.close()
-            proc.send_signal(signal.SIGINT)
+        with open(Path(tmp) / 'node.log', 'wb') as log:
+            proc = _start_node(params, env, log)
+            bench = Bench(domain, all_topics)
             try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-            log.close()
+                startup = bench.wait_matched()
+                out = _measure(bench, proc, rate_hz, seconds, delay)
+                vals = _filter_values(bench.diags)
+            finally:
+                bench.close()
+                _stop_node(proc)
     e2e = [bench.recv[k] - bench.sent[k] for k in bench.sent if k in bench.recv]
     p50, p99 = (np.percentile(e2e, [50, 99]) * 1e3) if e2e else (np.nan, np.nan)
-    return {
-        'rate_hz': rate_hz, 'sent': n, 'estimates': len(bench.recv),
-        'node_received': float(vals.get('iru_received', 'nan')),
-        'node_processed': float(vals.get('samples_processed', 'nan')),
-        'node_late': float(vals.get('late_iru', 'nan')),
-        'node_p50_ms': float(vals.get('latency_p50_ms', 'nan')),
-        'node_p99_ms': float(vals.get('latency_p99_ms', 'nan')),
-        'e2e_p50_ms': float(p50), 'e2e_p99_ms': float(p99),
-        'cpu_percent': 100.0 * cpu, 'tail_s': max(backlog_s, 0.0),
-    }
+
+    def val(key: str) -> float:
+        return float(vals.get(key, 'nan'))
+
+    return {'rate_hz': rate_hz, 'startup_s': startup, 'sent': out['sent'],
+            'estimates': len(bench.recv), 'node_received': val('iru_received'),
+            'node_processed': val('samples_processed'), 'node_late': val('late_iru'),
+            'node_shed': val('shed_iru'),
+            'node_p50_ms': val('latency_p50_ms'), 'node_p99_ms': val('latency_p99_ms'),
+            'queue_p99_ms': val('queue_age_p99_ms'), 'queue_max_ms': val('queue_age_max_ms'),
+            'work_p99_ms': val('processing_latency_p99_ms'),
+            'gc_max_ms': val('gc_pause_max_ms'), 'gc_cpu_max_ms': val('gc_pause_cpu_max_ms'),
+            'diag_max_ms': val('diagnostics_time_max_ms'),
+            'diag_cpu_max_ms': val('diagnostics_cpu_max_ms'),
+            'e2e_p50_ms': float(p50), 'e2e_p99_ms': float(p99),
+            **{k: v for k, v in out.items() if k != 'sent'}}
+
+
+def _line(label: str, case: dict[str, float]) -> str:
+    return label + ', '.join(f'{k}={v:.3f}' if isinstance(v, float) else f'{k}={v}'
+                             for k, v in case.items())
+
+
+def _spread(runs: list[dict[str, float]], key: str) -> str:
+    """``median [min..max]`` of one number over the runs."""
+    v = np.array([r[key] for r in runs], dtype=float)
+    v = v[np.isfinite(v)]
+    if not len(v):
+        return 'nan'
+    return f'{np.median(v):.3f} [{v.min():.3f}..{v.max():.3f}]'
+
+
+def _summary(label: str, runs: list[dict[str, float]], keys: tuple[str, ...]) -> None:
+    print(f'{label} over {len(runs)} runs, median [min..max]:')
+    for key in keys:
+        print(f'  {key:15s} {_spread(runs, key)}')
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the 100 Hz and 1 kHz cases, print the numbers, judge them."""
+    """Run the 100 Hz and 1 kHz cases ``--repeat`` times, print the spread, judge it."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--repeat', type=int, default=3, help='runs of each case (default 3)')
     ap.add_argument('--seconds', type=float, default=20.0, help='100 Hz run length, s')
     ap.add_argument('--fast-seconds', type=float, default=10.0, help='1 kHz run length, s')
     ap.add_argument('--state-only', action='store_true',
                     help='subscribe to /kew/estimate/state only (the node then publishes '
                          'nothing else); default: every estimate topic has a subscriber')
     args = ap.parse_args(argv)
+    # the receiving thread must not wait a whole switch interval for the GIL
+    sys.setswitchinterval(0.0005)
+    print(f'{os.cpu_count()} CPUs; load average before: '
+          + ' '.join(f'{v:.2f}' for v in os.getloadavg()))
+    slow: list[dict[str, float]] = []
+    fast: list[dict[str, float]] = []
+    for i in range(args.repeat):
+        slow.append(run_case(100.0, args.seconds, not args.state_only))
+        print(_line(f'run {i + 1} 100 Hz: ', slow[-1]), flush=True)
+        fast.append(run_case(1000.0, args.fast_seconds, not args.state_only))
+        print(_line(f'run {i + 1} 1 kHz:  ', fast[-1]), flush=True)
+    machine = ('load_mean', 'load_max', 'steal_percent', 'busy_percent', 'preempt_per_s')
+    _summary('100 Hz', slow, ('node_p50_ms', 'node_p99_ms', 'queue_p99_ms', 'work_p99_ms',
+                              'gc_max_ms', 'gc_cpu_max_ms', 'diag_max_ms', 'diag_cpu_max_ms',
+                              'e2e_p50_ms', 'e2e_p99_ms',
+                              'cpu_percent') + machine)
+    _summary('1 kHz', fast, ('estimates', 'node_shed', 'queue_max_ms', 'node_p99_ms',
+                             'e2e_p50_ms', 'e2e_p99_ms', 'tail_s', 'cpu_percent') + machine)
+    return _judge(slow, fast)
+
+
+def _judge(slow: list[dict[str, float]], fast: list[dict[str, float]]) -> int:
+    """Print the verdict on the medians; return the exit status."""
     failed = False
-    slow = run_case(100.0, args.seconds, not args.state_only)
-    print('100 Hz: ' + ', '.join(f'{k}={v:.3f}' if isinstance(v, float) else f'{k}={v}'
-                                 for k, v in slow.items()))
-    if not slow['node_p99_ms'] <= P99_LIMIT_MS:
-        print(f'FAIL: receipt-to-publish p99 {slow["node_p99_ms"]:.3f} ms > {P99_LIMIT_MS} ms')
+    p99 = float(np.nanmedian([r['node_p99_ms'] for r in slow]))
+    held = sum(1 for r in slow if r['node_p99_ms'] <= P99_LIMIT_MS)
+    print(f'100 Hz receipt-to-publish p99 <= {P99_LIMIT_MS} ms in {held} of {len(slow)} runs')
+    if not p99 <= P99_LIMIT_MS:
+        print(f'FAIL: median receipt-to-publish p99 {p99:.3f} ms > {P99_LIMIT_MS} ms')
         failed = True
-    fast = run_case(1000.0, args.fast_seconds, not args.state_only)
-    print('1 kHz:  ' + ', '.join(f'{k}={v:.3f}' if isinstance(v, float) else f'{k}={v}'
-                                 for k, v in fast.items()))
-    if fast['estimates'] < fast['sent']:
-        print(f'FAIL: {fast["sent"] - fast["estimates"]} of {fast["sent"]} IRU samples at '
-              '1 kHz gave no estimate')
+    # every sample either gives an estimate or is counted as shed: nothing is lost silently
+    lost = [r['sent'] - r['estimates']
+            - (r['node_shed'] if math.isfinite(r['node_shed']) else 0.0) for r in fast]
+    shed = [r['node_shed'] for r in fast]
+    print(f'1 kHz: shed {shed}, lost without count {lost} (of {fast[0]["sent"]} each)')
+    if float(np.median(lost)) > 0:
+        print('FAIL: at 1 kHz samples were lost without being counted as shed')
+        failed = True
+    missing = float(np.median([r['sent'] - r['estimates'] for r in fast]))
+    if missing > 0:
+        print(f'FAIL: at 1 kHz the median run gave no estimate for {missing:.0f} samples')
         failed = True
     print('FAILED' if failed else 'OK')
     return 1 if failed else 0
