@@ -152,8 +152,16 @@ class KewEstimatorNode(Node):
         """
         self.params, self.settings = self._load_parameters(argv)
         self._throttle = Throttle(self.get_logger(), self.settings.warn_period)
+        log = self.get_logger()
+        # the first start after an install compiles the kernels for a minute or more:
+        # say so before, so that a silent start is not taken for a hang
+        log.info('loading the filter kernels (compiled on the first start after an '
+                 'install, which takes a minute or more)')
+        t0 = time.perf_counter()
         self._make_core()
         self._make_outputs()
+        self._warm_outputs()
+        log.info(f'filter kernels ready in {time.perf_counter() - t0:.1f} s')
         self._open_recorder()
         self._subscribe()
         self._make_timers()
@@ -209,12 +217,6 @@ class KewEstimatorNode(Node):
 
     def _make_core(self) -> None:
         """Load the filter kernels, then create the guarded estimator and the buffer."""
-        log = self.get_logger()
-        # the first start after an install compiles the kernels for a minute or more:
-        # say so before, so that a silent start is not taken for a hang
-        log.info('loading the filter kernels (compiled on the first start after an '
-                 'install, which takes a minute or more)')
-        t0 = time.perf_counter()
         from kew_estimator.core.estimator import Estimator, warm_up
         from kew_estimator.core.ordering import clock_jump_threshold, CoreGuard, \
             ReorderBuffer
@@ -223,10 +225,31 @@ class KewEstimatorNode(Node):
         # compile/load before subscribing, so the first samples of a flight are not
         # held up (and counted late or shed) by a first-run compilation
         warm_up(params)
-        log.info(f'filter kernels ready in {time.perf_counter() - t0:.1f} s')
         self.core = CoreGuard(lambda: Estimator(params), sample_period=params.iru.sample_period)
         self.window = float(params.filter.reorder_window)
         self.buffer = ReorderBuffer(self.window, clock_jump_threshold(params))
+
+    def _warm_outputs(self) -> None:
+        """Run a few records of a throwaway estimator through the output path's kernels."""
+        from kew_estimator.core.diagnostics import filter_status, NisMonitor
+        from kew_estimator.core.estimator import Estimator
+        from kew_estimator.core.events import IruSample, ValveCommand
+
+        try:
+            est = Estimator(self.params)
+            nis = NisMonitor()
+            T = self.params.iru.sample_period
+            for k in range(4):
+                est.process(ValveCommand(100.0 + k * T, (('dvt1', float(k % 2)),)))
+                record = est.process(IruSample(100.0 + (k + 0.5) * T, (0.01, -0.01, 0.0),
+                                               (0.1, 0.0, -9.0)))
+                if record is not None:
+                    nis.update(record)
+                    if self._framer is not None:
+                        self._framer.frame(record, 0, 0)
+            filter_status(est, getattr(est, 'last_record', None), nis_monitor=nis)
+        except Exception as exc:  # only an optimisation: the first samples pay instead
+            self.get_logger().warn(f'output path not warmed up ({exc!r})')
 
     def _make_outputs(self) -> None:
         """Create the estimate and diagnostics publishers and the byte template."""
