@@ -43,7 +43,7 @@ class Recorder:
         """The rosbags type map (name to class) the recorded outputs are built from."""
         return self._typestore.types
 
-    def write(self, topic: str, data: bytes, log_ns: int) -> None:
+    def write(self, topic: str, data: bytes | memoryview, log_ns: int) -> None:
         """Write one serialised message with log time ``log_ns``."""
         self._writer.write(self._conns[topic], int(log_ns), data)
         self.written += 1
