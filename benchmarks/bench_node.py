@@ -57,12 +57,13 @@ P99_LIMIT_MS = 2.0
 START_TIMEOUT = 300.0
 
 
-def _params(path: Path, sample_period: float) -> Path:
+def _params(path: Path, sample_period: float, iru_reliable: bool = False) -> Path:
     doc = yaml.safe_load((REPO / 'config' / 'reference.yaml').read_text())
     ros = doc['kew_estimator']['ros__parameters']
     ros['iru']['sample_period'] = sample_period
     ros.setdefault('filter', {})['reorder_window'] = 0.0
-    ros['node'] = {'diagnostics_period': 1.0, 'input_timeout': 5.0}
+    ros['node'] = {'diagnostics_period': 1.0, 'input_timeout': 5.0,
+                   'iru_reliable': iru_reliable}
     path.write_text(yaml.safe_dump(doc))
     return path
 
@@ -294,12 +295,13 @@ def _measure(bench: Bench, proc: subprocess.Popen, rate_hz: float, seconds: floa
     return out
 
 
-def run_case(rate_hz: float, seconds: float, all_topics: bool = True) -> dict[str, float]:
+def run_case(rate_hz: float, seconds: float, all_topics: bool = True,
+             iru_reliable: bool = False) -> dict[str, float]:
     """Run one node at ``rate_hz`` for ``seconds``; return the measured numbers."""
     domain = random.SystemRandom().randint(1, 200)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     with tempfile.TemporaryDirectory() as tmp:
-        params = _params(Path(tmp) / 'p.yaml', 1.0 / rate_hz)
+        params = _params(Path(tmp) / 'p.yaml', 1.0 / rate_hz, iru_reliable)
         # header stamp minus estimate time: iru.delay with the pure-delay model, 0 with
         # the first-order lag (the reference's), where the estimate keeps the stamp
         delay = load_params(params).estimate_time_offset
@@ -322,7 +324,7 @@ def run_case(rate_hz: float, seconds: float, all_topics: bool = True) -> dict[st
     return {'rate_hz': rate_hz, 'startup_s': startup, 'sent': out['sent'],
             'estimates': len(bench.recv), 'node_received': val('iru_received'),
             'node_processed': val('samples_processed'), 'node_late': val('late_iru'),
-            'node_shed': val('shed_iru'),
+            'node_shed': val('shed_iru'), 'node_gaps': val('iru_gaps'),
             'node_p50_ms': val('latency_p50_ms'), 'node_p99_ms': val('latency_p99_ms'),
             'queue_p99_ms': val('queue_age_p99_ms'), 'queue_max_ms': val('queue_age_max_ms'),
             'work_p99_ms': val('processing_latency_p99_ms'),
@@ -359,6 +361,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--repeat', type=int, default=3, help='runs of each case (default 3)')
     ap.add_argument('--seconds', type=float, default=20.0, help='100 Hz run length, s')
     ap.add_argument('--fast-seconds', type=float, default=10.0, help='1 kHz run length, s')
+    ap.add_argument('--iru-reliable', action='store_true',
+                    help='the node subscribes to /kew/iru reliably (node.iru_reliable): a '
+                         'starved node then slows the publisher instead of losing samples '
+                         'in the transport; default best effort, as the node ships')
     ap.add_argument('--state-only', action='store_true',
                     help='subscribe to /kew/estimate/state only (the node then publishes '
                          'nothing else); default: every estimate topic has a subscriber')
@@ -370,16 +376,18 @@ def main(argv: list[str] | None = None) -> int:
     slow: list[dict[str, float]] = []
     fast: list[dict[str, float]] = []
     for i in range(args.repeat):
-        slow.append(run_case(100.0, args.seconds, not args.state_only))
+        slow.append(run_case(100.0, args.seconds, not args.state_only, args.iru_reliable))
         print(_line(f'run {i + 1} 100 Hz: ', slow[-1]), flush=True)
-        fast.append(run_case(1000.0, args.fast_seconds, not args.state_only))
+        fast.append(run_case(1000.0, args.fast_seconds, not args.state_only,
+                             args.iru_reliable))
         print(_line(f'run {i + 1} 1 kHz:  ', fast[-1]), flush=True)
     machine = ('load_mean', 'load_max', 'steal_percent', 'busy_percent', 'preempt_per_s')
     _summary('100 Hz', slow, ('node_p50_ms', 'node_p99_ms', 'queue_p99_ms', 'work_p99_ms',
                               'gc_max_ms', 'gc_cpu_max_ms', 'diag_max_ms', 'diag_cpu_max_ms',
                               'e2e_p50_ms', 'e2e_p99_ms',
                               'cpu_percent') + machine)
-    _summary('1 kHz', fast, ('estimates', 'node_shed', 'queue_max_ms', 'node_p99_ms',
+    _summary('1 kHz', fast, ('estimates', 'node_received', 'node_shed', 'node_gaps',
+                             'queue_max_ms', 'node_p99_ms',
                              'e2e_p50_ms', 'e2e_p99_ms', 'tail_s', 'cpu_percent') + machine)
     return _judge(slow, fast)
 

@@ -188,13 +188,18 @@ class PauseMeter:
         self.diag_max = max(self.diag_max, wall)
         self.diag_cpu_max = max(self.diag_cpu_max, cpu)
 
+    def reset(self) -> None:
+        """Forget the maxima so far: those of start-up, e.g. the collection before freezing."""
+        self.gc_passes = 0
+        self.gc_max = self.gc_cpu_max = self.diag_max = self.diag_cpu_max = 0.0
+
     def close(self) -> None:
         """Stop timing the collector."""
         if self._on_gc in gc.callbacks:
             gc.callbacks.remove(self._on_gc)
 
     def values(self) -> list[tuple[str, str]]:
-        """The pause key/values, ms."""
+        """Return the pause key/values, ms."""
         return [('gc_passes', str(self.gc_passes)),
                 ('gc_pause_max_ms', f'{self.gc_max * 1e3:.3f}'),
                 ('gc_pause_cpu_max_ms', f'{self.gc_cpu_max * 1e3:.3f}'),

@@ -635,6 +635,7 @@ def _spin(node: KewEstimatorNode, executor: Any, stop: list[int]) -> None:
     # which shows as millisecond latency spikes
     gc.collect()
     gc.freeze()
+    node.health.pauses.reset()   # that full collection took 70-90 ms of CPU: not a pause
     # the node's timers wake the wait at least every 0.1 s, so a signal is seen soon
     while not stop and rclpy.ok():
         executor.spin_once(timeout_sec=0.1)
