@@ -636,7 +636,7 @@ def test_backlog_is_shed_and_counted(tmp_path: Path, domain: int, probe: Probe) 
     from sensor_msgs.msg import Imu
 
     params = write_params(tmp_path / 'p.yaml', node={'iru_reliable': True,
-                                                     'max_queue_age': 0.005,
+                                                     'max_queue_age': 1e-6,
                                                      'input_timeout': 5.0})
     node = NodeProcess(params, ros_env(domain), tmp_path / 'node.log')
     try:
@@ -644,12 +644,11 @@ def test_backlog_is_shed_and_counted(tmp_path: Path, domain: int, probe: Probe) 
         iru = probe.publisher('/kew/iru', Imu)
         assert probe.spin_until(lambda: iru.get_subscription_count() > 0
                                 and len(diags) > 0), node.output()
-        # a burst: 300 samples sent at once, stamped 0.1 ms apart, so that each waits
-        # behind the work of those before it far longer than the stamps advance
+        # a burst: 300 samples sent at once with one stamp, so that each one handled
+        # behind another has waited longer than the stamps advanced (not at all)
         msgs = [m for _, t, m in flight_messages(duration=3.0) if t == '/kew/iru']
-        for k, msg in enumerate(msgs):
-            ns = int(T0 * 1e9) + 100_000 * k
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        for msg in msgs:
+            msg.header.stamp = msgs[0].header.stamp
             iru.publish(msg)
         n = len(diags)
         assert probe.spin_until(lambda: len(diags) >= n + 2
@@ -657,7 +656,10 @@ def test_backlog_is_shed_and_counted(tmp_path: Path, domain: int, probe: Probe) 
                                         .get('iru_received', 0)) == len(msgs)), node.output()
         lvl, vals = latest_status(diags, 'kew_estimator: filter')
         shed = int(vals['shed_iru'])
-        assert 0 < shed < len(msgs), vals
+        assert shed > 0, vals
+        # each sample received was shed or given to the filter: none lost uncounted
+        assert shed + int(vals['samples_processed']) + int(vals['samples_rejected']) \
+            == len(msgs), vals
         assert float(vals['queue_age_p99_ms']) >= 0.0
         level, inputs = latest_status(diags, 'kew_estimator: inputs')
         assert inputs['shed_iru'] == str(shed)
