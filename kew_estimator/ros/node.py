@@ -124,7 +124,8 @@ class KewEstimatorNode(Node):
     """
     The live estimator node: inputs to ordered events to the core to published records.
 
-    Construct it, then call :meth:`start`; :meth:`close` before destroying it.
+    Construct it, then call :meth:`start` (:meth:`configure`, then :meth:`activate`, the
+    two steps a lifecycle node would take); :meth:`close` before destroying it.
 
     Raises
     ------
@@ -143,13 +144,18 @@ class KewEstimatorNode(Node):
 
     def start(self, argv: Sequence[str] = ()) -> None:
         """
-        Validate the parameters, then create the core, topics and timers.
+        Validate the parameters, create the core and outputs, then subscribe.
 
         Parameters
         ----------
         argv : sequence of str
             The ROS command line (for the provenance of ``--params-file``).
         """
+        self.configure(argv)
+        self.activate()
+
+    def configure(self, argv: Sequence[str] = ()) -> None:
+        """Validate the parameters; load the kernels; create the core and the outputs."""
         self.params, self.settings = self._load_parameters(argv)
         self._throttle = Throttle(self.get_logger(), self.settings.warn_period)
         log = self.get_logger()
@@ -163,6 +169,9 @@ class KewEstimatorNode(Node):
         self._warm_outputs()
         log.info(f'filter kernels ready in {time.perf_counter() - t0:.1f} s')
         self._open_recorder()
+
+    def activate(self) -> None:
+        """Subscribe to the inputs and start the timers: data flows from here on."""
         self._subscribe()
         self._make_timers()
         path = self.settings.record_bag
