@@ -73,6 +73,8 @@ NODE_NAME = 'kew_estimator'
 #: Messages kept in the DDS history of each input before the executor takes them; the
 #: age bound (``node.max_queue_age``) sheds IRU samples long before this fills at 1 kHz.
 INPUT_DEPTH = 1000
+#: s; the diagnostics wait at most this long for the next IRU sample to be published
+DIAG_DEFER = 0.05
 
 __all__ = ['KewEstimatorNode', 'main', 'NODE_NAME', 'NodeError', 'NodeSettings',
            'node_settings']
@@ -323,6 +325,7 @@ class KewEstimatorNode(Node):
         """Create the tail-release and diagnostics timers on the steady clock."""
         self._arrivals = 0
         self._arrivals_at_tick = -1
+        self._diag_due: Optional[float] = None
         self._last_arrival = time.monotonic()
         # steady clock: with use_sim_time the ROS clock stops with /clock, but the tail
         # must still be released and the diagnostics still say that input stopped
@@ -380,6 +383,8 @@ class KewEstimatorNode(Node):
                 if event is None:
                     return
             self._push(event, start)
+            if kind == 'iru' and self._diag_due is not None:
+                self._publish_diagnostics()
         except Exception as exc:  # never die on one message
             health.errors[kind] += 1
             self._throttle.warn(f'{kind}_error', f'{topic}: message dropped ({exc!r})')
@@ -432,6 +437,8 @@ class KewEstimatorNode(Node):
         self._arrivals_at_tick = self._arrivals
         if idle and time.monotonic() - self._last_arrival >= self.window:
             self.flush(final=False)
+        if self._diag_due is not None and time.monotonic() - self._diag_due > DIAG_DEFER:
+            self._publish_diagnostics()   # no IRU sample came to publish them after
 
     def flush(self, final: bool = True) -> None:
         """
@@ -591,6 +598,24 @@ class KewEstimatorNode(Node):
 
     @_callback
     def _on_diagnostics(self) -> None:
+        """
+        Publish the diagnostics now, or right after the next IRU sample's estimates.
+
+        Building them takes 1.5-2 ms of CPU (some 100 key/values), and a sample that
+        arrives meanwhile waits: once a second at 100 Hz, a p99 on its own, and ten
+        times that wall time on a busy machine. While samples arrive, the work is done
+        just after one is published, in the gap before the next.
+        """
+        last = self.health.iru_rate.last
+        if last is not None and time.perf_counter() - last < DIAG_DEFER:
+            if self._diag_due is None:
+                self._diag_due = time.monotonic()
+            return
+        self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
+        """Build and publish ``/diagnostics`` (and record them)."""
+        self._diag_due = None
         start, cpu = time.perf_counter(), time.thread_time()
         try:
             statuses = self.statuses()
