@@ -91,3 +91,34 @@ def test_errors_apart_do_not_restart(monkeypatch):
     assert guard.restarts == 0
     assert guard.errors['ZeroDivisionError'] == 3 * MAX_ERRORS_IN_ROW
 
+
+
+def test_parameter_estimation_can_be_held_and_resumed():
+    """The operator's switch: held, c.g. and misalignments stay; the rates go on."""
+    from helpers import self_flight
+
+    events = self_flight(PARAMS, duration=2.0, seed=2, noise=True)
+    est = Estimator(PARAMS)
+    names = PARAMS.state_names
+    params_i = [names.index(s) for s in PARAMS.parameter_names]
+    half = len(events) // 2
+    for ev in events[:half]:
+        est.process(ev)
+    est.set_parameter_estimation(False)
+    assert not est.parameter_estimation
+    before, rates = est.x[params_i].copy(), est.x[:3].copy()
+    modes = set()
+    for ev in events[half:]:
+        rec = est.process(ev)
+        if rec is not None:
+            modes.add(rec.mode)
+            assert not rec.active[params_i].any()
+    np.testing.assert_array_equal(est.x[params_i], before)
+    assert not np.array_equal(est.x[:3], rates)
+    assert 'active' not in modes
+    est.set_parameter_estimation(True)
+    assert est.parameter_estimation
+    resumed = Estimator(PARAMS)
+    for ev in events:
+        resumed.process(ev)
+    assert not np.array_equal(resumed.x[params_i], before)

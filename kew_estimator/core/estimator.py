@@ -483,6 +483,28 @@ class Estimator:
         self._base_var = np.array([(iru.gyro_noise or flt.gyro_noise_default) ** 2] * 3
                                   + [(iru.accel_noise or flt.accel_noise_default) ** 2] * 3)
 
+    def set_parameter_estimation(self, enabled: bool) -> None:
+        """
+        Hold the c.g. and misalignment states (``False``) or resume estimating them.
+
+        While held they are not updated and their cross-covariances are reset, as
+        between divert pulses; the rates go on being estimated.
+
+        Parameters
+        ----------
+        enabled : bool
+            Whether the parameters are estimated.
+        """
+        t0, t1 = self.filter.tunings
+        hold = not enabled
+        self.filter = self.filter._replace(tunings=(t0._replace(hold=hold),
+                                                    t1._replace(hold=hold)))
+
+    @property
+    def parameter_estimation(self) -> bool:
+        """Whether the c.g. and misalignment states are being estimated."""
+        return not self.filter.tunings[0].hold
+
     # ------------------------------------------------------------------ state
     @property
     def x(self) -> np.ndarray:

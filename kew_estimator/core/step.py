@@ -127,7 +127,8 @@ class Tuning(NamedTuple):
     The filter tuning of one step (``filter`` parameters, derived).
 
     Process noises are square roots of spectral densities; ``gate`` 0 disables the NIS
-    gate and -1 rejects every update (a coasting step's predict-only branch).
+    gate and -1 rejects every update (a coasting step's predict-only branch); ``hold``
+    holds the c.g. and misalignment states (the operator's switch: the rates go on).
     """
 
     rate_q: float
@@ -149,6 +150,7 @@ class Tuning(NamedTuple):
     gravity: float
     rate_only: bool
     jstep: float
+    hold: bool = False
 
 
 class FilterState(NamedTuple):
@@ -479,13 +481,15 @@ def updatable_states(model: Model, tun: Tuning, inp: Inputs, frozen: bool,
     thruster does, the c.g. only while any divert thruster does (with the reduced c.g.
     process noise otherwise), neither on a timing mismatch; estimated thrust-level
     factors only while their thruster fires (divert ones also held on a mismatch);
-    considered states never. ``inactive`` marks the held c.g., misalignment and factor
-    states, whose cross-covariances are reset (:func:`gated_update`).
+    considered states never; with ``tun.hold`` neither c.g. nor misalignments.
+    ``inactive`` marks the held c.g., misalignment and factor states, whose
+    cross-covariances are reset (:func:`gated_update`).
     """
     thrusting, active, inactive = work.thrusting, work.active, work.inactive
     for i in range(thrusting.size):
         thrusting[i] = inp.u[0, i] > tun.frac * model.f_ss[i] * inp.dt
     any_divert = thrusting[4] or thrusting[5] or thrusting[6] or thrusting[7]
+    held = frozen or tun.hold
     for i in range(model.kind.size):
         kd = model.kind[i]
         if kd == KIND_RATE:
@@ -493,10 +497,10 @@ def updatable_states(model: Model, tun: Tuning, inp: Inputs, frozen: bool,
             qi = tun.rate_q ** 2
         elif kd == KIND_CG:
             cg_on = any_divert or not tun.freeze_cg
-            active[i] = cg_on and not frozen
+            active[i] = cg_on and not held
             qi = (tun.cg_q if cg_on else tun.cg_q_off) ** 2
         elif kd == KIND_MIS:
-            active[i] = (thrusting[3 + model.sdiv[i]] or not tun.freeze_mis) and not frozen
+            active[i] = (thrusting[3 + model.sdiv[i]] or not tun.freeze_mis) and not held
             qi = tun.mis_q ** 2
         elif kd == KIND_FACTOR:
             sv = model.svalve[i]
