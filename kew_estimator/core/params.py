@@ -2,57 +2,300 @@
 """
 Parameter file loading and validation (ICD section 6).
 
-One ROS 2 parameter file serves the live node and the offline commands. This module
-turns its ``kew_estimator.ros__parameters`` mapping (or the flat dotted-name mapping
-the node gets from ``rclpy``) into frozen dataclasses, refusing anything a careful
-engineer would refuse: a missing MUST key, a wrong type or length, or a physically
-impossible value. Every error names the key, e.g.
-``vehicle.inertia_initial: expected 3 numbers, got 2``.
+One ROS 2 parameter file serves the live node and the offline commands. Every key is
+declared once, in :data:`KEYS`: section, name, type, default (none for the ICD's MUST
+keys), physical bounds, unit and one line of meaning. Validation, the live node's
+parameter declarations (:func:`ros_declarations`) and ``docs/parameters.md``
+(:func:`parameters_markdown`) are all derived from that table. The section dataclasses
+below only give the validated values typed attribute names for the code that reads
+them; their fields are built from the table and must name the same keys.
 
-Filter-tuning keys live under ``filter`` and ``estimate`` and all have defaults that
-work for the ICD reference vehicle without editing; their units are given below and in
-``config/reference.yaml``.
+The table is a small schema of this module's own rather than pydantic: the package
+then needs no runtime dependency beyond PyYAML (which rclpy already brings), the same
+rows must also yield ROS 2 parameter descriptors and a documentation table (glue that
+pydantic would not save), and a refusal must be one line naming the key
+(``vehicle.mass_initial: must be > 0, got -1``), not pydantic's multi-line report.
+
+Files are read defensively, as they come from people and scripts: at most
+:data:`MAX_FILE_BYTES`, no YAML anchors or aliases (an alias bomb expands
+exponentially), at most :data:`MAX_DEPTH` levels and :data:`MAX_NODES` values, no
+integer longer than :data:`MAX_NUMBER_CHARS` characters, and every value quoted in a
+refusal is shortened. The node key may be ``kew_estimator``, ``/**`` or anything else
+ROS 2 matches against the node's fully qualified name.
 """
 from __future__ import annotations
 
+import difflib
 import hashlib
 import math
 import re
-from dataclasses import asdict, dataclass, field, fields
+import reprlib
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
+
+import yaml
 
 from kew_estimator.icd import ACS_NAMES, DIVERT_NAMES, IN_PLANE, ROLL_PLANE, VALVE_NAMES
 
 G0 = 9.80665
+#: the node name the shipped files and the offline commands use
+NODE_NAME = 'kew_estimator'
+#: bytes; the shipped files are under 8 kB
+MAX_FILE_BYTES = 256 * 1024
+#: nesting levels of a document (the shipped files need 5)
+MAX_DEPTH = 32
+#: scalars, lists and mappings in a document (the shipped files have about 150)
+MAX_NODES = 10_000
+#: characters of an integer (a 64-bit integer has at most 20 digits)
+MAX_NUMBER_CHARS = 40
 
 
 class ParamError(ValueError):
     """A parameter file was refused; the message names the key."""
 
 
+class UnsafeYaml(yaml.YAMLError):
+    """A document was refused before it was read in full (size, aliases, depth, numbers)."""
+
+
+# --- the declaration table ------------------------------------------------------------
+
+#: value kinds: a number, true/false, one of ``choices``, ``length`` numbers, a list of
+#: divert thruster numbers 1..4, a list of valve names
+FLOAT, BOOL, ENUM, FLOATS, THRUSTERS, VALVES = (
+    'float', 'bool', 'enum', 'floats', 'thrusters', 'valves')
+_REQUIRED = object()
+_ROS_TYPES = {FLOAT: 'double', BOOL: 'bool', ENUM: 'string', FLOATS: 'double_array',
+              THRUSTERS: 'integer_array', VALVES: 'string_array'}
+_CONSTANTS = {'pi/2': math.pi / 2, 'pi': math.pi, '2pi': 2 * math.pi, '-2pi': -2 * math.pi}
+_INTERVAL = re.compile(r'^([\[(])\s*(\S+)\s*,\s*(\S+)\s*([\])])$')
+
+
 @dataclass(frozen=True)
-class VehicleParams:
+class Key:
     """
-    Vehicle mass properties and geometry (ICD section 6, ``vehicle``).
+    One parameter key: everything known about it, in one place.
 
     Attributes
     ----------
-    mass_initial, mass_final : float
-        kg; ``mass_final == 0`` means not measured (inertia then stays constant).
-    inertia_initial, inertia_final : tuple of float
-        Principal moments Ix, Iy, Iz in kg m^2.
-    isp_divert, isp_acs : float
-        Specific impulse in s.
-    acs_roll_arm, acs_arm, divert_arm : float
-        Racs, Xacs and Rdvt in m.
-    acs_cant : float
-        phi_acs, angle of the ACS thrust vectors from the z axis, rad.
-    z_cg : float
-        m, used when z_cg is not estimated.
-    gravity : float
-        m/s^2, local gravity for the attitude/velocity record.
+    section, name : str
+        ``section.name`` is the key, e.g. ``vehicle.mass_initial``.
+    kind : str
+        ``float``, ``bool``, ``enum``, ``floats`` (``length`` numbers), ``thrusters``
+        (divert thruster numbers 1..4) or ``valves`` (valve names).
+    default : Any
+        Value when the key is left out; none for the ICD's MUST keys.
+    bounds : str
+        Interval of every number, e.g. ``(0, 1e5]`` (``(`` excludes, ``[`` includes the
+        end); empty for kinds without numbers.
+    unit : str
+        Unit of the numbers (empty when dimensionless).
+    meaning : str
+        One line.
+    length : int
+        Number of elements of a ``floats`` value.
+    choices : tuple of str
+        Accepted strings of an ``enum`` value.
     """
+
+    section: str
+    name: str
+    kind: str
+    default: Any = _REQUIRED
+    bounds: str = ''
+    unit: str = ''
+    meaning: str = ''
+    length: int = 0
+    choices: tuple[str, ...] = ()
+
+    @property
+    def path(self) -> str:
+        """The dotted key, ``section.name``."""
+        return f'{self.section}.{self.name}'
+
+    @property
+    def required(self) -> bool:
+        """True for the ICD's MUST keys, which have no default."""
+        return self.default is _REQUIRED
+
+    @property
+    def interval(self) -> tuple[float, float, bool, bool] | None:
+        """``(low, high, low included, high included)``, or None without bounds."""
+        return _parse_interval(self.bounds) if self.bounds else None
+
+
+def _parse_interval(text: str) -> tuple[float, float, bool, bool]:
+    found = _INTERVAL.match(text)
+    if found is None:
+        raise ValueError(f'bad interval {text!r}')
+    lo, hi = (_CONSTANTS[t] if t in _CONSTANTS else float(t) for t in found.group(2, 3))
+    return lo, hi, found.group(1) == '[', found.group(4) == ']'
+
+
+def _k(section: str, name: str, kind: str, default: Any, bounds: str, unit: str,
+       meaning: str, **extra: Any) -> Key:
+    """Shorthand of the table below: the fields in the order a reader wants them."""
+    return Key(section, name, kind, default, bounds, unit, meaning, **extra)
+
+
+_R = _REQUIRED
+_V, _T, _I, _0, _E, _F = 'vehicle', 'thrusters', 'iru', 'initial', 'estimate', 'filter'
+
+#: every key of the parameter file
+KEYS: tuple[Key, ...] = (
+    # vehicle (ICD, MUST)
+    _k(_V, 'mass_initial', FLOAT, _R, '(0, 1e5]', 'kg', 'mass measured before the test'),
+    _k(_V, 'mass_final', FLOAT, _R, '[0, 1e5]', 'kg',
+       'mass measured after the test, below mass_initial; 0 = not measured '
+       '(inertia then stays constant)'),
+    _k(_V, 'inertia_initial', FLOATS, _R, '(0, 1e6]', 'kg m^2',
+       'principal moments Ix, Iy, Iz before the test', length=3),
+    _k(_V, 'inertia_final', FLOATS, _R, '(0, 1e6]', 'kg m^2',
+       'principal moments Ix, Iy, Iz at mass_final', length=3),
+    _k(_V, 'isp_divert', FLOAT, _R, '(0, 1e4]', 's', 'specific impulse of the divert thrusters'),
+    _k(_V, 'isp_acs', FLOAT, _R, '(0, 1e4]', 's', 'specific impulse of the ACS thrusters'),
+    _k(_V, 'acs_roll_arm', FLOAT, _R, '(0, 100]', 'm', 'Racs, roll moment arm of the ACS'),
+    _k(_V, 'acs_arm', FLOAT, _R, '(0, 100]', 'm', 'Xacs, axial distance of the ACS from the c.g.'),
+    _k(_V, 'acs_cant', FLOAT, _R, '[0, pi/2]', 'rad',
+       'phi_acs, angle of the ACS thrust vectors from the z axis'),
+    _k(_V, 'divert_arm', FLOAT, _R, '(0, 100]', 'm', 'Rdvt, radius of the divert thrusters'),
+    _k(_V, 'z_cg', FLOAT, _R, '[-100, 100]', 'm',
+       'z c.g. offset, used when z_cg is not estimated'),
+    _k(_V, 'gravity', FLOAT, _R, '[0, 100]', 'm/s^2', 'local gravity for the attitude record'),
+    # thrusters (ICD, MUST)
+    _k(_T, 'divert_thrust', FLOATS, _R, '[0, 1e6]', 'N',
+       'steady-state thrust F_ss of dvt1..dvt4 (at least one > 0)', length=4),
+    _k(_T, 'divert_on_delay', FLOAT, _R, '[0, 1]', 's', 'divert command-to-valve delay, opening'),
+    _k(_T, 'divert_off_delay', FLOAT, _R, '[0, 1]', 's', 'divert command-to-valve delay, closing'),
+    _k(_T, 'divert_natural_frequency', FLOAT, _R, '(0, 1e5]', 'rad/s',
+       'omega_n of the divert thrust response'),
+    _k(_T, 'divert_damping', FLOAT, _R, '(0, 10]', '', 'zeta of the divert thrust response'),
+    _k(_T, 'acs_thrust', FLOATS, _R, '[0, 1e6]', 'N', 'steady-state thrust F_ss of acs1..acs4',
+       length=4),
+    _k(_T, 'acs_on_delay', FLOAT, _R, '[0, 1]', 's', 'ACS command-to-valve delay, opening'),
+    _k(_T, 'acs_off_delay', FLOAT, _R, '[0, 1]', 's', 'ACS command-to-valve delay, closing'),
+    _k(_T, 'acs_natural_frequency', FLOAT, _R, '(0, 1e5]', 'rad/s',
+       'omega_n of the ACS thrust response'),
+    _k(_T, 'acs_damping', FLOAT, _R, '(0, 10]', '', 'zeta of the ACS thrust response'),
+    # IRU (ICD, MUST)
+    _k(_I, 'sample_period', FLOAT, _R, '(0, 1]', 's', 'T, IRU sample period'),
+    _k(_I, 'delay', FLOAT, _R, '[0, 1]', 's',
+       'IRU lag (pure delay or first-order time constant), below 10 sample periods'),
+    _k(_I, 'position', FLOATS, _R, '[-100, 100]', 'm', 'r_iru from the nominal c.g., body axes',
+       length=3),
+    _k(_I, 'gyro_noise', FLOAT, _R, '[0, 10]', 'rad/s',
+       '1-sigma gyro noise per sample; 0 = filter default'),
+    _k(_I, 'accel_noise', FLOAT, _R, '[0, 1000]', 'm/s^2',
+       '1-sigma accelerometer noise per sample; 0 = filter default'),
+    # initial state (ICD, MUST)
+    _k(_0, 'rates', FLOATS, _R, '[-100, 100]', 'rad/s',
+       'p, q, r at the start of the first IRU interval', length=3),
+    _k(_0, 'attitude', FLOATS, _R, '[-2pi, 2pi]', 'rad', 'phi, theta, psi at the start',
+       length=3),
+    # what is estimated
+    _k(_E, 'divert_thrusters', THRUSTERS, (1,), '', '',
+       'divert thrusters (1..4, with thrust) whose two misalignments are states'),
+    _k(_E, 'z_cg', BOOL, False, '', '', 'estimate z_cg too (second-order observable only)'),
+    _k(_E, 'thrust_factors', VALVES, (), '', '',
+       'valves whose thrust-level factor (true / nominal thrust, state k_<valve>) is estimated'),
+    _k(_E, 'iru_flex', VALVES, (), '', '',
+       'valves whose structural deflection at the IRU (states flex_<valve>_x/y/z) is estimated'),
+    _k(_E, 'mode', ENUM, 'full', '', '',
+       'full: rates, c.g. and misalignments; rate_only: rates and one divert thruster\'s '
+       'disturbance torque, from the gyros alone', choices=('full', 'rate_only')),
+    # filter tuning
+    _k(_F, 'rate_process_noise', FLOAT, 0.01, '[0, 10]', 'rad/s^2/sqrt(Hz)',
+       'unmodelled angular acceleration (ACS thrust errors)'),
+    _k(_F, 'cg_process_noise', FLOAT, 1.0e-4, '[0, 1]', 'm/sqrt(s)',
+       'c.g. random walk while a divert thruster fires'),
+    _k(_F, 'cg_process_noise_off', FLOAT, 1.0e-6, '[0, 1]', 'm/sqrt(s)',
+       'c.g. random walk while none fires, at most cg_process_noise'),
+    _k(_F, 'misalignment_process_noise', FLOAT, 2.0e-4, '[0, 1]', 'rad/sqrt(s)',
+       'misalignment random walk'),
+    _k(_F, 'initial_rate_sigma', FLOAT, 0.01, '(0, 10]', 'rad/s', 'prior 1-sigma of the rates'),
+    _k(_F, 'initial_cg_sigma', FLOAT, 0.02, '(0, 10]', 'm', 'prior 1-sigma of the c.g. offsets'),
+    _k(_F, 'initial_misalignment_sigma', FLOAT, 0.03, '(0, 1]', 'rad',
+       'prior 1-sigma of the misalignments'),
+    _k(_F, 'initial_cg', FLOATS, (0.0, 0.0), '[-10, 10]', 'm',
+       'prior x_cg, y_cg (an estimated z_cg starts at vehicle.z_cg)', length=2),
+    _k(_F, 'gyro_noise_default', FLOAT, 0.0005, '(0, 10]', 'rad/s',
+       'gyro 1-sigma per sample when iru.gyro_noise is 0 and the message gives none'),
+    _k(_F, 'accel_noise_default', FLOAT, 0.005, '(0, 1000]', 'm/s^2',
+       'accelerometer 1-sigma per sample likewise'),
+    _k(_F, 'gyro_model_error', FLOAT, 0.002, '[0, 10]', 'rad/s',
+       'unmodelled gyro error per sample (vibration, quantisation), added to R'),
+    _k(_F, 'accel_model_error', FLOAT, 0.01, '[0, 1000]', 'm/s^2',
+       'unmodelled accelerometer error per sample, added to R'),
+    _k(_F, 'noise_adaptation_time', FLOAT, 0.0, '[0, 1e5]', 's',
+       'time constant of the covariance matching of the model errors; 0 = fixed'),
+    _k(_F, 'timing_uncertainty', FLOAT, 0.002, '[0, 1]', 's',
+       '1-sigma valve timing against the configured delays'),
+    _k(_F, 'lag_model_error', FLOAT, 1.0, '[0, 100]', '',
+       'scale of the allowance for the IRU lag having the other form; 0 = exact'),
+    _k(_F, 'iru_lag', ENUM, 'first_order', '', '',
+       'IRU lag model: first_order (tau = iru.delay, estimate at the stamp) or delay (the '
+       'ICD\'s pure delay)', choices=('first_order', 'delay')),
+    _k(_F, 'use_message_covariance', BOOL, True, '', '',
+       'use the Imu messages\' diagonal variances when present and plausible'),
+    _k(_F, 'freeze_misalignment', BOOL, True, '', '',
+       'seed modification 1: misalignments estimated only while their thruster fires'),
+    _k(_F, 'freeze_cg', BOOL, True, '', '',
+       'seed modification 2: c.g. estimated only while a divert thruster fires'),
+    _k(_F, 'adaptive_switching', BOOL, True, '', '',
+       'seed modification 3: freeze c.g. and misalignments on a timing mismatch'),
+    _k(_F, 'switch_threshold', FLOAT, 0.10, '(0, 10]', '',
+       'timing-mismatch bound, fraction of the largest estimated divert thrust'),
+    _k(_F, 'switch_threshold_min', FLOAT, 20.0, '[0, 1e6]', 'N',
+       'lower limit of the timing-mismatch bound'),
+    _k(_F, 'thrust_on_fraction', FLOAT, 0.02, '(0, 1]', '',
+       'mean thrust / F_ss above which a thruster fires in an interval'),
+    _k(_F, 'gate_threshold', FLOAT, 1000.0, '[0, 1e12]', '',
+       'NIS gate of one IRU sample; 0 = off'),
+    _k(_F, 'gate_reset_count', FLOAT, 20.0, '(0, 1e6]', '',
+       'consecutive gated samples before the rates restart (as many pass ungated then)'),
+    _k(_F, 'jacobian_step', FLOAT, 1.0e-4, '(0, 0.1]', '',
+       'relative central-difference half-step of the Jacobians'),
+    _k(_F, 'max_gap', FLOAT, 0.5, '(0, 1e4]', 's',
+       'longer gaps between IRU samples reset the rates'),
+    _k(_F, 'reorder_window', FLOAT, 0.05, '[0, 10]', 's',
+       'live messages are released in stamp order after this window'),
+    _k(_F, 'calibrate_isp', BOOL, False, '', '',
+       'offline: scale both Isp so that the integrated final mass is mass_final'),
+    _k(_F, 'thrust_factor_sigma', FLOAT, 0.03, '(0, 1]', '',
+       'prior 1-sigma of the thrust-level factors'),
+    _k(_F, 'thrust_factor_process_noise', FLOAT, 1.0e-3, '[0, 1]', '1/sqrt(s)',
+       'random walk of the thrust-level factors'),
+    _k(_F, 'consider_thrust_factors', BOOL, True, '', '',
+       'carry ACS and estimated-divert thrust levels as considered states'),
+    _k(_F, 'iru_flex_sigma', FLOAT, 2.0e-5, '(0, 0.1]', 'rad',
+       'prior 1-sigma of the structural-deflection (tilt) states'),
+    _k(_F, 'iru_flex_process_noise', FLOAT, 1.0e-6, '[0, 0.1]', 'rad/sqrt(s)',
+       'random walk of the structural-deflection states'),
+    _k(_F, 'consider_iru_flex', BOOL, True, '', '',
+       'carry the IRU tilt and elastic velocity under each estimated divert as considered states'),
+    _k(_F, 'iru_flex_velocity_sigma', FLOAT, 2.0e-4, '(0, 10]', 'm/s',
+       'prior 1-sigma of the considered elastic-velocity states'),
+)
+#: the sections of :data:`KEYS`, in file order
+SECTIONS: tuple[str, ...] = tuple(dict.fromkeys(k.section for k in KEYS))
+#: sections other programs validate (``node``, ``monitor``) and ROS's own key
+FOREIGN_SECTIONS = ('node', 'monitor', 'use_sim_time')
+#: sections whose keys the live node declares read-only (they fix the state vector and
+#: describe the vehicle); the filter's tuning keys are writable
+READ_ONLY_SECTIONS = (_V, _T, _I, _0, _E)
+_BY_SECTION: dict[str, dict[str, Key]] = {
+    s: {k.name: k for k in KEYS if k.section == s} for s in SECTIONS}
+
+
+# --- validated values -------------------------------------------------------------------
+# Typed attribute names for the code that reads the values; what each key means, its
+# unit, default and bounds are in KEYS (and docs/parameters.md), nowhere else.
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Vehicle mass properties and geometry (section ``vehicle``)."""
 
     mass_initial: float
     mass_final: float
@@ -73,25 +316,13 @@ class VehicleParams:
         if self.mass_final == 0.0:
             return (0.0, 0.0, 0.0)
         dm = self.mass_initial - self.mass_final
-        return tuple((a - b) / dm for a, b in zip(self.inertia_initial, self.inertia_final))
+        a0, a1, a2 = ((a - b) / dm for a, b in zip(self.inertia_initial, self.inertia_final))
+        return (a0, a1, a2)
 
 
 @dataclass(frozen=True)
 class ThrusterParams:
-    """
-    Steady thrust and valve dynamics per family (ICD sections 3 and 6).
-
-    Attributes
-    ----------
-    divert_thrust, acs_thrust : tuple of float
-        Steady-state thrust F_ss in N of dvt1..dvt4 and acs1..acs4.
-    divert_on_delay, divert_off_delay, acs_on_delay, acs_off_delay : float
-        Command-to-valve delays in s.
-    divert_natural_frequency, acs_natural_frequency : float
-        omega_n of the second-order thrust response, rad/s.
-    divert_damping, acs_damping : float
-        zeta of the second-order thrust response (> 0).
-    """
+    """Steady thrust and valve dynamics per family (section ``thrusters``)."""
 
     divert_thrust: tuple[float, float, float, float]
     divert_on_delay: float
@@ -107,20 +338,7 @@ class ThrusterParams:
 
 @dataclass(frozen=True)
 class IruParams:
-    """
-    Inertial reference unit (ICD sections 4 and 6, ``iru``).
-
-    Attributes
-    ----------
-    sample_period : float
-        T in s.
-    delay : float
-        IRU lag taken as a pure delay, s.
-    position : tuple of float
-        r_iru from the nominal c.g. in body axes, m.
-    gyro_noise, accel_noise : float
-        1-sigma per sample in rad/s and m/s^2; 0 means use the filter default.
-    """
+    """Inertial reference unit (section ``iru``)."""
 
     sample_period: float
     delay: float
@@ -131,7 +349,7 @@ class IruParams:
 
 @dataclass(frozen=True)
 class InitialParams:
-    """Initial rates (rad/s) at the start of the first IRU interval, attitude (rad)."""
+    """Initial rates and attitude (section ``initial``)."""
 
     rates: tuple[float, float, float]
     attitude: tuple[float, float, float]
@@ -140,171 +358,68 @@ class InitialParams:
 @dataclass(frozen=True)
 class EstimateParams:
     """
-    Which parameters are estimated (``estimate``).
+    Which parameters are estimated (section ``estimate``).
 
-    Attributes
-    ----------
-    divert_thrusters : tuple of int
-        Divert thrusters (1..4) whose two misalignments are states.
-    z_cg : bool
-        Estimate z_cg too (it is second-order observable only; off by default).
-    thrust_factors : tuple of str
-        Valves (``acs1..acs4``, ``dvt1..dvt4``) whose thrust-level factor (true / nominal
-        thrust, state ``k_<valve>``) is estimated. Empty in the seed-faithful set-up.
-    iru_flex : tuple of str
-        Valves whose structural deflection at the IRU is estimated: three states
-        ``flex_<valve>_<x|y|z>`` per valve, the IRU's attitude offset (rad, body axes)
-        while that thruster produces its steady thrust, proportional to its thrust.
-        Empty in the seed-faithful set-up.
-    mode : str
-        ``full`` (rates, c.g. offsets, misalignments from gyros and accelerometers) or
-        ``rate_only`` (the seed's alternative for untrusted accelerometers: rates and
-        the divert-induced disturbance torque of one divert thruster, from the gyros
-        alone; states ``torque_<axis>_dvtN``, N m at steady thrust).
+    Lists come sorted: ``divert_thrusters`` by number, valve lists in
+    :data:`VALVE_NAMES` order, without repeats.
     """
 
-    divert_thrusters: tuple[int, ...] = (1,)
-    z_cg: bool = False
-    thrust_factors: tuple[str, ...] = ()
-    iru_flex: tuple[str, ...] = ()
-    mode: str = 'full'
+    divert_thrusters: tuple[int, ...]
+    z_cg: bool
+    thrust_factors: tuple[str, ...]
+    iru_flex: tuple[str, ...]
+    mode: str
 
 
 @dataclass(frozen=True)
 class FilterParams:
     """
-    Filter tuning (``filter``), all defaulted for the reference vehicle.
+    Filter tuning (section ``filter``), every key defaulted for the reference vehicle.
 
-    Process noises are square roots of continuous white-noise spectral densities, so
-    a random walk grows by ``noise * sqrt(dt)`` in ``dt`` seconds.
-
-    Attributes
-    ----------
-    rate_process_noise : float
-        rad/s^2/sqrt(Hz): unmodelled angular acceleration (ACS thrust errors).
-    cg_process_noise : float
-        m/sqrt(s) while a divert thruster fires.
-    cg_process_noise_off : float
-        m/sqrt(s) while none fires (the seed's reduced c.g. process noise).
-    misalignment_process_noise : float
-        rad/sqrt(s).
-    initial_rate_sigma, initial_cg_sigma, initial_misalignment_sigma : float
-        Prior 1-sigma of rates (rad/s), c.g. offsets (m), misalignments (rad).
-    initial_cg : tuple of float
-        Prior x_cg, y_cg (m); the prior of an estimated z_cg is ``vehicle.z_cg``.
-    gyro_noise_default, accel_noise_default : float
-        1-sigma per sample used when ``iru.*_noise`` is 0 and the message gives none.
-    gyro_model_error, accel_model_error : float
-        1-sigma per sample of unmodelled measurement error (vibration, quantisation,
-        IRU dynamics that are not a pure delay), rad/s and m/s^2, added to R: the
-        starting value of the covariance-matching estimate when that is on.
-    timing_uncertainty : float
-        s, 1-sigma of the valve timing against the configured delays: measurement noise
-        is added at every predicted thrust step in proportion to it.
-    noise_adaptation_time : float
-        s; time constant of the covariance-matching estimate of the unmodelled
-        measurement error from the innovations; 0 keeps the model errors fixed.
-    lag_model_error : float
-        Scale of the measurement-noise allowance for the IRU lag not being a pure delay:
-        1.0 allows, per sample, half the difference a first-order lag of time constant
-        ``iru.delay`` makes at a step inside the sample (``0.5 tau/T`` of a specific-force
-        step, ``0.5 tau^2/T`` of an angular-acceleration step), also on the next
-        sample; 0 trusts the pure-delay model exactly.
-    iru_lag : str
-        How the filter models the IRU's lag (ICD section 4): ``first_order`` (a lag
-        ``tau s' = x - s`` with ``tau = iru.delay``; the interval is
-        ``[t_k - T, t_k]`` and the estimate time is the stamp) or ``delay`` (the
-        ICD's pure delay: the interval is ``[t_k - T - delay, t_k - delay]``).
-    use_message_covariance : bool
-        Use the Imu message's diagonal variances when present and plausible.
-    freeze_misalignment : bool
-        Seed modification 1: misalignments estimated only while their thruster fires.
-    freeze_cg : bool
-        Seed modification 2: c.g. estimated only while a divert thruster fires.
-    adaptive_switching : bool
-        Seed modification 3: freeze c.g./misalignment estimation on timing mismatch.
-    switch_threshold : float
-        Timing-mismatch bound, as a fraction of the largest estimated divert thrust,
-        on the difference between accelerometer-implied and valve-model divert force.
-    switch_threshold_min : float
-        Lower bound of the timing-mismatch threshold, N.
-    thrust_on_fraction : float
-        A thruster produces thrust in an interval when its mean thrust exceeds this
-        fraction of its steady thrust.
-    gate_threshold : float
-        Mahalanobis (NIS) gate of one IRU sample; 0 disables gating. Good samples of the
-        reference vehicle's cases stay below 30 and of a 3x heavier vehicle with a 200-Hz
-        IRU below 300; a 0.1 rad/s gyro spike gives 300-900, a 1 rad/s one 1e4-1e5.
-    gate_reset_count : float
-        After this many consecutive gated samples the rates restart from the measurement
-        and as many samples pass ungated, so the gate cannot lock a lost filter out; a
-        (re)started filter also runs that many samples ungated (its prior is arbitrary).
-    jacobian_step : float
-        Central-difference half-steps are ``jacobian_step * max(|x_i|, scale_i)``.
-    max_gap : float
-        s; a gap between IRU samples longer than this resets the rate states.
-    reorder_window : float
-        s; live messages are released in stamp order after this window.
-    calibrate_isp : bool
-        Offline only: scale both Isp so that the integrated final mass is mass_final.
-    thrust_factor_sigma : float
-        Prior 1-sigma of the thrust-level factors (fraction of nominal thrust).
-    thrust_factor_process_noise : float
-        1/sqrt(s): slow random walk of the thrust-level factors.
-    consider_thrust_factors : bool
-        Carry the thrust-level uncertainty of the ACS and the estimated divert thrusters
-        as considered states (never updated), so that the reported sigma covers it.
-    iru_flex_sigma : float
-        rad, prior 1-sigma of the structural-deflection states (estimated or considered).
-    iru_flex_process_noise : float
-        rad/sqrt(s): slow random walk of the structural-deflection states.
-    consider_iru_flex : bool
-        Carry the structural deflection at the IRU under each estimated divert thruster
-        as considered states (never updated), so that the gain discounts it and sigma
-        covers it: the tilt (``flex_<valve>_<axis>``, unless estimated) and the elastic
-        velocity (``flexv_<valve>_<axis>``).
-    iru_flex_velocity_sigma : float
-        m/s, prior 1-sigma of the considered elastic-velocity states: the IRU's velocity
-        relative to the rigid body, per steady thrust, whose jump at each valve edge the
-        accelerometers see over the interval that contains it.
+    Process noises are square roots of continuous white-noise spectral densities, so a
+    random walk grows by ``noise * sqrt(dt)`` in ``dt`` seconds.
     """
 
-    rate_process_noise: float = 0.01
-    cg_process_noise: float = 1.0e-4
-    cg_process_noise_off: float = 1.0e-6
-    misalignment_process_noise: float = 2.0e-4
-    initial_rate_sigma: float = 0.01
-    initial_cg_sigma: float = 0.02
-    initial_misalignment_sigma: float = 0.03
-    initial_cg: tuple[float, float] = (0.0, 0.0)
-    gyro_noise_default: float = 0.0005
-    accel_noise_default: float = 0.005
-    gyro_model_error: float = 0.002
-    accel_model_error: float = 0.01
-    noise_adaptation_time: float = 0.0
-    timing_uncertainty: float = 0.002
-    lag_model_error: float = 1.0
-    iru_lag: str = 'first_order'
-    use_message_covariance: bool = True
-    freeze_misalignment: bool = True
-    freeze_cg: bool = True
-    adaptive_switching: bool = True
-    switch_threshold: float = 0.10
-    switch_threshold_min: float = 20.0
-    thrust_on_fraction: float = 0.02
-    gate_threshold: float = 1000.0
-    gate_reset_count: float = 20.0
-    jacobian_step: float = 1.0e-4
-    max_gap: float = 0.5
-    reorder_window: float = 0.05
-    calibrate_isp: bool = False
-    thrust_factor_sigma: float = 0.03
-    thrust_factor_process_noise: float = 1.0e-3
-    consider_thrust_factors: bool = True
-    iru_flex_sigma: float = 2.0e-5
-    iru_flex_process_noise: float = 1.0e-6
-    consider_iru_flex: bool = True
-    iru_flex_velocity_sigma: float = 2.0e-4
+    rate_process_noise: float
+    cg_process_noise: float
+    cg_process_noise_off: float
+    misalignment_process_noise: float
+    initial_rate_sigma: float
+    initial_cg_sigma: float
+    initial_misalignment_sigma: float
+    initial_cg: tuple[float, float]
+    gyro_noise_default: float
+    accel_noise_default: float
+    gyro_model_error: float
+    accel_model_error: float
+    noise_adaptation_time: float
+    timing_uncertainty: float
+    lag_model_error: float
+    iru_lag: str
+    use_message_covariance: bool
+    freeze_misalignment: bool
+    freeze_cg: bool
+    adaptive_switching: bool
+    switch_threshold: float
+    switch_threshold_min: float
+    thrust_on_fraction: float
+    gate_threshold: float
+    gate_reset_count: float
+    jacobian_step: float
+    max_gap: float
+    reorder_window: float
+    calibrate_isp: bool
+    thrust_factor_sigma: float
+    thrust_factor_process_noise: float
+    consider_thrust_factors: bool
+    iru_flex_sigma: float
+    iru_flex_process_noise: float
+    consider_iru_flex: bool
+    iru_flex_velocity_sigma: float
+
+
+_CLASSES: dict[str, type] = {_V: VehicleParams, _T: ThrusterParams, _I: IruParams,
+                             _0: InitialParams, _E: EstimateParams, _F: FilterParams}
 
 
 @dataclass(frozen=True)
@@ -315,8 +430,8 @@ class Params:
     thrusters: ThrusterParams
     iru: IruParams
     initial: InitialParams
-    estimate: EstimateParams = field(default_factory=EstimateParams)
-    filter: FilterParams = field(default_factory=FilterParams)
+    estimate: EstimateParams
+    filter: FilterParams
     #: sha256 of the file the parameters came from ('' when built in code)
     source_sha256: str = ''
     source_path: str = ''
@@ -419,157 +534,226 @@ class Params:
         return out
 
 
-# --- schema ---------------------------------------------------------------------------
-# kind: 'pos' > 0, 'nonneg' >= 0, 'any' finite, 'bool', 'int' ; length: None for scalar
+# --- validation -----------------------------------------------------------------------
 
-_MUST: dict[str, dict[str, tuple[str, int | None]]] = {
-    'vehicle': {
-        'mass_initial': ('pos', None),
-        'mass_final': ('nonneg', None),
-        'inertia_initial': ('pos', 3),
-        'inertia_final': ('pos', 3),
-        'isp_divert': ('pos', None),
-        'isp_acs': ('pos', None),
-        'acs_roll_arm': ('pos', None),
-        'acs_arm': ('pos', None),
-        'acs_cant': ('any', None),
-        'divert_arm': ('pos', None),
-        'z_cg': ('any', None),
-        'gravity': ('nonneg', None),
-    },
-    'thrusters': {
-        'divert_thrust': ('nonneg', 4),
-        'divert_on_delay': ('nonneg', None),
-        'divert_off_delay': ('nonneg', None),
-        'divert_natural_frequency': ('pos', None),
-        'divert_damping': ('pos', None),
-        'acs_thrust': ('nonneg', 4),
-        'acs_on_delay': ('nonneg', None),
-        'acs_off_delay': ('nonneg', None),
-        'acs_natural_frequency': ('pos', None),
-        'acs_damping': ('pos', None),
-    },
-    'iru': {
-        'sample_period': ('pos', None),
-        'delay': ('nonneg', None),
-        'position': ('any', 3),
-        'gyro_noise': ('nonneg', None),
-        'accel_noise': ('nonneg', None),
-    },
-    'initial': {
-        'rates': ('any', 3),
-        'attitude': ('any', 3),
-    },
-}
-
-_FILTER_KINDS: dict[str, tuple[str, int | None]] = {
-    'rate_process_noise': ('nonneg', None),
-    'cg_process_noise': ('nonneg', None),
-    'cg_process_noise_off': ('nonneg', None),
-    'misalignment_process_noise': ('nonneg', None),
-    'initial_rate_sigma': ('pos', None),
-    'initial_cg_sigma': ('pos', None),
-    'initial_misalignment_sigma': ('pos', None),
-    'initial_cg': ('any', 2),
-    'gyro_noise_default': ('pos', None),
-    'accel_noise_default': ('pos', None),
-    'gyro_model_error': ('nonneg', None),
-    'accel_model_error': ('nonneg', None),
-    'noise_adaptation_time': ('nonneg', None),
-    'timing_uncertainty': ('nonneg', None),
-    'lag_model_error': ('nonneg', None),
-    'iru_lag': ('lag', None),
-    'use_message_covariance': ('bool', None),
-    'freeze_misalignment': ('bool', None),
-    'freeze_cg': ('bool', None),
-    'adaptive_switching': ('bool', None),
-    'switch_threshold': ('pos', None),
-    'switch_threshold_min': ('nonneg', None),
-    'thrust_on_fraction': ('pos', None),
-    'gate_threshold': ('nonneg', None),
-    'gate_reset_count': ('pos', None),
-    'jacobian_step': ('pos', None),
-    'max_gap': ('pos', None),
-    'reorder_window': ('nonneg', None),
-    'calibrate_isp': ('bool', None),
-    'thrust_factor_sigma': ('pos', None),
-    'thrust_factor_process_noise': ('nonneg', None),
-    'consider_thrust_factors': ('bool', None),
-    'iru_flex_sigma': ('pos', None),
-    'iru_flex_process_noise': ('nonneg', None),
-    'consider_iru_flex': ('bool', None),
-    'iru_flex_velocity_sigma': ('pos', None),
-}
+_SHORT = reprlib.Repr()
+_SHORT.maxlevel, _SHORT.maxstring, _SHORT.maxother = 2, 40, 40
+_SHORT.maxlist = _SHORT.maxtuple = _SHORT.maxdict = _SHORT.maxset = 5
 
 
-def _valve_list(section: Mapping[str, Any], key: str, thr: Mapping[str, Any]) -> list[str]:
+def short(value: Any, limit: int = 60) -> str:
     """
-    ``estimate.<key>``: distinct valve names with non-zero thrust, in the given order.
+    Quote a value for a one-line message, however large or deep it is.
 
-    An unset value (what a ROS 2 parameter override makes of ``[]``) is no valves.
+    Parameters
+    ----------
+    value : Any
+        What a file or caller gave.
+    limit : int
+        Longest text returned.
+
+    Returns
+    -------
+    str
+        A ``repr`` with long strings, lists and mappings elided.
     """
-    names = section.get(key)
-    if names is None:
-        return []
-    if isinstance(names, (str, bytes)) or not hasattr(names, '__iter__'):
-        raise ParamError(f'estimate.{key}: expected a list of valve names, got {names!r}')
-    out = []
-    for i, name in enumerate(names):
-        if name not in VALVE_NAMES:
-            raise ParamError(f'estimate.{key}[{i}]: expected one of '
-                             f'{", ".join(VALVE_NAMES)}, got {name!r}')
-        f_ss = (thr['acs_thrust'] + thr['divert_thrust'])[VALVE_NAMES.index(name)]
-        if f_ss <= 0.0:
-            raise ParamError(f'estimate.{key}[{i}]: {name} has zero thrust')
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 128:
+        return f'<an integer of about {int(value.bit_length() * 0.30103)} digits>'
+    try:
+        text = ' '.join(_SHORT.repr(value).split())
+    except Exception:  # noqa: BLE001 - a message must never fail on the value it quotes
+        text = f'<{type(value).__name__}>'
+    return text if len(text) <= limit else text[:limit - 3] + '...'
+
+
+def _number(path: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParamError(f'{path}: expected a number, got {type(value).__name__} '
+                         f'{short(value)}')
+    try:
+        x = float(value)
+    except OverflowError:
+        x = math.inf
+    if not math.isfinite(x):
+        raise ParamError(f'{path}: expected a finite number, got {short(value)}')
+    return x
+
+
+def _bounded(path: str, value: Any, key: Key) -> float:
+    x = _number(path, value)
+    interval = key.interval
+    if interval is not None:
+        lo, hi, lo_in, hi_in = interval
+        lo_text, hi_text = (t.strip() for t in key.bounds[1:-1].split(','))
+        unit = f' {key.unit}' if key.unit else ''
+        if x < lo or (x == lo and not lo_in):
+            raise ParamError(f'{path}: must be {">=" if lo_in else ">"} {lo_text}{unit}, '
+                             f'got {short(value)}')
+        if x > hi or (x == hi and not hi_in):
+            raise ParamError(f'{path}: must be {"<=" if hi_in else "<"} {hi_text}{unit}, '
+                             f'got {short(value)}')
+    return x
+
+
+def _is_list(value: Any) -> bool:
+    return (hasattr(value, '__len__') and hasattr(value, '__iter__')
+            and not isinstance(value, (str, bytes, Mapping)))
+
+
+def _thrusters(path: str, value: Any) -> tuple[int, ...]:
+    if not _is_list(value):
+        raise ParamError(f'{path}: expected a list of thruster numbers, got {short(value)}')
+    out: list[int] = []
+    for i, n in enumerate(value):
+        if isinstance(n, bool) or not isinstance(n, (int, float)) or n not in (1, 2, 3, 4):
+            raise ParamError(f'{path}[{i}]: expected 1, 2, 3 or 4, got {short(n)}')
+        if int(n) in out:
+            raise ParamError(f'{path}[{i}]: thruster {int(n)} listed twice')
+        out.append(int(n))
+    return tuple(out)
+
+
+def _valves(path: str, value: Any) -> tuple[str, ...]:
+    if value is None:   # what a ROS 2 parameter override makes of []
+        return ()
+    if not _is_list(value):
+        raise ParamError(f'{path}: expected a list of valve names, got {short(value)}')
+    out: list[str] = []
+    for i, name in enumerate(value):
+        if not isinstance(name, str) or name not in VALVE_NAMES:
+            raise ParamError(f'{path}[{i}]: expected one of {", ".join(VALVE_NAMES)}, '
+                             f'got {short(name)}')
         if name not in out:
             out.append(name)
-    return out
+    return tuple(out)
 
 
-def _number(key: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ParamError(f'{key}: expected a number, got {type(v).__name__} {v!r}')
-    x = float(v)
-    if not math.isfinite(x):
-        raise ParamError(f'{key}: expected a finite number, got {v!r}')
-    return x
+def check_value(key: Key, value: Any) -> Any:
+    """
+    Validate one key's value against its declaration (kind, length, bounds).
+
+    Parameters
+    ----------
+    key : Key
+        The declaration.
+    value : Any
+        What the file gave.
+
+    Returns
+    -------
+    Any
+        The value as the dataclasses hold it (floats, tuples).
+
+    Raises
+    ------
+    ParamError
+        Naming the key (and the element of a list).
+    """
+    path = key.path
+    if key.kind == FLOAT:
+        return _bounded(path, value, key)
+    if key.kind == BOOL:
+        if not isinstance(value, bool):
+            raise ParamError(f'{path}: expected true or false, got {short(value)}')
+        return value
+    if key.kind == ENUM:
+        if not isinstance(value, str) or value not in key.choices:
+            choices = ' or '.join(repr(c) for c in key.choices)
+            raise ParamError(f'{path}: expected {choices}, got {short(value)}')
+        return value
+    if key.kind == FLOATS:
+        if not _is_list(value):
+            raise ParamError(f'{path}: expected a list of {key.length} numbers, '
+                             f'got {short(value)}')
+        if len(value) != key.length:
+            raise ParamError(f'{path}: expected {key.length} numbers, got {len(value)}')
+        return tuple(_bounded(f'{path}[{i}]', e, key) for i, e in enumerate(value))
+    if key.kind == THRUSTERS:
+        return _thrusters(path, value)
+    return _valves(path, value)
 
 
-def _check(key: str, v: Any, kind: str, length: int | None) -> Any:
-    if kind == 'bool':
-        if not isinstance(v, bool):
-            raise ParamError(f'{key}: expected true or false, got {v!r}')
-        return v
-    if kind == 'lag':
-        if v not in ('delay', 'first_order'):
-            raise ParamError(f"{key}: expected 'delay' or 'first_order', got {v!r}")
-        return v
-    if length is not None:
-        if isinstance(v, (str, bytes)) or not hasattr(v, '__len__'):
-            raise ParamError(f'{key}: expected a list of {length} numbers, got {v!r}')
-        if len(v) != length:
-            raise ParamError(f'{key}: expected {length} numbers, got {len(v)}')
-        vals = tuple(_number(f'{key}[{i}]', e) for i, e in enumerate(v))
-        for i, x in enumerate(vals):
-            _bound(f'{key}[{i}]', x, kind)
-        return vals
-    x = _number(key, v)
-    _bound(key, x, kind)
-    return x
+def _close(name: Any, candidates: Iterable[str]) -> str:
+    """The declared name a misspelt one most resembles, or ''."""
+    if not isinstance(name, str) or len(name) > 100:
+        return ''
+    close = difflib.get_close_matches(name, list(candidates), n=1)
+    return close[0] if close else ''
 
 
-def _bound(key: str, x: float, kind: str) -> None:
-    if kind == 'pos' and not x > 0.0:
-        raise ParamError(f'{key}: must be > 0, got {x!r}')
-    if kind == 'nonneg' and x < 0.0:
-        raise ParamError(f'{key}: must be >= 0, got {x!r}')
+def _check_names(root: Mapping[str, Any]) -> None:
+    """Refuse unknown sections and keys, suggesting the declared name they resemble."""
+    for name in root:
+        if name not in _BY_SECTION and name not in FOREIGN_SECTIONS:
+            close = _close(name, SECTIONS + FOREIGN_SECTIONS)
+            raise ParamError(f'unknown section `{short(name)}`'
+                             + (f' (did you mean `{close}`?)' if close else ''))
+    for section in SECTIONS:
+        sec = _section(root, section)
+        declared = _BY_SECTION[section]
+        for name in sec:
+            if name in declared:
+                continue
+            text = f'unknown key `{section}.{short(name)}`'
+            close = _close(name, declared)
+            if close:
+                text += f' (did you mean `{close}`?)'
+                if close not in sec and declared[close].required:
+                    text += f'; {section}.{close}: missing (required by the ICD)'
+            raise ParamError(text)
 
 
 def _section(root: Mapping[str, Any], name: str) -> Mapping[str, Any]:
     sec = root.get(name, {})
+    if sec is None and name in (_E, _F):
+        return {}
     if not isinstance(sec, Mapping):
-        raise ParamError(f'{name}: expected a mapping of keys, got {sec!r}')
+        raise ParamError(f'{name}: expected a mapping of keys, got {short(sec)}')
     return sec
+
+
+def _section_values(root: Mapping[str, Any], section: str) -> dict[str, Any]:
+    sec = _section(root, section)
+    out = {}
+    for name, key in _BY_SECTION[section].items():
+        if name in sec:
+            out[name] = check_value(key, sec[name])
+        elif key.required:
+            raise ParamError(f'{key.path}: missing (required by the ICD)')
+        else:
+            out[name] = key.default
+    return out
+
+
+def _check_relations(v: dict[str, dict[str, Any]]) -> None:
+    """The rules that tie one key to another; each refusal names the dependent key."""
+    veh, thr, iru, est, filt = v[_V], v[_T], v[_I], v[_E], v[_F]
+    if veh['mass_final'] != 0.0 and not veh['mass_final'] < veh['mass_initial']:
+        raise ParamError('vehicle.mass_final: must be 0 (not measured) or below '
+                         f'vehicle.mass_initial, got {short(veh["mass_final"])}')
+    if max(thr['divert_thrust']) <= 0.0:
+        raise ParamError('thrusters.divert_thrust: at least one thruster must have thrust')
+    if iru['delay'] >= 10 * iru['sample_period']:
+        raise ParamError(f'iru.delay: {short(iru["delay"])} s is implausible for a sample '
+                         f'period of {short(iru["sample_period"])} s')
+    for i, n in enumerate(est['divert_thrusters']):
+        if thr['divert_thrust'][n - 1] <= 0.0:
+            raise ParamError(f'estimate.divert_thrusters[{i}]: thruster {n} has zero '
+                             'thrust in thrusters.divert_thrust')
+    thrust = thr['acs_thrust'] + thr['divert_thrust']
+    for name in ('thrust_factors', 'iru_flex'):
+        for i, valve in enumerate(est[name]):
+            if thrust[VALVE_NAMES.index(valve)] <= 0.0:
+                raise ParamError(f'estimate.{name}[{i}]: {valve} has zero thrust')
+    if est['mode'] == 'rate_only':
+        if len(est['divert_thrusters']) != 1:
+            raise ParamError('estimate.divert_thrusters: rate_only mode takes exactly one '
+                             f'divert thruster, got {list(est["divert_thrusters"])!r}')
+        if est['z_cg'] or est['thrust_factors'] or est['iru_flex']:
+            raise ParamError('estimate.mode: rate_only cannot estimate z_cg, thrust '
+                             'factors or IRU flex (rates cannot separate them)')
+    if filt['cg_process_noise_off'] > filt['cg_process_noise']:
+        raise ParamError('filter.cg_process_noise_off: must not exceed filter.cg_process_noise')
 
 
 def nest(flat: Mapping[str, Any]) -> dict[str, Any]:
@@ -622,150 +806,285 @@ def params_from_mapping(root: Mapping[str, Any], *, source_sha256: str = '',
         Naming the first offending key.
     """
     if not isinstance(root, Mapping):
-        raise ParamError('ros__parameters: expected a mapping')
-    # 'node' holds the live node's own settings (validated by the node), 'monitor' the live
-    # monitor's tolerances (validated by kew-estimator monitor); use_sim_time is ROS's
-    known = set(_MUST) | {'estimate', 'filter', 'monitor', 'node', 'use_sim_time'}
-    for name in root:
-        if name not in known:
-            raise ParamError(f'{name}: unknown parameter section')
-    built: dict[str, Any] = {}
-    for sec_name, schema in _MUST.items():
-        sec = _section(root, sec_name)
-        vals = {}
-        for key, (kind, length) in schema.items():
-            full = f'{sec_name}.{key}'
-            if key not in sec:
-                raise ParamError(f'{full}: missing (required by the ICD)')
-            vals[key] = _check(full, sec[key], kind, length)
-        for key in sec:
-            if key not in schema:
-                raise ParamError(f'{sec_name}.{key}: unknown key')
-        built[sec_name] = vals
+        raise ParamError(f'ros__parameters: expected a mapping, got {short(root)}')
+    _check_names(root)
+    values = {section: _section_values(root, section) for section in SECTIONS}
+    _check_relations(values)
+    est = values[_E]
+    est['divert_thrusters'] = tuple(sorted(est['divert_thrusters']))
+    for name in ('thrust_factors', 'iru_flex'):
+        est[name] = tuple(v for v in VALVE_NAMES if v in est[name])
+    built = {section: _CLASSES[section](**vals) for section, vals in values.items()}
+    return Params(**built, source_sha256=source_sha256, source_path=source_path)
 
-    v = built['vehicle']
-    if v['mass_final'] != 0.0 and not v['mass_final'] < v['mass_initial']:
-        raise ParamError('vehicle.mass_final: must be 0 (not measured) or below '
-                         f'vehicle.mass_initial, got {v["mass_final"]!r}')
-    if not 0.0 <= v['acs_cant'] <= math.pi / 2:
-        raise ParamError(f'vehicle.acs_cant: must be within [0, pi/2] rad, got {v["acs_cant"]!r}')
-    thr = built['thrusters']
-    if max(thr['divert_thrust']) <= 0.0:
-        raise ParamError('thrusters.divert_thrust: at least one thruster must have thrust')
-    iru = built['iru']
-    if iru['delay'] >= 10 * iru['sample_period']:
-        raise ParamError(f'iru.delay: {iru["delay"]!r} s is implausible for a sample period '
-                         f'of {iru["sample_period"]!r} s')
 
-    est_sec = _section(root, 'estimate')
-    for key in est_sec:
-        if key not in ('divert_thrusters', 'z_cg', 'thrust_factors', 'iru_flex', 'mode'):
-            raise ParamError(f'estimate.{key}: unknown key')
-    dts = est_sec.get('divert_thrusters', [1])
-    if isinstance(dts, (str, bytes)) or not hasattr(dts, '__iter__'):
-        raise ParamError(f'estimate.divert_thrusters: expected a list of thruster numbers, '
-                         f'got {dts!r}')
-    dt_list = []
-    for i, n in enumerate(dts):
-        if isinstance(n, bool) or not isinstance(n, (int, float)) or n != int(n) \
-                or int(n) not in (1, 2, 3, 4):
-            raise ParamError(f'estimate.divert_thrusters[{i}]: expected 1, 2, 3 or 4, got {n!r}')
-        if int(n) in dt_list:
-            raise ParamError(f'estimate.divert_thrusters[{i}]: thruster {int(n)} listed twice')
-        if thr['divert_thrust'][int(n) - 1] <= 0.0:
-            raise ParamError(f'estimate.divert_thrusters[{i}]: thruster {int(n)} has zero '
-                             'thrust in thrusters.divert_thrust')
-        dt_list.append(int(n))
-    z_cg = est_sec.get('z_cg', False)
-    if not isinstance(z_cg, bool):
-        raise ParamError(f'estimate.z_cg: expected true or false, got {z_cg!r}')
-    tf_list = _valve_list(est_sec, 'thrust_factors', thr)
-    flex_list = _valve_list(est_sec, 'iru_flex', thr)
-    mode = est_sec.get('mode', 'full')
-    if mode not in ('full', 'rate_only'):
-        raise ParamError(f"estimate.mode: expected 'full' or 'rate_only', got {mode!r}")
-    if mode == 'rate_only':
-        if len(dt_list) != 1:
-            raise ParamError('estimate.divert_thrusters: rate_only mode takes exactly one '
-                             f'divert thruster, got {dt_list!r}')
-        if z_cg or tf_list or flex_list:
-            raise ParamError('estimate.mode: rate_only cannot estimate z_cg, thrust '
-                             'factors or IRU flex (rates cannot separate them)')
-    estimate = EstimateParams(divert_thrusters=tuple(sorted(dt_list)), z_cg=z_cg,
-                              thrust_factors=tuple(v for v in VALVE_NAMES if v in tf_list),
-                              iru_flex=tuple(v for v in VALVE_NAMES if v in flex_list),
-                              mode=mode)
+# --- reading files ----------------------------------------------------------------------
 
-    filt_sec = _section(root, 'filter')
-    fvals = {}
-    for key, value in filt_sec.items():
-        if key not in _FILTER_KINDS:
-            raise ParamError(f'filter.{key}: unknown key')
-        kind, length = _FILTER_KINDS[key]
-        fvals[key] = _check(f'filter.{key}', value, kind, length)
-    filt = FilterParams(**fvals)
-    if filt.cg_process_noise_off > filt.cg_process_noise:
-        raise ParamError('filter.cg_process_noise_off: must not exceed filter.cg_process_noise')
+class _ParamLoader(yaml.SafeLoader):
+    """
+    A SafeLoader that refuses what no parameter file needs before it costs anything.
 
-    return Params(
-        vehicle=VehicleParams(**v),
-        thrusters=ThrusterParams(**thr),
-        iru=IruParams(**iru),
-        initial=InitialParams(**built['initial']),
-        estimate=estimate,
-        filter=filt,
-        source_sha256=source_sha256,
-        source_path=source_path,
-    )
+    Anchors and aliases are refused where they appear (ROS 2's own parser does not take
+    them either), so an alias bomb is refused at its first alias; nesting and the
+    number of values are counted as the document is composed, so neither a deep nor a
+    huge document is ever built; an integer is refused by its length before Python
+    converts it. Unquoted exponent forms without a dot (``1e-5``) are floats, as ROS 2
+    (rcl) reads them, although YAML 1.1 makes them strings.
+    """
+
+    def __init__(self, stream: Any) -> None:
+        super().__init__(stream)
+        self._depth = 0
+        self._nodes = 0
+
+    def _refuse(self, what: str, mark: Any) -> UnsafeYaml:
+        line = f' at line {mark.line + 1}' if mark is not None else ''
+        return UnsafeYaml(f'{what}{line}')
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        event = self.peek_event()
+        if isinstance(event, yaml.AliasEvent):
+            raise self._refuse(f'YAML alias `*{short(event.anchor, 30)}`: anchors and aliases '
+                               'are not accepted', event.start_mark)
+        if getattr(event, 'anchor', None) is not None:
+            raise self._refuse(f'YAML anchor `&{short(event.anchor, 30)}`: anchors and '
+                               'aliases are not accepted', event.start_mark)
+        self._nodes += 1
+        if self._nodes > MAX_NODES:
+            raise self._refuse(f'more than {MAX_NODES} values', event.start_mark)
+        nested = isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent))
+        self._depth += nested
+        try:
+            if self._depth > MAX_DEPTH:
+                raise self._refuse(f'nested deeper than {MAX_DEPTH} levels', event.start_mark)
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= nested
+
+    def construct_object(self, node: Any, deep: bool = False) -> Any:
+        try:
+            return super().construct_object(node, deep)
+        except (ValueError, OverflowError, TypeError) as exc:   # e.g. a 13th month
+            raise self._refuse(f'cannot read {short(node.value, 30)} as {node.tag} '
+                               f'({short(str(exc), 40)})', node.start_mark) from None
+
+    def construct_yaml_int(self, node: Any) -> Any:
+        text = self.construct_scalar(node)
+        if len(text) > MAX_NUMBER_CHARS:
+            raise self._refuse(f'an integer of {len(text)} characters', node.start_mark)
+        return super().construct_yaml_int(node)
+
+
+_ParamLoader.add_constructor('tag:yaml.org,2002:int', _ParamLoader.construct_yaml_int)
+_ParamLoader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$'),
+    list('-+0123456789.'))
 
 
 def yaml_load(stream: Any) -> Any:
     """
-    Parse YAML as the ROS 2 parameter parser reads numbers.
-
-    PyYAML follows YAML 1.1, where ``1e-5`` (no dot) is a string; ROS 2 (rcl) reads
-    it as a double. This safe loader resolves such unquoted scalars as floats too, so
-    that the node and the command line accept the same files.
+    Parse a parameter file's YAML safely, reading numbers as ROS 2 does.
 
     Parameters
     ----------
-    stream : bytes, str or file
-        The YAML text.
+    stream : bytes, str or binary file
+        The YAML text; at most :data:`MAX_FILE_BYTES` of it.
 
     Returns
     -------
     Any
         The parsed document.
+
+    Raises
+    ------
+    yaml.YAMLError
+        Invalid YAML, or :class:`UnsafeYaml` for a document refused as too large, too
+        deep or too many values, holding an anchor, alias or absurd integer.
     """
-    import yaml
-
-    global _YamlLoader
-    if _YamlLoader is None:
-        class _Loader(yaml.SafeLoader):
-            pass
-
-        _Loader.add_implicit_resolver(
-            'tag:yaml.org,2002:float',
-            re.compile(r'^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$'),
-            list('-+0123456789.'))
-        _YamlLoader = _Loader
-    return yaml.load(stream, Loader=_YamlLoader)  # noqa: S506 - a SafeLoader subclass
+    if hasattr(stream, 'read'):
+        stream = stream.read(MAX_FILE_BYTES + 1)
+    if len(stream) > MAX_FILE_BYTES:
+        raise UnsafeYaml(f'larger than {MAX_FILE_BYTES} bytes')
+    loader = _ParamLoader(stream)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
 
 
-_YamlLoader: Any = None
+def read_param_file(path: str | Path) -> tuple[Any, bytes]:
+    """
+    Read and parse a parameter file safely.
+
+    Parameters
+    ----------
+    path : str or Path
+        The YAML file.
+
+    Returns
+    -------
+    doc : Any
+        The parsed document.
+    raw : bytes
+        The file's bytes (for its sha256).
+
+    Raises
+    ------
+    ParamError
+        One line naming the file: unreadable, too large, not YAML, or refused.
+    """
+    p = Path(path)
+    try:
+        with open(p, 'rb') as fh:
+            raw = fh.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ParamError(f'{p}: cannot read parameter file ({exc.strerror or exc})') from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ParamError(f'{p}: refused: larger than {MAX_FILE_BYTES} bytes, which no '
+                         'parameter file needs')
+    try:
+        return yaml_load(raw), raw
+    except UnsafeYaml as exc:
+        raise ParamError(f'{p}: refused: {exc}') from None
+    except yaml.YAMLError as exc:
+        text = ' '.join(str(exc).split()) or 'invalid YAML'
+        raise ParamError(f'{p}: not valid YAML ({short(text, 160)})') from None
 
 
-def load_params(path: str | Path, node_name: str = 'kew_estimator') -> Params:
+def _fqn(node_name: str) -> str:
+    return node_name if node_name.startswith('/') else '/' + node_name
+
+
+def node_key_matches(key: Any, node_name: str) -> bool:
+    """
+    Tell whether a parameter file's top key applies to a node, as ROS 2 matches it.
+
+    Parameters
+    ----------
+    key : Any
+        The top key, e.g. ``kew_estimator``, ``/**``, ``/veh1/*``.
+    node_name : str
+        The node's fully qualified name (``/veh1/kew2``) or bare name (``kew2``).
+
+    Returns
+    -------
+    bool
+        True when ``*`` (one name token) and ``**`` (any number) make them equal.
+    """
+    if not isinstance(key, str):
+        return False
+    pattern = _fqn(key).strip('/').split('/')
+    name = _fqn(node_name).strip('/').split('/')
+    if len(pattern) > 16:
+        return False
+
+    def match(i: int, j: int) -> bool:
+        if i == len(pattern):
+            return j == len(name)
+        if pattern[i] == '**':
+            return any(match(i + 1, k) for k in range(j, len(name) + 1))
+        return j < len(name) and pattern[i] in ('*', name[j]) and match(i + 1, j + 1)
+
+    return match(0, 0)
+
+
+def _merge(into: dict[str, Any], more: Mapping[str, Any]) -> None:
+    for k, v in more.items():
+        if isinstance(v, Mapping) and isinstance(into.get(k), dict):
+            _merge(into[k], v)
+        else:
+            into[k] = dict(v) if isinstance(v, Mapping) else v
+
+
+def node_parameters(doc: Any, node_name: str = NODE_NAME, source: str = '') -> dict[str, Any]:
+    """
+    Return the ``ros__parameters`` a ROS 2 parameter file gives one node.
+
+    Parameters
+    ----------
+    doc : Any
+        The parsed file.
+    node_name : str
+        The node's name or fully qualified name.
+    source : str
+        The file, for messages.
+
+    Returns
+    -------
+    dict
+        Every matching top key's ``ros__parameters``, merged in file order.
+
+    Raises
+    ------
+    ParamError
+        When no top key matches the node (saying which keys there are) or a matching
+        one holds no ``ros__parameters`` mapping.
+    """
+    if not isinstance(doc, Mapping):
+        raise ParamError(f'{source}: expected a mapping with a `/**` or `{node_name}` key, '
+                         f'got {short(doc)}')
+    out: dict[str, Any] = {}
+    matched = [k for k in doc if node_key_matches(k, node_name)]
+    if not matched:
+        found = ', '.join(f'`{short(k, 30)}`' for k in list(doc)[:3]) or 'none'
+        raise ParamError(f'{source}: no parameters for node {_fqn(node_name)}: the file\'s '
+                         f'top keys ({found}) do not match it; key the file `/**:`')
+    for key in matched:
+        node = doc[key]
+        if not isinstance(node, Mapping) or not isinstance(node.get('ros__parameters'),
+                                                           (Mapping, type(None))):
+            raise ParamError(f'{short(key, 30)}.ros__parameters: missing in {source}')
+        _merge(out, node['ros__parameters'] or {})
+    return out
+
+
+def node_key_mismatch(files: Sequence[str | Path], node_name: str) -> str:
+    """
+    Explain why a node got no parameters from its files: their top keys do not match.
+
+    Parameters
+    ----------
+    files : sequence of str or Path
+        The ``--params-file`` arguments.
+    node_name : str
+        The node's fully qualified name.
+
+    Returns
+    -------
+    str
+        One line naming the files' top keys and the node, or '' when a file's top key
+        matches the node (or there are no files).
+    """
+    keys: list[Any] = []
+    for path in files:
+        try:
+            doc, _ = read_param_file(path)
+        except ParamError:
+            continue
+        if not isinstance(doc, Mapping):
+            continue
+        if any(node_key_matches(k, node_name) for k in doc):
+            return ''
+        keys += list(doc)
+    if not keys:
+        return ''
+    found = ', '.join(f'`{short(k, 30)}`' for k in keys[:3])
+    return (f'the parameter file\'s top keys ({found}) do not match node '
+            f'{_fqn(node_name)}; key the file `/**:`')
+
+
+def load_params(path: str | Path, node_name: str = NODE_NAME) -> Params:
     """
     Load and validate a ROS 2 parameter file.
 
     Parameters
     ----------
     path : str or Path
-        YAML file with ``<node_name>: ros__parameters: ...`` (``/**`` and
-        ``/<node_name>`` are accepted as the node key too, as ROS 2 does).
+        YAML file with ``/**: ros__parameters: ...`` or ``<node_name>: ...`` (any key
+        ROS 2 would match against the node, see :func:`node_key_matches`).
     node_name : str
-        Node whose parameters are read.
+        Node whose parameters are read, bare or fully qualified.
 
     Returns
     -------
@@ -777,29 +1096,142 @@ def load_params(path: str | Path, node_name: str = 'kew_estimator') -> Params:
     ParamError
         When the file cannot be read or parsed, or a key is refused.
     """
-    import yaml
+    doc, raw = read_param_file(path)
+    root = node_parameters(doc, node_name, str(path))
+    return params_from_mapping(root, source_sha256=hashlib.sha256(raw).hexdigest(),
+                               source_path=str(Path(path)))
 
-    p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise ParamError(f'{p}: cannot read parameter file ({exc.strerror})') from None
-    try:
-        doc = yaml_load(raw)
-    except yaml.YAMLError as exc:
-        first = str(exc).splitlines()[0] if str(exc) else 'invalid YAML'
-        raise ParamError(f'{p}: not valid YAML ({first})') from None
-    if not isinstance(doc, Mapping):
-        raise ParamError(f'{p}: expected a mapping with a {node_name} key')
-    node = None
-    for key in (node_name, f'/{node_name}', '/**'):
-        if key in doc:
-            node = doc[key]
-            break
-    if node is None:
-        raise ParamError(f'{node_name}: no such node key in {p}')
-    if not isinstance(node, Mapping) or 'ros__parameters' not in node:
-        raise ParamError(f'{node_name}.ros__parameters: missing in {p}')
-    return params_from_mapping(node['ros__parameters'] or {},
-                               source_sha256=hashlib.sha256(raw).hexdigest(),
-                               source_path=str(p))
+
+# --- what the table gives the node and the documentation ------------------------------
+
+@dataclass(frozen=True)
+class RosDeclaration:
+    """
+    One ROS 2 parameter the live node declares.
+
+    Attributes
+    ----------
+    name : str
+        Dotted parameter name, e.g. ``vehicle.mass_initial``.
+    ros_type : str
+        ``double``, ``bool``, ``string``, ``double_array``, ``integer_array`` or
+        ``string_array``.
+    value : Any
+        The validated value (lists as lists).
+    default : Any
+        The declared default, None for a required key.
+    description : str
+        Meaning and unit, one line.
+    constraints : str
+        Bounds (or choices) as text.
+    read_only : bool
+        Vehicle, thruster, IRU, initial-state and estimate keys are read-only; filter
+        tuning keys are not.
+    low, high : float or None
+        Closed range of a scalar double (an open end is given as its limit).
+    """
+
+    name: str
+    ros_type: str
+    value: Any
+    default: Any
+    description: str
+    constraints: str
+    read_only: bool
+    low: float | None = None
+    high: float | None = None
+
+
+def _constraints(key: Key) -> str:
+    if key.kind == ENUM:
+        return 'one of ' + ', '.join(key.choices)
+    if key.kind == THRUSTERS:
+        return 'distinct numbers 1..4'
+    if key.kind == VALVES:
+        return 'distinct names of ' + ', '.join(VALVE_NAMES)
+    if not key.bounds:
+        return ''
+    return f'{key.bounds} {key.unit}'.rstrip()
+
+
+def ros_declarations(params: Params) -> tuple[RosDeclaration, ...]:
+    """
+    Return the node's parameter declarations, one per key of :data:`KEYS`.
+
+    Parameters
+    ----------
+    params : Params
+        The validated values the node declares.
+
+    Returns
+    -------
+    tuple of RosDeclaration
+        In table order.
+    """
+    out = []
+    for key in KEYS:
+        value = getattr(getattr(params, key.section), key.name)
+        interval = key.interval if key.kind == FLOAT else None
+        unit = f' [{key.unit}]' if key.unit else ''
+        out.append(RosDeclaration(
+            name=key.path, ros_type=_ROS_TYPES[key.kind],
+            value=list(value) if isinstance(value, tuple) else value,
+            default=None if key.required else key.default,
+            description=key.meaning + unit, constraints=_constraints(key),
+            read_only=key.section in READ_ONLY_SECTIONS,
+            low=interval[0] if interval else None, high=interval[1] if interval else None))
+    return tuple(out)
+
+
+def _type_text(key: Key) -> str:
+    return {FLOAT: 'float', BOOL: 'bool', ENUM: 'string', FLOATS: f'{key.length} floats',
+            THRUSTERS: 'list of int', VALVES: 'list of valve names'}[key.kind]
+
+
+def _default_text(key: Key) -> str:
+    if key.required:
+        return 'required'
+    d = key.default
+    if isinstance(d, bool):
+        return 'true' if d else 'false'
+    if isinstance(d, tuple):
+        return '[' + ', '.join(str(e) for e in d) + ']'
+    return f'`{d}`' if isinstance(d, str) else repr(d)
+
+
+def parameters_markdown() -> str:
+    """
+    Render ``docs/parameters.md``: one table row per key of :data:`KEYS`.
+
+    Returns
+    -------
+    str
+        The Markdown text (regenerate the file with
+        ``python -m kew_estimator.core.params > docs/parameters.md``).
+    """
+    lines = [
+        '# Parameter file keys',
+        '',
+        ('Generated from `kew_estimator/core/params.py` (`python -m '
+         'kew_estimator.core.params > docs/parameters.md`); edit the table there.'),
+        '',
+        'Every key lives under `/**: ros__parameters:` (or `kew_estimator:`) in its section.',
+        'Keys marked *required* are the ICD\'s (section 6); every other key may be left out.',
+        ('Bounds: `(` excludes and `[` includes the end; a list\'s bounds hold for every '
+         'element. The sections `node` and `monitor` belong to the live node and the '
+         'monitor, which validate them.'),
+    ]
+    for section in SECTIONS:
+        lines += ['', f'## `{section}`', '',
+                  '| key | type | default | bounds | unit | meaning |',
+                  '|---|---|---|---|---|---|']
+        for key in _BY_SECTION[section].values():
+            bounds = key.bounds or _constraints(key)
+            cells = [f'`{key.path}`', _type_text(key), _default_text(key), bounds,
+                     key.unit, key.meaning]
+            lines.append('| ' + ' | '.join(c.replace('|', '\\|') for c in cells) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
+if __name__ == '__main__':
+    print(parameters_markdown(), end='')
