@@ -566,6 +566,13 @@ def short(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + '...'
 
 
+def _text(name: Any) -> str:
+    """A key or anchor as written (shortened), without the quotes of ``repr``."""
+    if isinstance(name, str) and len(name) <= 40 and name.isprintable():
+        return name
+    return short(name, 40)
+
+
 def _number(path: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParamError(f'{path}: expected a number, got {type(value).__name__} '
@@ -686,7 +693,7 @@ def _check_names(root: Mapping[str, Any]) -> None:
     for name in root:
         if name not in _BY_SECTION and name not in FOREIGN_SECTIONS:
             close = _close(name, SECTIONS + FOREIGN_SECTIONS)
-            raise ParamError(f'unknown section `{short(name)}`'
+            raise ParamError(f'unknown section `{_text(name)}`'
                              + (f' (did you mean `{close}`?)' if close else ''))
     for section in SECTIONS:
         sec = _section(root, section)
@@ -694,7 +701,7 @@ def _check_names(root: Mapping[str, Any]) -> None:
         for name in sec:
             if name in declared:
                 continue
-            text = f'unknown key `{section}.{short(name)}`'
+            text = f'unknown key `{section}.{_text(name)}`'
             close = _close(name, declared)
             if close:
                 text += f' (did you mean `{close}`?)'
@@ -820,12 +827,35 @@ def params_from_mapping(root: Mapping[str, Any], *, source_sha256: str = '',
 
 # --- reading files ----------------------------------------------------------------------
 
-class _ParamLoader(yaml.SafeLoader):
+# None when PyYAML was built without libyaml: slower, as safe
+_CParser: Any = getattr(getattr(yaml, 'cyaml', None), 'CParser', None)
+
+if _CParser is not None:
+    class _FastSafeLoader(yaml.composer.Composer, yaml.constructor.SafeConstructor,
+                          yaml.resolver.Resolver, _CParser):
+        """
+        SafeLoader whose events come from libyaml's scanner and parser (C).
+
+        The pure-Python scanner takes seconds over a file of the size cap; composing,
+        resolving and constructing stay PyYAML's Python classes, so that the checks of
+        :class:`_ParamLoader` see every event.
+        """
+
+        def __init__(self, stream: Any) -> None:
+            _CParser.__init__(self, stream)
+            yaml.composer.Composer.__init__(self)
+            yaml.constructor.SafeConstructor.__init__(self)
+            yaml.resolver.Resolver.__init__(self)
+else:
+    _FastSafeLoader = yaml.SafeLoader  # type: ignore[misc,assignment]
+
+
+class _ParamLoader(_FastSafeLoader):
     """
-    A SafeLoader that refuses what no parameter file needs before it costs anything.
+    A safe loader that refuses what no parameter file needs before it costs anything.
 
     Anchors and aliases are refused where they appear (ROS 2's own parser does not take
-    them either), so an alias bomb is refused at its first alias; nesting and the
+    them either), so an alias bomb is refused at its first anchor; nesting and the
     number of values are counted as the document is composed, so neither a deep nor a
     huge document is ever built; an integer is refused by its length before Python
     converts it. Unquoted exponent forms without a dot (``1e-5``) are floats, as ROS 2
@@ -842,12 +872,12 @@ class _ParamLoader(yaml.SafeLoader):
         return UnsafeYaml(f'{what}{line}')
 
     def compose_node(self, parent: Any, index: Any) -> Any:
-        event = self.peek_event()
+        event: Any = self.peek_event()
         if isinstance(event, yaml.AliasEvent):
-            raise self._refuse(f'YAML alias `*{short(event.anchor, 30)}`: anchors and aliases '
+            raise self._refuse(f'YAML alias `*{_text(event.anchor)}`: anchors and aliases '
                                'are not accepted', event.start_mark)
         if getattr(event, 'anchor', None) is not None:
-            raise self._refuse(f'YAML anchor `&{short(event.anchor, 30)}`: anchors and '
+            raise self._refuse(f'YAML anchor `&{_text(event.anchor)}`: anchors and '
                                'aliases are not accepted', event.start_mark)
         self._nodes += 1
         if self._nodes > MAX_NODES:
@@ -875,7 +905,8 @@ class _ParamLoader(yaml.SafeLoader):
         return super().construct_yaml_int(node)
 
 
-_ParamLoader.add_constructor('tag:yaml.org,2002:int', _ParamLoader.construct_yaml_int)
+_ParamLoader.add_constructor('tag:yaml.org,2002:int',  # type: ignore[type-var]
+                             _ParamLoader.construct_yaml_int)
 _ParamLoader.add_implicit_resolver(
     'tag:yaml.org,2002:float',
     re.compile(r'^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$'),
@@ -949,7 +980,9 @@ def read_param_file(path: str | Path) -> tuple[Any, bytes]:
         raise ParamError(f'{p}: refused: {exc}') from None
     except yaml.YAMLError as exc:
         text = ' '.join(str(exc).split()) or 'invalid YAML'
-        raise ParamError(f'{p}: not valid YAML ({short(text, 160)})') from None
+        if len(text) > 160:
+            text = text[:157] + '...'
+        raise ParamError(f'{p}: not valid YAML ({text})') from None
 
 
 def _fqn(node_name: str) -> str:
@@ -1027,14 +1060,14 @@ def node_parameters(doc: Any, node_name: str = NODE_NAME, source: str = '') -> d
     out: dict[str, Any] = {}
     matched = [k for k in doc if node_key_matches(k, node_name)]
     if not matched:
-        found = ', '.join(f'`{short(k, 30)}`' for k in list(doc)[:3]) or 'none'
+        found = ', '.join(f'`{_text(k)}`' for k in list(doc)[:3]) or 'none'
         raise ParamError(f'{source}: no parameters for node {_fqn(node_name)}: the file\'s '
                          f'top keys ({found}) do not match it; key the file `/**:`')
     for key in matched:
         node = doc[key]
         if not isinstance(node, Mapping) or not isinstance(node.get('ros__parameters'),
                                                            (Mapping, type(None))):
-            raise ParamError(f'{short(key, 30)}.ros__parameters: missing in {source}')
+            raise ParamError(f'{_text(key)}.ros__parameters: missing in {source}')
         _merge(out, node['ros__parameters'] or {})
     return out
 
@@ -1069,7 +1102,7 @@ def node_key_mismatch(files: Sequence[str | Path], node_name: str) -> str:
         keys += list(doc)
     if not keys:
         return ''
-    found = ', '.join(f'`{short(k, 30)}`' for k in keys[:3])
+    found = ', '.join(f'`{_text(k)}`' for k in keys[:3])
     return (f'the parameter file\'s top keys ({found}) do not match node '
             f'{_fqn(node_name)}; key the file `/**:`')
 
