@@ -71,7 +71,7 @@ def main() -> int:
     ap.add_argument('--estimate', default='{}', help='JSON overrides of the estimate section')
     ap.add_argument('--seeds', type=int, default=3)
     a = ap.parse_args()
-    doc = yaml.safe_load(Path(a.params).read_text())['kew_estimator']['ros__parameters']
+    doc = yaml.safe_load(Path(a.params).read_text())['/**']['ros__parameters']
     doc['filter'] = dict(doc.get('filter') or {}, **json.loads(a.filter))
     doc['estimate'] = dict(doc.get('estimate') or {}, **json.loads(a.estimate))
     params = params_from_mapping(doc)

@@ -45,7 +45,7 @@ P99_LIMIT_MS = 2.0
 
 def _params(path: Path, sample_period: float) -> Path:
     doc = yaml.safe_load((REPO / 'config' / 'reference.yaml').read_text())
-    ros = doc['kew_estimator']['ros__parameters']
+    ros = doc['/**']['ros__parameters']
     ros['iru']['sample_period'] = sample_period
     ros.setdefault('filter', {})['reorder_window'] = 0.0
     ros['node'] = {'diagnostics_period': 1.0, 'input_timeout': 5.0}

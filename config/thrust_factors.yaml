@@ -5,8 +5,11 @@
 # and by `kew-estimator reduce BAG --params config/thrust_factors.yaml --out DIR`.
 # The vehicle, thrusters, iru, initial and estimate.divert_thrusters keys are the ICD's
 # and MUST keep their names. The filter section is tuning: every key is optional; what
-# is not set here has the default shown in reference.yaml.
-kew_estimator:
+# is not set here has the default shown in reference.yaml (docs/parameters.md gives
+# every key's type, default, bounds, unit and meaning).
+# Keyed `/**` so that the parameters reach the node under any name or namespace
+# (`-r __node:=...`, `-r __ns:=...`); `kew_estimator:` is accepted too.
+/**:
   ros__parameters:
     vehicle:
       mass_initial: 100.0                 # kg, measured before the test

@@ -99,7 +99,7 @@ def test_rate_only_mode_recovers_divert_torques(tmp_path):
     from kew_estimator.core.params import params_from_mapping
     from kew_estimator.core.model import forces_moments, Geometry
 
-    doc = yaml.safe_load(CONFIG.read_text())['kew_estimator']['ros__parameters']
+    doc = yaml.safe_load(CONFIG.read_text())['/**']['ros__parameters']
     doc['estimate'] = dict(doc['estimate'], mode='rate_only')
     params = params_from_mapping(doc)
     assert params.state_names == ('p', 'q', 'r', 'torque_x_dvt1', 'torque_y_dvt1')

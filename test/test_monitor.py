@@ -98,7 +98,7 @@ def test_assess_nominal_and_factor() -> None:
 
 def _params_file(path: Path, monitor: Any = None, node_key: str = 'kew_estimator') -> Path:
     doc = yaml.safe_load(REFERENCE.read_text())
-    ros = doc.pop('kew_estimator')['ros__parameters']
+    ros = doc.pop('/**')['ros__parameters']
     if monitor is not None:
         ros['monitor'] = monitor
     path.write_text(yaml.safe_dump({node_key: {'ros__parameters': ros}}))

@@ -52,7 +52,7 @@ def write_params(path: Path, node: Optional[dict] = None, edit: Optional[Callabl
                  ) -> Path:
     """Write the reference parameter file with a ``node`` section and optional edits."""
     doc = yaml.safe_load(REFERENCE.read_text())
-    ros = doc['kew_estimator']['ros__parameters']
+    ros = doc['/**']['ros__parameters']
     if node:
         ros['node'] = node
     if edit is not None:
