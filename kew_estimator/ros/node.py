@@ -331,7 +331,8 @@ def _make_node_class() -> type:
         def _load_parameters(self, argv: Sequence[str]) -> tuple[Any, NodeSettings]:
             import hashlib
 
-            from kew_estimator.core.params import nest, params_from_mapping
+            from kew_estimator.core.params import (node_key_mismatch, nest, ParamError,
+                                                   params_from_mapping)
 
             overrides = getattr(self, '_parameter_overrides', {})
             flat = {name: _ros_param_value(p.value) for name, p in overrides.items()}
@@ -344,42 +345,39 @@ def _make_node_class() -> type:
                         sha = hashlib.sha256(fh.read()).hexdigest()
                 except OSError:
                     pass
-            params = params_from_mapping(nested, source_sha256=sha,
-                                         source_path=files[0] if len(files) == 1 else '')
+            try:
+                params = params_from_mapping(nested, source_sha256=sha,
+                                             source_path=files[0] if len(files) == 1 else '')
+            except ParamError as exc:
+                # a file keyed for another node name or namespace gives this node nothing
+                hint = node_key_mismatch(files, self.get_fully_qualified_name())
+                raise ParamError(f'{exc}; {hint}' if hint else str(exc)) from None
             settings = node_settings(nested.get('node'))
             self._declare(params, settings, overrides)
             return params, settings
 
         def _declare(self, params: Any, settings: NodeSettings, overrides: dict) -> None:
-            """Declare every parameter with its validated value, read-only."""
+            """Declare every parameter with its validated value (vehicle keys read-only)."""
             from dataclasses import asdict
 
             from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 
-            try:
-                from kew_estimator.core import params as _config
-                kinds: dict[str, tuple] = {}
-                for sec, schema in getattr(_config, '_MUST', {}).items():
-                    kinds.update({f'{sec}.{k}': v for k, v in schema.items()})
-                kinds.update({f'filter.{k}': v
-                              for k, v in getattr(_config, '_FILTER_KINDS', {}).items()})
-            except Exception:  # ranges are informational only
-                kinds = {}
-            values = _flatten(params.to_dict())
-            values.update(_flatten({'node': asdict(settings)}))
-            for name, value in values.items():
-                if isinstance(value, tuple):
-                    value = list(value)
-                if isinstance(value, list) and not value:
+            from kew_estimator.core.params import ros_declarations
+
+            for decl in ros_declarations(params):
+                if isinstance(decl.value, list) and not decl.value:
                     continue   # rclpy cannot hold an empty array of unknown type
                 desc = ParameterDescriptor(
-                    name=name, read_only=True, dynamic_typing=True,
-                    description='validated at start-up like the offline reducer does; '
-                                'restart the node to change it')
-                kind = kinds.get(name, (None, None))
-                if isinstance(value, float) and kind[1] is None and kind[0] in ('pos', 'nonneg'):
+                    name=decl.name, read_only=decl.read_only, dynamic_typing=True,
+                    description=decl.description, additional_constraints=decl.constraints)
+                if decl.low is not None:
                     desc.floating_point_range = [FloatingPointRange(
-                        from_value=0.0, to_value=math.inf, step=0.0)]
+                        from_value=decl.low, to_value=decl.high, step=0.0)]
+                self.declare_parameter(decl.name, decl.value, desc, ignore_override=True)
+            for name, value in _flatten({'node': asdict(settings)}).items():
+                desc = ParameterDescriptor(
+                    name=name, read_only=True, dynamic_typing=True,
+                    description='validated at start-up; restart the node to change it')
                 self.declare_parameter(name, value, desc, ignore_override=True)
 
         # --- set-up --------------------------------------------------------------------
@@ -824,7 +822,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     Returns
     -------
     int
-        0 after a clean shutdown, 1 when start-up was refused (one error line).
+        0 after a clean shutdown, 2 when the parameter file was refused, 1 when start-up
+        failed otherwise (one error line).
     """
     import signal
 
@@ -832,9 +831,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from kew_estimator.core.params import ParamError
+    from kew_estimator.core.params import ParamError, read_param_file
 
     args = list(sys.argv[1:] if argv is None else argv)
+    try:
+        # before rcl reads them: a file that is too large, too deep or an alias bomb
+        # must be one line, not a hang
+        for path in _params_files(args):
+            read_param_file(path)
+    except ParamError as exc:
+        print(f'{NODE_NAME}: refusing to start: {exc}', file=sys.stderr)
+        return 2
     # rcl refuses a list that mixes integers and floats ([1557, 1557.0]), which the
     # reducer accepts: hand rcl a copy with such lists written as floats
     ros_args, temps = _coerce_mixed_lists(args)
@@ -873,7 +880,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except (ParamError, NodeError) as exc:
         logger = node.get_logger() if node is not None else rclpy.logging.get_logger(NODE_NAME)
         logger.error(f'refusing to start: {exc}')
-        status = 1
+        status = 2 if isinstance(exc, ParamError) else 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
