@@ -969,8 +969,9 @@ def read_param_file(path: str | Path) -> tuple[Any, bytes]:
     try:
         with open(p, 'rb') as fh:
             raw = fh.read(MAX_FILE_BYTES + 1)
-    except OSError as exc:
-        raise ParamError(f'{p}: cannot read parameter file ({exc.strerror or exc})') from None
+    except (OSError, ValueError) as exc:   # ValueError: a NUL in the path
+        reason = getattr(exc, 'strerror', None) or exc
+        raise ParamError(f'{p}: cannot read parameter file ({reason})') from None
     if len(raw) > MAX_FILE_BYTES:
         raise ParamError(f'{p}: refused: larger than {MAX_FILE_BYTES} bytes, which no '
                          'parameter file needs')
@@ -1065,8 +1066,8 @@ def node_parameters(doc: Any, node_name: str = NODE_NAME, source: str = '') -> d
                          f'top keys ({found}) do not match it; key the file `/**:`')
     for key in matched:
         node = doc[key]
-        if not isinstance(node, Mapping) or not isinstance(node.get('ros__parameters'),
-                                                           (Mapping, type(None))):
+        if not isinstance(node, Mapping) or 'ros__parameters' not in node \
+                or not isinstance(node['ros__parameters'], (Mapping, type(None))):
             raise ParamError(f'{_text(key)}.ros__parameters: missing in {source}')
         _merge(out, node['ros__parameters'] or {})
     return out
