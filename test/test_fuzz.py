@@ -9,7 +9,9 @@ the reducer use, with a shipped flight mutated by random faults (well over 10,00
 messages in all): every IRU message must end up processed or counted as rejected by
 reason, and the covariance must stay symmetric positive definite. Finally the node
 itself, in a subprocess on a private DDS domain, is fed 10,000 good and bad messages
-and must still be estimating afterwards.
+and must still be estimating afterwards. Parameter files get the same treatment: random
+YAML trees in place of keys and sections, aliases, huge and tiny numbers, wrong types,
+and the bombs of issue 22 through ``reduce``, ``monitor``, ``simulate`` and the node.
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ from typing import Any, Optional
 
 import numpy as np
 import pytest
+import yaml
 from hypothesis import given, HealthCheck, settings, strategies as st
 
 from kew_estimator.io.bagio import InputBag
@@ -34,8 +37,11 @@ from kew_estimator.core.ordering import clock_jump_threshold, CoreGuard, Reorder
 from msg_adapters import AdapterError, imu_to_event, joint_state_to_event
 
 sys.path.insert(0, os.path.dirname(__file__))
-from test_node import (latest_status, NodeProcess, Probe, ros_env,  # noqa: E402,F401
-                       T0, TIMEOUT, write_params)
+from test_node import (kew_cmd, latest_status, NodeProcess, Probe,  # noqa: E402,F401
+                       ros_env, T0, TIMEOUT, write_params)
+from test_config import bombs, REFERENCE  # noqa: E402
+
+from kew_estimator.core import params as P  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = load_params(REPO / 'config' / 'reference.yaml')
@@ -348,6 +354,206 @@ def test_clock_jump_forward_restarts_instead_of_coasting():
     assert pipe.buffer.jumps == 1
     assert [r for _, r in pipe.guard.estimator.stats.resets] == ['clock_jump_forward']
     assert pipe.records == pipe.iru_messages
+
+
+# --- parameter files -----------------------------------------------------------------------
+# Random YAML trees in place of keys, sections and whole files, aliases and anchors, huge
+# and tiny numbers, wrong types: every file is accepted with every value inside its
+# declared bounds, or refused with exit 2 and one line, within a second and bounded memory.
+
+PARAM_ROOT = P.yaml_load(REFERENCE.read_bytes())['/**']['ros__parameters']
+KEY_NAMES = [k.name for k in P.KEYS] + list(P.SECTIONS) + ['ros__parameters', '/**']
+NUMBERS = [1e308, -1e308, 5e-324, -5e-324, 1e-300, 0.0, -0.0, 10 ** 400, -(10 ** 25),
+           2 ** 63, 1e5 + 1, 0.1000001, math.pi / 2 + 1e-12]
+scalars = st.one_of(st.none(), st.booleans(), st.integers(-10 ** 30, 10 ** 30),
+                    st.floats(allow_nan=True, allow_infinity=True), st.sampled_from(NUMBERS),
+                    st.text(max_size=12), st.sampled_from(list(P.VALVE_NAMES) + [
+                        'first_order', 'delay', 'rate_only', 'full', '1e-5', '.inf']))
+trees = st.recursive(scalars, lambda c: st.one_of(
+    st.lists(c, max_size=6),
+    st.dictionaries(st.one_of(st.sampled_from(KEY_NAMES), st.text(max_size=8)), c,
+                    max_size=5)), max_leaves=40)
+SPICE = ['&a ', '*a', '*b ', '<<: *a\n', '!!python/name:os.system ', '!!binary ', '[' * 50,
+         '{', '? ', '%YAML 1.1\n---\n', '\t', '\x00', '\udcff', '9' * 60, '1:2:3', '---\n']
+
+
+def _mutated_root(draw_ops: list) -> Any:
+    """The reference parameters with the drawn operations applied."""
+    import copy
+
+    root: Any = copy.deepcopy(PARAM_ROOT)
+    for op, i, tree in draw_ops:
+        key = P.KEYS[i % len(P.KEYS)]
+        if op == 'root':
+            root = tree
+            continue
+        if not isinstance(root, dict):
+            continue
+        if op == 'section':
+            root[key.section] = tree
+            continue
+        sec = root.setdefault(key.section, {})
+        if not isinstance(sec, dict):
+            continue
+        if op == 'set':
+            sec[key.name] = tree
+        elif op == 'del':
+            sec.pop(key.name, None)
+        else:
+            sec[f'{key.name}_'] = tree
+    return root
+
+
+ops = st.lists(st.tuples(st.sampled_from(['set', 'set', 'set', 'del', 'section', 'add',
+                                          'root']),
+                         st.integers(0, 10 ** 6), trees), min_size=1, max_size=4)
+
+
+def _yaml_text(root: Any, top: Any, spice: list[tuple[int, str]]) -> bytes:
+    text = yaml.safe_dump({top: {'ros__parameters': root}}, allow_unicode=True)
+    for pos, s in spice:
+        p = pos % (len(text) + 1)
+        text = text[:p] + s + text[p:]
+    return text.encode('utf-8', 'surrogateescape')
+
+
+def _accepted_or_one_line(path: Path) -> str:
+    """Load ``path``: accepted values lie inside their bounds, or one line of refusal."""
+    import tracemalloc
+
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    try:
+        params = P.load_params(path)
+    except P.ParamError as exc:
+        text = str(exc)
+        assert '\n' not in text and 0 < len(text) < 400, text
+        outcome = 'refused'
+    else:
+        for key in P.KEYS:
+            value = getattr(getattr(params, key.section), key.name)
+            assert P.check_value(key, list(value) if isinstance(value, tuple) else value) \
+                == value, key.path
+        outcome = 'accepted'
+    finally:
+        spent = time.perf_counter() - t0
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    assert spent < 1.0, spent
+    assert peak < 64e6, peak
+    return outcome
+
+
+@pytest.fixture(scope='module')
+def param_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp('params')
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(draw_ops=ops, top=st.sampled_from(['/**', 'kew_estimator', '/kew_estimator', 'kew2']),
+       spice=st.lists(st.tuples(st.integers(0, 10 ** 6), st.sampled_from(SPICE)),
+                      max_size=2))
+def test_fuzzed_parameter_files_accepted_in_bounds_or_refused_in_one_line(
+        param_dir, draw_ops, top, spice):
+    path = param_dir / 'fuzz.yaml'
+    path.write_bytes(_yaml_text(_mutated_root(draw_ops), top, spice))
+    _accepted_or_one_line(path)
+
+
+@settings(max_examples=300, deadline=None)
+@given(text=st.text(alphabet=st.sampled_from(list('[]{}:,&*!|>-?#\'"\n 0123456789e.+_'
+                                                  'abx\t')), max_size=300))
+def test_fuzzed_yaml_text_never_escapes_as_anything_but_a_refusal(param_dir, text):
+    path = param_dir / 'text.yaml'
+    path.write_text(text)
+    assert _accepted_or_one_line(path) == 'refused'
+
+
+def _run(cmd: list[str], tmp_path: Path) -> tuple[int, str, float, float]:
+    """Run ``cmd``: exit status, stderr, CPU seconds and peak memory (MB) of the child."""
+    import subprocess
+
+    err = tmp_path / 'stderr.txt'
+    with open(err, 'wb') as fh:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=fh, cwd=str(REPO),
+                                env=ros_env(int(os.environ.get('ROS_DOMAIN_ID', '162'))))
+        _, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+    return (proc.returncode, err.read_text(errors='replace'), usage.ru_utime + usage.ru_stime,
+            usage.ru_maxrss / 1024)
+
+
+ISSUE_22 = {  # key: value as written in the file (issue 22's "absurd but finite" values)
+    'rate_process_noise: 0.01': 'rate_process_noise: 1e308',
+    'divert_thrust: [1557.0, 1557.0, 1557.0, 1557.0]': 'divert_thrust: [1e308, 0, 0, 0]',
+    'sample_period: 0.01': 'sample_period: 1e308',
+    'jacobian_step: 1.0e-4': 'jacobian_step: 1e308',
+    'mass_initial: 100.0': 'mass_initail: 100.0',
+}
+
+
+def _program_bombs() -> dict[str, bytes]:
+    out = {n: b for n, b in bombs().items()
+           if n in ('billion_laughs', 'deep_flow', 'digits_5000', 'list_10_million')}
+    text = REFERENCE.read_text()
+    for old, new in ISSUE_22.items():
+        assert old in text
+        out[new.split(':')[0]] = text.replace(old, new).encode()
+    return out
+
+
+def test_reduce_refuses_every_bomb_with_exit_2_and_one_line(tmp_path):
+    """``kew-estimator reduce`` in a subprocess: exit 2, one line, bounded CPU and memory."""
+    files = {}
+    for name, data in _program_bombs().items():
+        files[name] = tmp_path / f'{name}.yaml'
+        files[name].write_bytes(data)
+    # start-up alone (a small refused file) is the baseline of CPU and memory
+    cmd = kew_cmd() + ['reduce', str(tmp_path / 'no_bag'), '--out', str(tmp_path / 'out'),
+                       '--params']
+    _, _, cpu0, mem0 = _run(cmd + [str(files['mass_initail'])], tmp_path)
+    for name, path in files.items():
+        code, err, cpu, mem = _run(cmd + [str(path)], tmp_path)
+        lines = err.strip().splitlines()
+        assert code == 2 and len(lines) == 1, (name, code, err[-2000:])
+        assert lines[0].startswith('kew-estimator reduce: refused parameter file: ')
+        assert cpu < cpu0 + 1.0, (name, cpu, cpu0)
+        assert mem < mem0 + 100, (name, mem, mem0)
+    assert not (tmp_path / 'out').exists()
+
+
+@pytest.mark.parametrize('program', ['monitor', 'simulate'])
+def test_monitor_and_simulate_refuse_every_bomb_in_one_line(tmp_path, capsys, program):
+    from kew_estimator.apps import monitor
+    from kew_estimator.sim import cli as sim_cli
+
+    for name, data in _program_bombs().items():
+        if program == 'monitor' and name in {v.split(':')[0] for v in ISSUE_22.values()}:
+            continue   # the monitor reads only its own section and iru.sample_period
+        path = tmp_path / f'{name}.yaml'
+        path.write_bytes(data)
+        t0 = time.perf_counter()
+        if program == 'monitor':
+            code = monitor.main(['--params', str(path), '--port', '0'])
+        else:
+            code = sim_cli.main(['--params', str(path), '--out', str(tmp_path / 'bag'),
+                                 '--duration', '0.1'])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1, (name, err)
+        assert err[0].startswith(f'kew-estimator {program}: '), err
+        assert time.perf_counter() - t0 < 1.0, name
+
+
+def test_node_refuses_bombs_before_ros_starts(tmp_path):
+    """The live node: exit 2, one line, no traceback, before rcl parses the file."""
+    for name in ('billion_laughs', 'list_10_million'):
+        path = tmp_path / f'{name}.yaml'
+        path.write_bytes(_program_bombs()[name])
+        code, err, cpu, _ = _run(kew_cmd() + ['node', '--ros-args', '--params-file',
+                                              str(path)], tmp_path)
+        lines = err.strip().splitlines()
+        assert code == 2 and len(lines) == 1, (name, err)
+        assert 'refusing to start' in lines[0] and 'Traceback' not in err
 
 
 # --- the node over DDS ---------------------------------------------------------------------
