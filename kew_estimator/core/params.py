@@ -567,7 +567,7 @@ def short(value: Any, limit: int = 60) -> str:
 
 
 def _text(name: Any) -> str:
-    """A key or anchor as written (shortened), without the quotes of ``repr``."""
+    """Quote a key or anchor as written (shortened), without the quotes of ``repr``."""
     if isinstance(name, str) and len(name) <= 40 and name.isprintable():
         return name
     return short(name, 40)
@@ -681,7 +681,7 @@ def check_value(key: Key, value: Any) -> Any:
 
 
 def _close(name: Any, candidates: Iterable[str]) -> str:
-    """The declared name a misspelt one most resembles, or ''."""
+    """Return the declared name a misspelt one most resembles, or ''."""
     if not isinstance(name, str) or len(name) > 100:
         return ''
     close = difflib.get_close_matches(name, list(candidates), n=1)
@@ -733,7 +733,7 @@ def _section_values(root: Mapping[str, Any], section: str) -> dict[str, Any]:
 
 
 def _check_relations(v: dict[str, dict[str, Any]]) -> None:
-    """The rules that tie one key to another; each refusal names the dependent key."""
+    """Apply the rules that tie one key to another, naming the dependent key."""
     veh, thr, iru, est, filt = v[_V], v[_T], v[_I], v[_E], v[_F]
     if veh['mass_final'] != 0.0 and not veh['mass_final'] < veh['mass_initial']:
         raise ParamError('vehicle.mass_final: must be 0 (not measured) or below '
