@@ -154,8 +154,7 @@ def _outside(key: P.Key) -> list[float]:
 
 def _set(root: dict, key: P.Key, value: Any) -> None:
     if key.kind == P.FLOATS:
-        old = list(root.get(key.section, {}).get(key.name, key.default
-                                                   if not key.required else []))
+        old = list(root[key.section].get(key.name, key.default))
         old[-1] = value
         value = old
     root.setdefault(key.section, {})[key.name] = value
@@ -289,8 +288,8 @@ def bombs() -> dict[str, bytes]:
         'digits_5000': value('7' * 5000),
         'sexagesimal': value('1' + ':1' * 20_000),
         'list_10_million': value('[' + '0, ' * 10_000_000 + '0]'),
-        'many_values': value('[' + '0, ' * 20_000 + '0]'),
-        'block_list': value('\n' + '      - 0\n' * 20_000),
+        'many_values': value('[' + '0, ' * 10_000 + '0]'),
+        'block_list': value('\n' + '      - 0\n' * 10_000),
         'bad_month': value('2026-13-45'),
         'python_tag': value('!!python/object/apply:os.system [ls]'),
         'two_documents': ref + '---\n' + ref,

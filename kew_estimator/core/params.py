@@ -46,8 +46,8 @@ NODE_NAME = 'kew_estimator'
 MAX_FILE_BYTES = 256 * 1024
 #: nesting levels of a document (the shipped files need 5)
 MAX_DEPTH = 32
-#: scalars, lists and mappings in a document (the shipped files have about 150)
-MAX_NODES = 10_000
+#: scalars, lists and mappings in a document (the shipped files have under 200)
+MAX_NODES = 5_000
 #: characters of an integer (a 64-bit integer has at most 20 digits)
 MAX_NUMBER_CHARS = 40
 
