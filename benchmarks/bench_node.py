@@ -59,7 +59,7 @@ START_TIMEOUT = 300.0
 
 def _params(path: Path, sample_period: float, iru_reliable: bool = False) -> Path:
     doc = yaml.safe_load((REPO / 'config' / 'reference.yaml').read_text())
-    ros = doc['kew_estimator']['ros__parameters']
+    ros = doc['/**']['ros__parameters']
     ros['iru']['sample_period'] = sample_period
     ros.setdefault('filter', {})['reorder_window'] = 0.0
     ros['node'] = {'diagnostics_period': 1.0, 'input_timeout': 5.0,

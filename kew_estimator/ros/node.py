@@ -57,7 +57,8 @@ from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Imu, JointState
 
-from kew_estimator.core.params import nest, ParamError, params_from_mapping
+from kew_estimator.core.params import nest, node_key_mismatch, ParamError, params_from_mapping
+from kew_estimator.core.params import read_param_file, ros_declarations
 from kew_estimator.icd import T_DIAG_ARRAY, T_IMU, T_JOINT_STATE, TOPIC_DIAGNOSTICS, \
     TOPIC_IRU, TOPIC_VALVE
 from kew_estimator.io.bagio import decode_imu_cdr, decode_joint_state_cdr
@@ -190,38 +191,33 @@ class KewEstimatorNode(Node):
         nested = nest(flat)
         files = params_files(argv)
         one = files[0] if len(files) == 1 else ''
-        params = params_from_mapping(nested, source_sha256=_sha256(one) if one else '',
-                                     source_path=one)
+        try:
+            params = params_from_mapping(nested, source_sha256=_sha256(one) if one else '',
+                                         source_path=one)
+        except ParamError as exc:
+            # a file keyed for another node name or namespace gives this node nothing
+            hint = node_key_mismatch(files, self.get_fully_qualified_name())
+            raise ParamError(f'{exc}; {hint}' if hint else str(exc)) from None
         settings = node_settings(nested.get('node'))
         self._declare_parameters(params, settings)
         return params, settings
 
     def _declare_parameters(self, params: Any, settings: NodeSettings) -> None:
-        """Declare every parameter with its validated value, read-only."""
-        try:
-            from kew_estimator.core import params as _config
-            kinds: dict[str, tuple] = {}
-            for sec, schema in getattr(_config, '_MUST', {}).items():
-                kinds.update({f'{sec}.{k}': v for k, v in schema.items()})
-            kinds.update({f'filter.{k}': v
-                          for k, v in getattr(_config, '_FILTER_KINDS', {}).items()})
-        except Exception:  # ranges are informational only
-            kinds = {}
-        values = _flatten(params.to_dict())
-        values.update(_flatten({'node': dataclasses.asdict(settings)}))
-        for name, value in values.items():
-            if isinstance(value, tuple):
-                value = list(value)
-            if isinstance(value, list) and not value:
+        """Declare every parameter with its validated value (vehicle keys read-only)."""
+        for decl in ros_declarations(params):
+            if isinstance(decl.value, list) and not decl.value:
                 continue   # rclpy cannot hold an empty array of unknown type
             desc = ParameterDescriptor(
-                name=name, read_only=True, dynamic_typing=True,
-                description='validated at start-up like the offline reducer does; '
-                            'restart the node to change it')
-            kind = kinds.get(name, (None, None))
-            if isinstance(value, float) and kind[1] is None and kind[0] in ('pos', 'nonneg'):
+                name=decl.name, read_only=decl.read_only, dynamic_typing=True,
+                description=decl.description, additional_constraints=decl.constraints)
+            if decl.low is not None:
                 desc.floating_point_range = [FloatingPointRange(
-                    from_value=0.0, to_value=math.inf, step=0.0)]
+                    from_value=decl.low, to_value=decl.high, step=0.0)]
+            self.declare_parameter(decl.name, decl.value, desc, ignore_override=True)
+        for name, value in _flatten({'node': dataclasses.asdict(settings)}).items():
+            desc = ParameterDescriptor(
+                name=name, read_only=True, dynamic_typing=True,
+                description='validated at start-up; restart the node to change it')
             self.declare_parameter(name, value, desc, ignore_override=True)
 
     # --- set-up --------------------------------------------------------------------
@@ -696,9 +692,18 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     Returns
     -------
     int
-        0 after a clean shutdown, 1 when start-up was refused (one error line).
+        0 after a clean shutdown, 2 when the parameter file was refused, 1 when start-up
+        failed otherwise (one error line).
     """
     args = list(sys.argv[1:] if argv is None else argv)
+    try:
+        # before rcl reads them: a file that is too large, too deep or an alias bomb
+        # must be one line, not a hang
+        for path in params_files(args):
+            read_param_file(path)
+    except ParamError as exc:
+        print(f'{NODE_NAME}: refusing to start: {exc}', file=sys.stderr)
+        return 2
     if not _init(args):
         return 1
     stop: list[int] = []
@@ -715,7 +720,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except (ParamError, NodeError) as exc:
         logger = node.get_logger() if node is not None else rclpy.logging.get_logger(NODE_NAME)
         logger.error(f'refusing to start: {exc}')
-        status = 1
+        status = 2 if isinstance(exc, ParamError) else 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
