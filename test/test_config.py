@@ -255,9 +255,9 @@ def test_key_mismatch_is_said_so(tmp_path):
     with pytest.raises(ParamError) as exc:
         load_params(path, '/veh1/kew_estimator')
     assert 'top keys (`kew_estimator`) do not match it' in str(exc.value)
-    assert "key the file `/**:`" in str(exc.value)
+    assert 'key the file `/**:`' in str(exc.value)
     hint = P.node_key_mismatch([str(path)], '/veh1/kew2')
-    assert hint.startswith('the parameter file\'s top keys (`kew_estimator`) do not match '
+    assert hint.startswith("the parameter file's top keys (`kew_estimator`) do not match "
                            'node /veh1/kew2')
     assert P.node_key_mismatch([str(path)], '/kew_estimator') == ''
     assert P.node_key_mismatch([], '/kew_estimator') == ''

@@ -16,6 +16,7 @@ and the bombs of issue 22 through ``reduce``, ``monitor``, ``simulate`` and the 
 from __future__ import annotations
 
 import math
+import os
 import signal
 import time
 from collections import Counter

@@ -203,7 +203,7 @@ KEYS: tuple[Key, ...] = (
     _k(_E, 'iru_flex', VALVES, (), '', '',
        'valves whose structural deflection at the IRU (states flex_<valve>_x/y/z) is estimated'),
     _k(_E, 'mode', ENUM, 'full', '', '',
-       'full: rates, c.g. and misalignments; rate_only: rates and one divert thruster\'s '
+       "full: rates, c.g. and misalignments; rate_only: rates and one divert thruster's "
        'disturbance torque, from the gyros alone', choices=('full', 'rate_only')),
     # filter tuning
     _k(_F, 'rate_process_noise', FLOAT, 0.01, '[0, 10]', 'rad/s^2/sqrt(Hz)',
@@ -236,9 +236,9 @@ KEYS: tuple[Key, ...] = (
        'scale of the allowance for the IRU lag having the other form; 0 = exact'),
     _k(_F, 'iru_lag', ENUM, 'first_order', '', '',
        'IRU lag model: first_order (tau = iru.delay, estimate at the stamp) or delay (the '
-       'ICD\'s pure delay)', choices=('first_order', 'delay')),
+       "ICD's pure delay)", choices=('first_order', 'delay')),
     _k(_F, 'use_message_covariance', BOOL, True, '', '',
-       'use the Imu messages\' diagonal variances when present and plausible'),
+       "use the Imu messages' diagonal variances when present and plausible"),
     _k(_F, 'freeze_misalignment', BOOL, True, '', '',
        'seed modification 1: misalignments estimated only while their thruster fires'),
     _k(_F, 'freeze_cg', BOOL, True, '', '',
@@ -905,7 +905,7 @@ class _ParamLoader(_FastSafeLoader):
         return super().construct_yaml_int(node)
 
 
-_ParamLoader.add_constructor('tag:yaml.org,2002:int',  # type: ignore[type-var]
+_ParamLoader.add_constructor('tag:yaml.org,2002:int',
                              _ParamLoader.construct_yaml_int)
 _ParamLoader.add_implicit_resolver(
     'tag:yaml.org,2002:float',
@@ -1062,7 +1062,7 @@ def node_parameters(doc: Any, node_name: str = NODE_NAME, source: str = '') -> d
     matched = [k for k in doc if node_key_matches(k, node_name)]
     if not matched:
         found = ', '.join(f'`{_text(k)}`' for k in list(doc)[:3]) or 'none'
-        raise ParamError(f'{source}: no parameters for node {_fqn(node_name)}: the file\'s '
+        raise ParamError(f"{source}: no parameters for node {_fqn(node_name)}: the file's "
                          f'top keys ({found}) do not match it; key the file `/**:`')
     for key in matched:
         node = doc[key]
@@ -1104,7 +1104,7 @@ def node_key_mismatch(files: Sequence[str | Path], node_name: str) -> str:
     if not keys:
         return ''
     found = ', '.join(f'`{_text(k)}`' for k in keys[:3])
-    return (f'the parameter file\'s top keys ({found}) do not match node '
+    return (f"the parameter file's top keys ({found}) do not match node "
             f'{_fqn(node_name)}; key the file `/**:`')
 
 
@@ -1250,8 +1250,8 @@ def parameters_markdown() -> str:
          'kew_estimator.core.params > docs/parameters.md`); edit the table there.'),
         '',
         'Every key lives under `/**: ros__parameters:` (or `kew_estimator:`) in its section.',
-        'Keys marked *required* are the ICD\'s (section 6); every other key may be left out.',
-        ('Bounds: `(` excludes and `[` includes the end; a list\'s bounds hold for every '
+        "Keys marked *required* are the ICD's (section 6); every other key may be left out.",
+        ("Bounds: `(` excludes and `[` includes the end; a list's bounds hold for every "
          'element. The sections `node` and `monitor` belong to the live node and the '
          'monitor, which validate them.'),
     ]

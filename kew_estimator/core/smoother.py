@@ -278,9 +278,12 @@ class RtsSmoother:
         ss = np.ix_(sub, sub)
         rates = [k for k, i in enumerate(sub) if i in self._i_rates]
         others = [k for k in range(sub.size) if k not in rates]
-        xp = Pp = None         # smoothed (sub)state at the start of transition j + 1
+        # smoothed (sub)state at the start of transition j + 1 (none before the first)
+        xp: np.ndarray = np.empty(0)
+        Pp: np.ndarray = np.empty((0, 0))
         next_flags = SEGMENT
-        nxt: tuple = ()        # (xs, Ps, held) of transition j + 1, on the substate
+        # (xs, Ps, held) of transition j + 1, on the substate
+        nxt: tuple[np.ndarray, np.ndarray, np.ndarray] = (xp, Pp, np.empty(0, dtype=bool))
         try:
             for hi in range(total, 0, -block):
                 chunk = np.array(hist[max(hi - block, 0):hi])

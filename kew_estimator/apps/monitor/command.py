@@ -22,7 +22,7 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog='kew-estimator monitor',
         description='Serve the live monitor page: estimates with sigma bands, filter mode, '
-                    'input health and go/no-go against the parameter file\'s tolerances.')
+                    "input health and go/no-go against the parameter file's tolerances.")
     p.add_argument('--params', metavar='FILE',
                    help='ICD parameter file; its optional monitor section gives the '
                         'tolerances (monitor: {tolerance: {x_cg: 0.01, ...}})')
