@@ -157,7 +157,7 @@ def iru_event(t: float, rate: tuple[float, float, float], accel: tuple[float, fl
 
 
 def imu_to_event(msg: Any, receipt: Optional[float] = None,
-                 notes: Optional[Counter] = None) -> IruSample:
+                 notes: Optional[Counter] = None, epoch_ns: int = 0) -> IruSample:
     """
     Convert a ``sensor_msgs/msg/Imu`` (rclpy or rosbags) into an :class:`IruSample`.
 
@@ -169,6 +169,9 @@ def imu_to_event(msg: Any, receipt: Optional[float] = None,
         Receipt time on the receiver's clock, s.
     notes : Counter, optional
         Counts garbage covariances (see the module docstring).
+    epoch_ns : int
+        Flight epoch, ns: the event's time is seconds from it
+        (:func:`~msg_adapters.stamps.ns_to_sec`).
 
     Returns
     -------
@@ -182,7 +185,7 @@ def imu_to_event(msg: Any, receipt: Optional[float] = None,
     """
     try:
         stamp = msg.header.stamp
-        t = (int(stamp.sec) * NS_PER_S + int(stamp.nanosec)) / NS_PER_S
+        t = (int(stamp.sec) * NS_PER_S + int(stamp.nanosec) - epoch_ns) / NS_PER_S
     except _NUMERIC_ERRORS:
         raise AdapterError('malformed', 'header.stamp is not a time') from None
     try:
@@ -234,7 +237,8 @@ def valve_event(t: float, names: Sequence[Any], positions: Sequence[Any],
     return ValveCommand(t, tuple(zip(names, vals)), receipt)
 
 
-def joint_state_to_event(msg: Any, receipt: Optional[float] = None) -> ValveCommand:
+def joint_state_to_event(msg: Any, receipt: Optional[float] = None,
+                         epoch_ns: int = 0) -> ValveCommand:
     """
     Convert a ``sensor_msgs/msg/JointState`` valve command into a :class:`ValveCommand`.
 
@@ -244,6 +248,8 @@ def joint_state_to_event(msg: Any, receipt: Optional[float] = None) -> ValveComm
         The message (rclpy or rosbags).
     receipt : float, optional
         Receipt time on the receiver's clock, s.
+    epoch_ns : int
+        Flight epoch, ns (as :func:`imu_to_event`).
 
     Returns
     -------
@@ -257,7 +263,7 @@ def joint_state_to_event(msg: Any, receipt: Optional[float] = None) -> ValveComm
     """
     try:
         stamp = msg.header.stamp
-        t = (int(stamp.sec) * NS_PER_S + int(stamp.nanosec)) / NS_PER_S
+        t = (int(stamp.sec) * NS_PER_S + int(stamp.nanosec) - epoch_ns) / NS_PER_S
         names = list(msg.name)
         positions = msg.position
         positions = positions.tolist() if hasattr(positions, 'tolist') else list(positions)

@@ -43,7 +43,7 @@ import numpy as np
 
 from kew_estimator.core.params import IN_PLANE, ROLL_PLANE
 
-from .stamps import sec_to_sec_nanosec
+from .stamps import ns_to_sec_nanosec, sec_to_ns
 
 BODY_FRAME = 'kew_body'
 TOPIC_CG = '/kew/estimate/cg'
@@ -110,11 +110,14 @@ class EstimateMessages:
         Type name to class (rosbags ``typestore.types`` or :func:`import_types`).
     state_names : sequence of str, optional
         The estimator's state order; ``params.state_names`` by default.
+    epoch_ns : int
+        Flight epoch, ns: records' times are seconds from it, stamps are ns.
     """
 
     def __init__(self, params: Any, types: Mapping[str, type],
-                 state_names: Optional[Sequence[str]] = None) -> None:
+                 state_names: Optional[Sequence[str]] = None, epoch_ns: int = 0) -> None:
         self.types = types
+        self.epoch_ns = int(epoch_ns)
         names = tuple(state_names if state_names is not None else params.state_names)
         self.state_names = names
         idx = {n: i for i, n in enumerate(names)}
@@ -156,8 +159,8 @@ class EstimateMessages:
         return out
 
     def header(self, t: float) -> Any:
-        """Return a ``std_msgs/Header`` stamped ``t`` in frame ``kew_body``."""
-        sec, nanosec = sec_to_sec_nanosec(t)
+        """Return a ``std_msgs/Header`` stamped ``t`` (s from the epoch), frame ``kew_body``."""
+        sec, nanosec = ns_to_sec_nanosec(sec_to_ns(t, self.epoch_ns))
         return self._Header(stamp=self._Time(sec=sec, nanosec=nanosec), frame_id=BODY_FRAME)
 
     def build(self, record: Any) -> list[tuple[str, Any]]:
@@ -232,7 +235,8 @@ def record_to_messages(record: Any, params: Any, types: Mapping[str, type]
     return EstimateMessages(params, types).build(record)
 
 
-def diagnostics_to_msg(statuses: Iterable[Any], t: float, types: Mapping[str, type]) -> Any:
+def diagnostics_to_msg(statuses: Iterable[Any], t: float, types: Mapping[str, type],
+                       epoch_ns: int = 0) -> Any:
     """
     Build a ``diagnostic_msgs/msg/DiagnosticArray``.
 
@@ -243,9 +247,11 @@ def diagnostics_to_msg(statuses: Iterable[Any], t: float, types: Mapping[str, ty
         ``hardware_id`` and ``values`` (sequence of (key, value) strings), such as
         :class:`kew_estimator.core.diagnostics.Status`.
     t : float
-        Stamp, s.
+        Stamp, s from ``epoch_ns``.
     types : Mapping
         Type name to class.
+    epoch_ns : int
+        Flight epoch, ns.
 
     Returns
     -------
@@ -255,7 +261,7 @@ def diagnostics_to_msg(statuses: Iterable[Any], t: float, types: Mapping[str, ty
     DS = types[T_DIAG_STATUS]
     KV = types[T_KEY_VALUE]
     levels = (DS.OK, DS.WARN, DS.ERROR, DS.STALE)
-    sec, nanosec = sec_to_sec_nanosec(t)
+    sec, nanosec = ns_to_sec_nanosec(sec_to_ns(t, epoch_ns))
     header = types[T_HEADER](stamp=types[T_TIME](sec=sec, nanosec=nanosec), frame_id='')
     status = [DS(level=levels[int(s.level)], name=str(s.name), message=str(s.message),
                  hardware_id=str(s.hardware_id),

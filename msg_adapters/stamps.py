@@ -96,3 +96,92 @@ def sec_to_stamp(t: float, time_type: Any) -> Any:
     """
     sec, nanosec = sec_to_sec_nanosec(t)
     return time_type(sec=sec, nanosec=nanosec)
+
+
+# --- flight epoch ----------------------------------------------------------------------
+# Inside the core, times are float seconds from a flight epoch (a whole second near the
+# first stamp), where a float64 resolves far below a nanosecond for any flight; at the
+# boundaries they are integer nanoseconds, so a stamp survives the round trip exactly:
+# ``sec_to_ns(ns_to_sec(ns, e), e) == ns``.
+
+def flight_epoch(ns: int) -> int:
+    """
+    Return the whole second at or before a stamp, as the epoch of a flight.
+
+    Parameters
+    ----------
+    ns : int
+        A stamp of the flight (usually its first), ns.
+
+    Returns
+    -------
+    int
+        ns, a multiple of 1e9.
+    """
+    return (int(ns) // NS_PER_S) * NS_PER_S
+
+
+def ns_to_sec(ns: int, epoch_ns: int = 0) -> float:
+    """
+    Return a stamp as float seconds from ``epoch_ns``, correctly rounded.
+
+    Parameters
+    ----------
+    ns : int
+        Stamp, ns.
+    epoch_ns : int
+        Flight epoch, ns (0: seconds on the stamp's own clock).
+
+    Returns
+    -------
+    float
+        ``(ns - epoch_ns) / 1e9``.
+    """
+    return (ns - epoch_ns) / NS_PER_S
+
+
+def sec_to_ns(t: float, epoch_ns: int = 0) -> int:
+    """
+    Return the stamp nearest float seconds ``t`` from ``epoch_ns``, ns.
+
+    Parameters
+    ----------
+    t : float
+        Finite seconds from the epoch.
+    epoch_ns : int
+        Flight epoch, ns.
+
+    Returns
+    -------
+    int
+        ``epoch_ns`` plus ``t`` rounded to the nearest nanosecond.
+
+    Raises
+    ------
+    ValueError
+        When ``t`` is not finite.
+    """
+    sec, nanosec = sec_to_sec_nanosec(t)
+    return epoch_ns + sec * NS_PER_S + nanosec
+
+
+def ns_to_sec_nanosec(ns: int) -> tuple[int, int]:
+    """Split integer nanoseconds into ``(sec, nanosec)`` with ``nanosec`` in [0, 1e9)."""
+    sec, nanosec = divmod(int(ns), NS_PER_S)
+    return sec, nanosec
+
+
+def ns_text(ns: int) -> str:
+    """
+    Return integer nanoseconds as exact decimal seconds, e.g. ``1765000000.02``.
+
+    Trailing zeros of the fraction are dropped (one digit stays: ``1765000000.0``), so a
+    stamp reads back exactly as a decimal and, as a float, as the float nearest it.
+    """
+    sec, nanosec = divmod(int(ns), NS_PER_S)
+    if sec < 0 and nanosec:
+        # -1.5 s is divmod (-2, 5e8): the text needs sign and magnitude
+        sec, nanosec = sec + 1, NS_PER_S - nanosec
+        return f'-{-sec}.{f"{nanosec:09d}".rstrip("0")}'
+    frac = f'{nanosec:09d}'.rstrip('0') or '0'
+    return f'{sec}.{frac}'

@@ -271,7 +271,8 @@ def _same_number(text: str, value: float) -> bool:
 
 
 def test_csv_row_format(tmp_path):
-    """Every number reads back as the same double; t and stamp as repr writes them."""
+    """Every number reads back as the same double; t and stamp as their stamps' decimals."""
+    from msg_adapters.stamps import ns_text, sec_to_ns
     from kew_estimator.io.writers import CsvWriter
     from test_writers import record
 
@@ -292,7 +293,15 @@ def test_csv_row_format(tmp_path):
     toks = line[:-1].split(',')
     want = _csv_expected_row(rec)
     assert len(toks) == len(want) == len(w.columns)
-    assert toks[0] == repr(rec.t) and toks[1] == repr(rec.stamp) and toks[2] == 'active'
+    assert toks[0] == ns_text(sec_to_ns(rec.t)) and toks[1] == ns_text(sec_to_ns(rec.stamp))
+    assert toks[2] == 'active'
+    # on a flight epoch the times are seconds from it, the text the same stamps
+    buf2 = io.StringIO()
+    e = 1_700_000_000 * 10**9
+    rec.t, rec.stamp = sec_to_ns(rec.t) / 1e9 - 1.7e9, sec_to_ns(rec.stamp) / 1e9 - 1.7e9
+    CsvWriter(buf2, p.state_names, epoch_ns=e).write(rec)
+    toks2 = buf2.getvalue().splitlines()[1].split(',')
+    assert toks2[:2] == toks[:2] and toks2[2:] == toks[2:]
     dof = w.columns.index('nis_dof')
     assert toks[dof] == '3'
     for j, (tok, val) in enumerate(zip(toks, want)):

@@ -159,3 +159,41 @@ def test_nis_monitor_in_bulk_is_record_by_record():
         many.update_many(nis[a:b], dof[a:b])
     assert many.count == one.count and many.mean == one.mean and one.count > 300
     assert not many.out_of_band
+
+
+def test_output_stamps_are_the_input_iru_stamps(tmp_path):
+    """A reduction's stamps join exactly on the input IRU stamps (bags/case3)."""
+    from decimal import Decimal
+    from pathlib import Path
+
+    from kew_estimator.apps import reduce
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / 'out'
+    assert reduce.main([str(root / 'bags' / 'case3'), '--params',
+                        str(root / 'config' / 'reference.yaml'), '--out', str(out),
+                        '--quiet', '--no-progress']) == 0
+    offset_ns = round(params_from_mapping(REFERENCE).estimate_time_offset * 1e9)
+    assert offset_ns == 0       # the default first-order lag model
+    with AnyReader([root / 'bags' / 'case3']) as r:
+        conns = [c for c in r.connections if c.topic == '/kew/iru']
+        stamps = sorted(r.deserialize(raw, c.msgtype).header.stamp.sec * 10**9
+                        + r.deserialize(raw, c.msgtype).header.stamp.nanosec
+                        for c, _, raw in r.messages(connections=conns))
+    want = [s - offset_ns for s in stamps]
+    assert len(want) == 1000
+    with AnyReader([out / 'estimates.mcap']) as r:
+        for topic in ('/kew/estimate/cg', '/kew/estimate/misalignment/dvt1',
+                      '/kew/estimate/state', '/kew/estimate/rates'):
+            conns = [c for c in r.connections if c.topic == topic]
+            got, logged = [], []
+            for c, log_time, raw in r.messages(connections=conns):
+                st = r.deserialize(raw, c.msgtype).header.stamp
+                got.append(st.sec * 10**9 + st.nanosec)
+                logged.append(log_time)
+            assert got == want, topic
+            assert logged == want, topic
+    with (out / 'estimates.csv').open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(Decimal(row['t']) * 10**9) for row in rows] == want
+    assert [float(row['t']) for row in rows] == [s / 10**9 for s in want]

@@ -152,13 +152,13 @@ def _truth_values(doc: Any, names: Sequence[str]) -> dict[str, float]:
     return {}
 
 
-def _isp_scale(core: Any, params: Any, bag_path: Path) -> float:
+def _isp_scale(core: Any, params: Any, bag_path: Path, epoch_ns: int = 0) -> float:
     """Offline Isp calibration (ICD section 2): two extra streaming passes over the bag."""
     func = getattr(core, 'isp_scale_from_commands', None)
     if func is None or not params.filter.calibrate_isp or params.vehicle.mass_final <= 0.0:
         return 1.0
     first = last = None
-    with InputBag(bag_path) as bag:
+    with InputBag(bag_path, epoch_ns=epoch_ns) as bag:
         for ev in bag.events(topics=(TOPIC_IRU,)):
             if isinstance(ev, IruSample) and math.isfinite(ev.t):
                 first = ev.t if first is None else min(first, ev.t)
@@ -167,7 +167,7 @@ def _isp_scale(core: Any, params: Any, bag_path: Path) -> float:
         return 1.0
     T, offset = params.iru.sample_period, params.estimate_time_offset
     t_start, t_end = first - T - offset, last - offset
-    with InputBag(bag_path) as bag:
+    with InputBag(bag_path, epoch_ns=epoch_ns) as bag:
         commands = (ev for ev in bag.events(topics=(TOPIC_VALVE,))
                     if isinstance(ev, ValveCommand))
         if 't_start' in inspect.signature(func).parameters:
@@ -222,7 +222,10 @@ def build_summary(est: Any, record: Any, *, params: Any, bag: InputBag, complete
     valve_rejected = dict(est.stats.valve_rejected)
     for k, v in bag.stats.valve_rejected.items():
         valve_rejected[k] = valve_rejected.get(k, 0) + v
-    resets = [[float(t), str(k)] for t, k in getattr(est.stats, 'resets', ())]
+    # the core's times are seconds from the flight epoch; the summary's are on the input
+    # clock, as before
+    e = getattr(bag, 'epoch_ns', 0) / 1e9
+    resets = [[float(t) + e, str(k)] for t, k in getattr(est.stats, 'resets', ())]
     out: dict[str, Any] = {
         'final': dict(zip(names, x.tolist())),
         'sigma': dict(zip(names, sig.tolist())),
@@ -238,19 +241,20 @@ def build_summary(est: Any, record: Any, *, params: Any, bag: InputBag, complete
                   'reorder_window_s': bag.reorder_window,
                   'notes': dict(sorted(bag.stats.notes.items()))},
         'switches': {'count': len(est.stats.switches),
-                     'events': [[float(t), str(k)] for t, k in est.stats.switches]},
+                     'events': [[float(t) + e, str(k)] for t, k in est.stats.switches]},
         'resets': {'count': len(resets), 'events': resets,
                    'by_reason': dict(sorted(Counter(k for _, k in resets).items()))},
         'mode_time': {k: float(v) for k, v in est.stats.mode_time.items()},
-        't_start': t_start,
-        't_end': float(record.t),
-        'stamp_end': float(record.stamp),
+        't_start': None if t_start is None else t_start + e,
+        't_end': float(record.t) + e,
+        'stamp_end': float(record.stamp) + e,
         'mode_final': record.mode,
         'mass_final': float(record.mass),
         'isp_scale': isp_scale,
         'states': names,
         'correlation': correlation(P),
         'diagnostics': status.as_dict(),
+        'epoch_ns': bag.epoch_ns,
         'bag': str(bag.path),
         'params': {'path': params.source_path, 'sha256': params.source_sha256},
         'tool': {'name': 'kew_estimator', 'version': __version__},
@@ -328,18 +332,20 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         # offline, stamps are put in order over OFFLINE_REORDER_WINDOW (5 s of stamps); a
         # stamp further off than twice that is a clock jump, not a late message
+        # times in the core are seconds from the flight's first whole second (epoch_ns=None):
+        # the output stamps are then the input stamps to the nanosecond
         bag = InputBag(bag_path, jump=max(clock_jump_threshold(params),
-                                          2.0 * OFFLINE_REORDER_WINDOW))
+                                          2.0 * OFFLINE_REORDER_WINDOW), epoch_ns=None)
     except BagError as exc:
         return _fail(str(exc), EXIT_BAG)
     try:
-        isp_scale = _isp_scale(core, params, bag_path)
+        isp_scale = _isp_scale(core, params, bag_path, bag.epoch_ns)
         # the live node's guard: restarts on a long forward jump or a non-finite state,
         # counts an exception of the core as a rejection of that event
         guard = CoreGuard(lambda: core.Estimator(params, isp_scale=isp_scale),
                           sample_period=params.iru.sample_period)
         est = guard.estimator
-        outputs = Outputs(out_dir, params, est.state_names)
+        outputs = Outputs(out_dir, params, est.state_names, epoch_ns=bag.epoch_ns)
     except (BagError, OutputError) as exc:
         bag.close()
         return _fail(str(exc), EXIT_BAG if isinstance(exc, BagError) else EXIT_FAIL)

@@ -51,6 +51,7 @@ import numpy as np
 
 from msg_adapters.inputs import AdapterError, imu_to_event, iru_event, joint_state_to_event, \
     valve_event
+from msg_adapters.stamps import flight_epoch, stamp_to_ns
 
 from kew_estimator.core._jit import ENABLED as JIT_ENABLED, jit
 from kew_estimator.io.cdrbatch import imu_columns, joint_state_columns
@@ -113,7 +114,7 @@ _IMU_TAIL = struct.Struct('<37d')   # orientation(4), cov(9), av(3), cov(9), la(
 _CDR_LE = (b'\x00\x01\x00\x00', b'\x00\x01')
 
 
-def decode_imu_cdr(raw: bytes | memoryview) -> Optional[tuple]:
+def decode_imu_cdr(raw: bytes | memoryview, epoch_ns: int = 0) -> Optional[tuple]:
     """
     Unpack a little-endian CDR ``sensor_msgs/msg/Imu``.
 
@@ -121,6 +122,8 @@ def decode_imu_cdr(raw: bytes | memoryview) -> Optional[tuple]:
     ----------
     raw : bytes
         Serialised message with its 4-byte encapsulation header.
+    epoch_ns : int
+        Flight epoch, ns: ``t`` is seconds from it.
 
     Returns
     -------
@@ -136,7 +139,7 @@ def decode_imu_cdr(raw: bytes | memoryview) -> Optional[tuple]:
     if len(raw) - 4 - pos < 296:
         return None
     v = _IMU_TAIL.unpack_from(raw, 4 + pos)
-    return ((sec * _NS + nsec) / _NS, v[13:16], v[25:28], v[16:25], v[28:37])
+    return ((sec * _NS + nsec - epoch_ns) / _NS, v[13:16], v[25:28], v[16:25], v[28:37])
 
 
 #: recently seen ``name`` sections of JointState messages: (bytes, names, length)
@@ -170,7 +173,7 @@ def _names_cdr(body: memoryview, pos: int) -> tuple[tuple[str, ...], int]:
     return names, pos
 
 
-def decode_joint_state_cdr(raw: bytes | memoryview) -> Optional[tuple]:
+def decode_joint_state_cdr(raw: bytes | memoryview, epoch_ns: int = 0) -> Optional[tuple]:
     """
     Unpack ``header.stamp``, ``name`` and ``position`` of a little-endian CDR JointState.
 
@@ -178,6 +181,8 @@ def decode_joint_state_cdr(raw: bytes | memoryview) -> Optional[tuple]:
     ----------
     raw : bytes
         Serialised message with its 4-byte encapsulation header.
+    epoch_ns : int
+        Flight epoch, ns: ``t`` is seconds from it.
 
     Returns
     -------
@@ -197,7 +202,7 @@ def decode_joint_state_cdr(raw: bytes | memoryview) -> Optional[tuple]:
         positions = struct.unpack_from(f'<{npos}d', body, pos) if npos else ()
     except (struct.error, UnicodeDecodeError):
         return None
-    return ((sec * _NS + nsec) / _NS, names, positions)
+    return ((sec * _NS + nsec - epoch_ns) / _NS, names, positions)
 
 
 # --- raw message sources ---------------------------------------------------------------
@@ -629,6 +634,11 @@ class InputBag:
         it drops are counted ``stamp_outlier`` in the reader's rejections.
     typestore : rosbags Typestore, optional
         Used for bags without embedded definitions; ROS 2 Jazzy by default.
+    epoch_ns : int or None
+        Flight epoch, ns: events' times are float seconds from it, so that a stamp
+        survives the way back (:func:`msg_adapters.stamps.sec_to_ns`). ``None``: the
+        whole second at or before the stamp of the bag's first input message, as the
+        live node chooses it (:attr:`epoch_ns` tells which); 0 (default): seconds on the stamps' own clock.
 
     Raises
     ------
@@ -643,7 +653,8 @@ class InputBag:
     """
 
     def __init__(self, path: str | Path, reorder_window: float = OFFLINE_REORDER_WINDOW,
-                 typestore: Any = None, jump: float = math.inf) -> None:
+                 typestore: Any = None, jump: float = math.inf,
+                 epoch_ns: Optional[int] = 0) -> None:
         self.path = Path(path)
         self.reorder_window = reorder_window
         self.jump = jump
@@ -653,11 +664,38 @@ class InputBag:
         self.stats = ReadStats()
         self.position_ns = 0
         self._src = _open_source(self.path, self.default_typestore)
+        self.epoch_ns = 0
         try:
             self._check_topics()
+            self.epoch_ns = self._first_stamp_epoch() if epoch_ns is None else int(epoch_ns)
         except BaseException:
             self.close()
             raise
+
+    def _first_stamp_epoch(self) -> int:
+        """Return the whole second at or before the first input stamp read (0 if none)."""
+        src = self._src
+        topics = frozenset(INPUT_TOPICS)
+        try:
+            if isinstance(src, _McapIndexedSource):
+                for data, is_iru, start, length, _ in src.chunks(topics):
+                    if len(start):
+                        topic = TOPIC_IRU if is_iru[0] else TOPIC_VALVE
+                        raw = data[start[0]:start[0] + length[0]].tobytes()
+                        break
+                else:
+                    return 0
+            else:
+                it = src.messages(topics)
+                try:
+                    topic, _, raw = next(it)
+                finally:
+                    it.close()
+            ts = src.typestore
+            generic = ts.deserialize_cdr if src.is_cdr else ts.deserialize_ros1
+            return flight_epoch(stamp_to_ns(generic(raw, INPUT_TOPICS[topic]).header.stamp))
+        except Exception:  # noqa: BLE001 - no readable first message: the stamps' own clock
+            return 0
 
     def _check_topics(self) -> None:
         src = self._src
@@ -720,16 +758,17 @@ class InputBag:
         ts = src.typestore
         generic = (ts.deserialize_cdr if src.is_cdr else ts.deserialize_ros1)
         fast = src.is_cdr and self._standard_layout(ts)
+        epoch = self.epoch_ns
 
         def iru(raw: Any) -> Optional[Event]:
             stats.iru_messages += 1
             try:
                 if fast:
-                    f = decode_imu_cdr(raw)
+                    f = decode_imu_cdr(raw, epoch)
                     if f is not None:
                         return iru_event(f[0], f[1], f[2], f[3], f[4], None, notes)
                 msg = generic(raw, INPUT_TOPICS[TOPIC_IRU])
-                return imu_to_event(msg, None, notes)
+                return imu_to_event(msg, None, notes, epoch)
             except AdapterError as exc:
                 stats.iru_rejected[exc.reason] += 1
             except Exception:  # noqa: BLE001 - any serde failure means the same thing
@@ -740,13 +779,13 @@ class InputBag:
             stats.valve_messages += 1
             try:
                 if fast:
-                    f = decode_joint_state_cdr(raw)
+                    f = decode_joint_state_cdr(raw, epoch)
                     if f is not None:
                         if len(f[1]) == len(f[2]):   # str names, float commands: no checks
                             return ValveCommand(f[0], tuple(zip(f[1], f[2])))
                         return valve_event(f[0], f[1], f[2])
                 msg = generic(raw, INPUT_TOPICS[TOPIC_VALVE])
-                return joint_state_to_event(msg)
+                return joint_state_to_event(msg, None, epoch)
             except AdapterError as exc:
                 stats.valve_rejected[exc.reason] += 1
             except Exception:  # noqa: BLE001
@@ -900,7 +939,7 @@ class InputBag:
                 ii = np.flatnonzero(is_iru)
                 if len(ii):
                     pos, cols, fallback = imu_columns(data, start[ii], length[ii], stats.notes,
-                                                      stats.iru_rejected)
+                                                      stats.iru_rejected, self.epoch_ns)
                     stats.iru_messages += len(ii) - int(fallback.sum())
                     parts.append((ii[pos], cols))
                     for j in ii[fallback].tolist():
@@ -919,7 +958,7 @@ class InputBag:
         left = vi
         for _ in range(_NAME_SECTIONS_MAX + 1):
             pos, cols, fallback = joint_state_columns(data, start[left], length[left],
-                                                      _NAME_SECTIONS)
+                                                      _NAME_SECTIONS, self.epoch_ns)
             stats.valve_messages += len(left) - int(fallback.sum())
             parts.append((left[pos], cols))
             left = left[fallback]

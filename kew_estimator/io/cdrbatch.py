@@ -93,8 +93,8 @@ def _variances(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def imu_columns(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
-                notes: Optional[Counter] = None, rejected: Optional[Counter] = None
-                ) -> tuple[np.ndarray, EventColumns, np.ndarray]:
+                notes: Optional[Counter] = None, rejected: Optional[Counter] = None,
+                epoch_ns: int = 0) -> tuple[np.ndarray, EventColumns, np.ndarray]:
     """
     Decode ``sensor_msgs/msg/Imu`` messages lying in ``buf`` into IRU sample columns.
 
@@ -145,7 +145,7 @@ def imu_columns(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
             notes['bad_accel_covariance'] += nb_a
     k = np.flatnonzero(keep)
     # stamps as the one-message decoders make them: integer ns / 1e9, rounded once
-    t = np.array([n / _NS for n in ns[idx[k]].tolist()], dtype=np.float64)
+    t = np.array([(n - epoch_ns) / _NS for n in ns[idx[k]].tolist()], dtype=np.float64)
     z = np.concatenate((rate[k], accel[k]), axis=1)
     var = np.concatenate((gcov[k][:, _DIAG], acov[k][:, _DIAG]), axis=1)
     known = np.stack((g_known[k], a_known[k]), axis=1)
@@ -153,7 +153,7 @@ def imu_columns(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
 
 
 def joint_state_columns(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
-                        sections: Sequence[tuple[bytes, tuple[str, ...], int]]
+                        sections: Sequence[tuple[bytes, tuple[str, ...], int]], epoch_ns: int = 0
                         ) -> tuple[np.ndarray, EventColumns, np.ndarray]:
     """
     Decode ``sensor_msgs/msg/JointState`` valve commands lying in ``buf`` as columns.
@@ -224,7 +224,8 @@ def joint_state_columns(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
     pos = np.concatenate(got_pos)
     commands = [c for part in got_cmd for c in part]
     order = np.argsort(pos, kind='stable')
-    t = np.array([n / _NS for n in ns[pos[order]].tolist()], dtype=np.float64)
+    t = np.array([(n - epoch_ns) / _NS for n in ns[pos[order]].tolist()],
+                 dtype=np.float64)
     cols = valve_columns(t, [commands[i] for i in order.tolist()])
     return pos[order], cols, todo | ~ok
 

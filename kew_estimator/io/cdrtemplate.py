@@ -25,7 +25,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from msg_adapters.stamps import sec_to_sec_nanosec
+from msg_adapters.stamps import ns_to_sec_nanosec, sec_to_ns
 
 from kew_estimator.io.mcapwriter import frame_message
 
@@ -146,7 +146,7 @@ class RecordFramer:
               innovation: np.ndarray, s_sigma: np.ndarray, log_time: int,
               sequence: int) -> None:
         np.concatenate((x, sigma, P.reshape(-1), innovation, s_sigma), out=self._f)
-        sec, nanosec = sec_to_sec_nanosec(t)
+        sec, nanosec = ns_to_sec_nanosec(sec_to_ns(t, self.messages.epoch_ns))
         fields = []
         for i in range(self.count):
             fields += ((sequence + i) & 0xFFFFFFFF, log_time, log_time)
@@ -162,7 +162,8 @@ class RecordFramer:
         innov = vals[n + n * n:n + n * n + 6]
         S = np.full((6, 6), np.nan)
         S[np.diag_indices(6)] = vals[n + n * n + 6:]
-        rec = SimpleNamespace(t=1234567890.1234567, x=x, P=P, innovation=innov, S=S)
+        # a time that fits a stamp whatever the epoch (times are seconds from it)
+        rec = SimpleNamespace(t=123456.1234567, x=x, P=P, innovation=innov, S=S)
         log_time, sequence = 0x1357_9BDF_2468_ACE0, 0x2468_ACE1
         block = self.reference(rec, log_time, sequence)
         self._fill(rec.t, x, np.sqrt(np.diagonal(P)), P, innov, np.sqrt(np.diagonal(S)),
@@ -234,7 +235,7 @@ class RecordFramer:
         x = rng.normal(0.0, 1e-2, n)
         x[-1] = np.inf
         innov = np.array([1e-4, -2e-4, 0.0, np.nan, np.nan, -0.0])
-        for t in (1.7e9 + 0.0123456789, 0.5, 1e-9):
+        for t in (1.2e5 + 0.0123456789, 0.5, 1e-9):
             rec = SimpleNamespace(t=t, x=x, P=P, innovation=innov, S=S)
             if self.frame(rec, 987654321012345, 17) != self.reference(rec, 987654321012345, 17):
                 return False
@@ -310,7 +311,7 @@ class RecordFramer:
         if not self.ok:
             return None
         k = len(t)
-        sec, nanosec, log_time = stamp_fields(t)
+        sec, nanosec, log_time = stamp_fields(t, getattr(self.messages, 'epoch_ns', 0))
         if sec is None:
             return None
         count = self.count
@@ -350,12 +351,15 @@ class DiagnosticsSerialiser:
     ----------
     typestore : rosbags Typestore
         Defines and serialises ``DiagnosticArray`` for the check and the generic path.
+    epoch_ns : int
+        Flight epoch, ns: stamps are given as seconds from it.
     """
 
-    def __init__(self, typestore: Any) -> None:
+    def __init__(self, typestore: Any, epoch_ns: int = 0) -> None:
         from msg_adapters.outputs import T_DIAG_ARRAY
 
         self.typestore = typestore
+        self.epoch_ns = int(epoch_ns)
         self._msgdef = typestore.get_msgdef(T_DIAG_ARRAY)
         self.ok = False
         sample = [SimpleNamespace(level=lvl, name='kew_estimator: filter' + 'x' * lvl,
@@ -373,7 +377,7 @@ class DiagnosticsSerialiser:
         from msg_adapters.outputs import diagnostics_to_msg
 
         return cdr_bytes(self.typestore, self._msgdef,
-                         diagnostics_to_msg(statuses, t, self.typestore.types))
+                         diagnostics_to_msg(statuses, t, self.typestore.types, self.epoch_ns))
 
     def serialise(self, statuses: Any, t: float) -> bytes:
         """
@@ -400,11 +404,10 @@ class DiagnosticsSerialiser:
                 pass
         return self.reference(statuses, t)
 
-    @staticmethod
-    def _direct(statuses: Any, t: float) -> bytes:
+    def _direct(self, statuses: Any, t: float) -> bytes:
         # a string starts 4-aligned; its piece carries the padding that aligns a string
         # or count after it, which a level byte (alignment 1) or the end do not want
-        sec, nanosec = sec_to_sec_nanosec(t)
+        sec, nanosec = ns_to_sec_nanosec(sec_to_ns(t, self.epoch_ns))
         statuses = list(statuses)
         parts = [_ARRAY_HEAD.pack(0x100, sec, nanosec, 1, 0, len(statuses))]
         pos = _ARRAY_HEAD.size - 4          # payload bytes so far
@@ -476,28 +479,26 @@ def _runs(dst: np.ndarray, src: np.ndarray) -> list[tuple[int, int, int]]:
 _INT32 = 2.0 ** 31
 
 
-def stamp_fields(t: np.ndarray) -> tuple[Any, Any, Any]:
+def stamp_fields(t: np.ndarray, epoch_ns: int = 0) -> tuple[Any, Any, Any]:
     """
-    Return ``(sec, nanosec, ns)`` of float seconds, element-wise, as int64 arrays.
+    Return ``(sec, nanosec, ns)`` of float seconds from ``epoch_ns``, as int64 arrays.
 
-    ``(sec, nanosec)`` are :func:`~msg_adapters.stamps.sec_to_sec_nanosec` and ``ns`` the
-    log time ``floor(t) * 1e9 + round((t - floor(t)) * 1e9)`` of the writers, computed
-    with the same floating-point operations. ``(None, None, None)`` when a time is not
-    finite or outside the ``int32`` seconds of a ROS stamp, or before the epoch.
+    ``ns`` is :func:`~msg_adapters.stamps.sec_to_ns` of each time, computed with the
+    same floating-point operations, and ``(sec, nanosec)`` its split.
+    ``(None, None, None)`` when a time is not finite, or its stamp is outside the
+    ``int32`` seconds of a ROS stamp or before the clock's zero.
     """
     t = np.asarray(t, dtype=np.float64)
     with np.errstate(invalid='ignore'):
-        if not (np.all(t >= 0.0) and np.all(t < _INT32 - 1.0)):   # False for NaN too
+        if not (np.all(np.abs(t) < _INT32 - 1.0) and epoch_ns + np.min(t, initial=0.0) * 1e9
+                >= 0.0):     # False for NaN too
             return None, None, None
     sec_f = np.floor(t)
     frac = np.round((t - sec_f) * 1e9)      # half to even, as Python's round
-    sec = sec_f.astype(np.int64)
-    nanosec = frac.astype(np.int64)
-    ns = sec * 1_000_000_000 + nanosec
-    carry = nanosec >= 1_000_000_000
-    if carry.any():
-        sec = sec + carry
-        nanosec = nanosec - 1_000_000_000 * carry
+    ns = np.int64(epoch_ns) + sec_f.astype(np.int64) * 1_000_000_000 + frac.astype(np.int64)
+    sec, nanosec = np.divmod(ns, 1_000_000_000)
+    if len(ns) and (ns.min() < 0 or sec.max() >= _INT32):
+        return None, None, None
     return sec, nanosec, ns
 
 

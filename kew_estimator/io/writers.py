@@ -43,8 +43,10 @@ from typing import Any, Iterable, Mapping, Optional, Sequence
 import numpy as np
 
 from msg_adapters.outputs import EstimateMessages, T_DIAG_ARRAY, TOPIC_DIAGNOSTICS
+from msg_adapters.stamps import ns_text, sec_to_ns
 
-from kew_estimator.io.cdrtemplate import cdr_bytes, DiagnosticsSerialiser, record_arrays, RecordFramer
+from kew_estimator.io.cdrtemplate import cdr_bytes, DiagnosticsSerialiser, record_arrays, \
+    RecordFramer, stamp_fields
 from kew_estimator.core.params import VALVE_NAMES
 from kew_estimator.io.csvtext import csv_lines
 from kew_estimator.core.events import MODE_NAMES as _MODE_NAMES, RecordLayout
@@ -198,10 +200,14 @@ class CsvWriter:
         Destination (a text file opened with ``newline=''``).
     state_names : sequence of str
         Estimator state order.
+    epoch_ns : int
+        Flight epoch, ns: ``t`` and ``stamp`` are given as seconds from it and written
+        as the exact decimal seconds of their stamps (on the input clock).
     """
 
-    def __init__(self, fh: Any, state_names: Sequence[str]) -> None:
+    def __init__(self, fh: Any, state_names: Sequence[str], epoch_ns: int = 0) -> None:
         self.fh = fh
+        self.epoch_ns = int(epoch_ns)
         self._text = isinstance(fh, io.TextIOBase)
         self.columns = csv_columns(state_names)
         self._n = len(state_names)
@@ -289,9 +295,23 @@ class CsvWriter:
         key = tuple(texts)
         if key != self._texts[0]:
             self._texts = (key, [str(m).encode() for m in key])
-        self._write(csv_lines(numbers, integer=3 + 2 * self._n, text_at=2,
-                              texts=self._texts[1], codes=codes, as_array=True))
+        body = csv_lines(numbers[:, 2:], integer=1 + 2 * self._n, text_at=0,
+                         texts=self._texts[1], codes=codes)
+        # t and stamp as the decimal text of their integer ns: an exact join on the
+        # input stamps works on the text, and a float read of it is the stamp's float
+        lead = [f'{a},{b},'.encode() for a, b in zip(self._times(numbers[:, 0]),
+                                                      self._times(numbers[:, 1]))]
+        lines = body.split(b'\n')
+        self._write(b''.join([a + b + b'\n' for a, b in zip(lead, lines)]))
         self.rows += k
+
+    def _times(self, t: np.ndarray) -> list[str]:
+        """Return times (s from the epoch) as the decimal seconds of their stamps."""
+        ns = stamp_fields(t, self.epoch_ns)[2]
+        if ns is not None:
+            return [ns_text(v) for v in ns.tolist()]
+        return [ns_text(sec_to_ns(v, self.epoch_ns)) if math.isfinite(v) else
+                repr(v) for v in t.tolist()]
 
 
 class RecordBatch:
@@ -573,9 +593,8 @@ class McapOutput:
         self.writer.finish()
 
 
-def _ns(t: float) -> int:
-    sec = math.floor(t)
-    return int(sec) * 1_000_000_000 + round((t - sec) * 1e9)
+def _ns(t: float, epoch_ns: int = 0) -> int:
+    return sec_to_ns(t, epoch_ns)
 
 
 class Outputs:
@@ -592,11 +611,15 @@ class Outputs:
         The estimator's state order.
     typestore : rosbags Typestore, optional
         ROS 2 Jazzy by default.
+    epoch_ns : int
+        Flight epoch, ns: records' times are seconds from it; stamps, log times and
+        the CSV's ``t`` and ``stamp`` are on the input clock.
     """
 
     def __init__(self, out_dir: str | Path, params: Any, state_names: Sequence[str],
-                 typestore: Any = None) -> None:
+                 typestore: Any = None, epoch_ns: int = 0) -> None:
         self.dir = Path(out_dir)
+        self.epoch_ns = int(epoch_ns)
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -610,10 +633,11 @@ class Outputs:
         except OSError as exc:
             self.abort()
             raise OutputError(f'{self.dir}: cannot write ({exc.strerror})') from None
-        self.csv = CsvWriter(self._csv_file.fh, state_names)
+        self.csv = CsvWriter(self._csv_file.fh, state_names, self.epoch_ns)
         self.mcap = McapOutput(self._mcap_file.fh, self.typestore,
                                compression=MCAP_COMPRESSION)
-        self.messages = EstimateMessages(params, self.typestore.types, state_names)
+        self.messages = EstimateMessages(params, self.typestore.types, state_names,
+                                         self.epoch_ns)
         topics = self.messages.topics()
         for topic, typename in topics:
             self.mcap.add_topic(topic, typename)
@@ -624,7 +648,7 @@ class Outputs:
         self.rows = 0
         self.n = len(state_names)
         self._batch = RecordBatch(self.n)
-        self._diagnostics = DiagnosticsSerialiser(self.typestore)
+        self._diagnostics = DiagnosticsSerialiser(self.typestore, self.epoch_ns)
         # /diagnostics messages written while records are held: (records before it,
         # log time ns, CDR bytes), put in their place when the batch is written
         self._pending: list[tuple[int, int, bytes]] = []
@@ -651,7 +675,7 @@ class Outputs:
             self.flush()
             arrays = record_arrays(record)
             self.csv.write(record, arrays[1], arrays[4])
-            ns = _ns(record.t)
+            ns = _ns(record.t, self.epoch_ns)
             mcap = self.mcap
             block = self.framer.frame(record, ns, mcap.seq, arrays)
             mcap.write_framed(block, self.framer.layout, self._topics, ns)
@@ -730,7 +754,7 @@ class Outputs:
             S[np.diag_indices(6)] = cols.S_diagonal[i]
             rec = SimpleNamespace(t=ti, x=cols.x[i], P=cols.P[i].reshape(n, n),
                                   innovation=cols.innovation[i], S=S)
-            ns = _ns(ti)
+            ns = _ns(ti, self.epoch_ns)
             mcap.write_framed(framer.frame(rec, ns, mcap.seq), framer.layout, self._topics, ns)
 
     def write_diagnostics(self, statuses: Iterable[Any], t: float) -> None:
@@ -742,9 +766,9 @@ class Outputs:
         """
         data = self._diagnostics.serialise(list(statuses), t)
         if self._batch.size:
-            self._pending.append((self._batch.size, _ns(t), data))
+            self._pending.append((self._batch.size, _ns(t, self.epoch_ns), data))
         else:
-            self.mcap.write_raw(TOPIC_DIAGNOSTICS, _ns(t), data)
+            self.mcap.write_raw(TOPIC_DIAGNOSTICS, _ns(t, self.epoch_ns), data)
 
     def commit(self, summary: Mapping[str, Any]) -> None:
         """

@@ -409,6 +409,9 @@ def _make_node_class() -> type:
             self.buffer = ReorderBuffer(self.window, clock_jump_threshold(self.params))
             self._types = import_types()
             self._builder = EstimateMessages(self.params, self._types)
+            # core times are seconds from the flight epoch, chosen at the first message
+            # (_epoch): output stamps are then the input stamps to the nanosecond
+            self._epoch_ns: Optional[int] = None
             # the reducer's byte template of the estimate messages (verified against
             # rosbags' serialiser at start): publishing its CDR payloads skips building
             # and converting six rclpy messages per sample, most of the node's latency
@@ -499,6 +502,26 @@ def _make_node_class() -> type:
                 self._recorder.errors += 1
                 self._throttle.warn('record', f'node.record_bag: write failed ({exc})')
 
+        def _epoch(self, data: bytes) -> int:
+            """Return the flight epoch: the whole second of the first stamp received, ns."""
+            if self._epoch_ns is None:
+                import struct
+
+                from msg_adapters.stamps import flight_epoch
+
+                try:    # header.stamp leads every input message (CDR, either byte order)
+                    sec, nsec = struct.unpack_from(
+                        '<iI' if bytes(data[1:2]) == b'\x01' else '>iI', data, 4)
+                    epoch = flight_epoch(sec * 1_000_000_000 + nsec)
+                except struct.error:
+                    return 0            # not this one: the next message chooses
+                self._epoch_ns = epoch
+                for builder in (self._builder, getattr(self._framer, 'messages', None),
+                                getattr(self, '_rec_builder', None)):
+                    if builder is not None:
+                        builder.epoch_ns = epoch
+            return self._epoch_ns
+
         def _on_iru(self, data: bytes) -> None:
             receipt = time.perf_counter()
             self._arrival(receipt)
@@ -507,12 +530,14 @@ def _make_node_class() -> type:
             try:
                 try:
                     # the reducer's decoder: the same bytes become the same event
-                    f = decode_imu_cdr(data)
+                    epoch = self._epoch(data)
+                    f = decode_imu_cdr(data, epoch)
                     if f is not None:
                         event = iru_event(f[0], f[1], f[2], f[3], f[4], receipt, self.notes)
                     else:
                         event = imu_to_event(deserialize_message(data, self._Imu),
-                                             receipt=receipt, notes=self.notes)
+                                             receipt=receipt, notes=self.notes,
+                                             epoch_ns=epoch)
                 except AdapterError as exc:
                     self.adapter_rejected[f'iru_{exc.reason}'] += 1
                     self._throttle.warn('iru_adapter', f'{TOPIC_IRU}: sample rejected ({exc})')
@@ -529,12 +554,14 @@ def _make_node_class() -> type:
             self._record(TOPIC_VALVE, data)
             try:
                 try:
-                    f = decode_joint_state_cdr(data)
+                    epoch = self._epoch(data)
+                    f = decode_joint_state_cdr(data, epoch)
                     if f is not None:
                         event = valve_event(f[0], f[1], f[2], receipt)
                     else:
                         event = joint_state_to_event(
-                            deserialize_message(data, self._JointState), receipt=receipt)
+                            deserialize_message(data, self._JointState), receipt=receipt,
+                            epoch_ns=epoch)
                 except AdapterError as exc:
                     self.adapter_rejected[f'valve_{exc.reason}'] += 1
                     self._throttle.warn('valve_adapter',
@@ -766,11 +793,11 @@ def _make_node_class() -> type:
             try:
                 statuses = self.statuses()
                 t = self.get_clock().now().nanoseconds
-                self._diag_pub.publish(diagnostics_to_msg(statuses, t * 1e-9, self._types))
+                self._diag_pub.publish(diagnostics_to_msg(statuses, 0.0, self._types, t))
                 if self._recorder is not None:
                     self._recorder.write_message(
                         '/diagnostics',
-                        diagnostics_to_msg(statuses, t * 1e-9, self._recorder.types), t)
+                        diagnostics_to_msg(statuses, 0.0, self._recorder.types, t), t)
             except Exception as exc:
                 self.errors['diagnostics'] += 1
                 self._throttle.warn('diagnostics', f'/diagnostics failed ({exc!r})')
