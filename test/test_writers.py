@@ -197,3 +197,12 @@ def test_output_stamps_are_the_input_iru_stamps(tmp_path):
         rows = list(csv.DictReader(fh))
     assert [int(Decimal(row['t']) * 10**9) for row in rows] == want
     assert [float(row['t']) for row in rows] == [s / 10**9 for s in want]
+
+
+def test_fast_serialisers_stay_on_with_a_flight_epoch(tmp_path):
+    """The byte templates verify against rosbags when times are seconds from an epoch."""
+    out = Outputs(tmp_path, PARAMS, NAMES, epoch_ns=1_765_000_000 * 10**9)
+    try:
+        assert out.framer.ok and out._diagnostics.ok
+    finally:
+        out.abort()

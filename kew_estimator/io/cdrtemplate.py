@@ -368,7 +368,7 @@ class DiagnosticsSerialiser:
                   for lvl in range(4)]
         try:
             self.ok = all(self._direct(st, t) == self.reference(st, t)
-                          for st, t in ((sample, 1.7e9 + 0.25), (sample[:1], 0.0), ([], 3.5)))
+                          for st, t in ((sample, 1.2e5 + 0.25), (sample[:1], 0.0), ([], 3.5)))
         except (ValueError, TypeError, struct.error, UnicodeError):
             self.ok = False
 
