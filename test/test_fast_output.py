@@ -574,18 +574,3 @@ def test_record_rows_give_the_files_their_records_give(tmp_path):
         assert (tmp_path / 'fast' / name).read_bytes() == \
             (tmp_path / 'slow' / name).read_bytes(), name
     assert fast.rows == slow.rows == len(rows)
-
-
-def test_chunk_checksum_is_zlibs_crc32():
-    """The CRC-32 the MCAP files carry is zlib's, with and without a running value."""
-    import zlib
-
-    from kew_estimator.io.checksum import crc32
-
-    rng = np.random.default_rng(5)
-    for size in (0, 1, 7, 4096, 1 << 20):
-        data = rng.bytes(size)
-        assert crc32(data) == zlib.crc32(data)
-        assert crc32(data, 0x1234ABCD) == zlib.crc32(data, 0x1234ABCD)
-    view = memoryview(bytearray(rng.bytes(5000)))[17:4011]
-    assert crc32(view) == zlib.crc32(view)

@@ -46,6 +46,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Optional
+from zlib import crc32
 
 import numpy as np
 
@@ -55,7 +56,6 @@ from msg_adapters.stamps import flight_epoch, stamp_to_ns
 
 from kew_estimator.core._jit import ENABLED as JIT_ENABLED, jit
 from kew_estimator.io.cdrbatch import imu_columns, joint_state_columns
-from kew_estimator.io.checksum import crc32
 from kew_estimator.core.columns import EventColumns, interleave
 from kew_estimator.core.events import Event, ValveCommand
 from kew_estimator.core.ordering import Release, ReorderBuffer

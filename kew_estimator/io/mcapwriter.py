@@ -18,6 +18,7 @@ from __future__ import annotations
 import struct
 from collections import defaultdict
 from typing import Any, Mapping, Sequence
+from zlib import crc32
 
 import numpy as np
 from mcap.data_stream import RecordBuilder
@@ -25,7 +26,6 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, ChunkIndex, DataEnd, Footer, Header, Schema, Statistics, \
     SummaryOffset
 
-from kew_estimator.io.checksum import crc32
 
 MAGIC = b'\x89MCAP0\r\n'
 #: opcode, record length, channel id, sequence, log time, publish time
