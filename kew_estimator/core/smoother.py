@@ -333,7 +333,7 @@ class RtsSmoother:
             ``forward_sigma_time_average``, and with ``truth`` the time-averaged absolute
             errors ``errors_time_average`` and ``forward_errors_time_average``.
         """
-        from kew_estimator.io.csvtext import csv_lines
+        from kew_estimator.io.csvtext import csv_lines, time_texts
         from kew_estimator.io.writers import AtomicFile, OutputError
 
         n, names = self.n, self.state_names
@@ -376,8 +376,11 @@ class RtsSmoother:
             fh.write(','.join(['t', *names, *(f'sigma_{s}' for s in names)]) + '\n')
             # numbers as in estimates.csv: the shortest text that reads back as the
             # same double
+            # and t, as there, the exact decimal of its stamp on the input clock
+            epoch = getattr(outputs, 'epoch_ns', 0)
             for r0 in range(0, rows, 1000):
-                fh.write(csv_lines(np.asarray(table[r0:min(rows, r0 + 1000)])).decode())
+                part = np.asarray(table[r0:min(rows, r0 + 1000)])
+                fh.write(csv_lines(part[:, 1:], lead=time_texts(part[:, 0], epoch)).decode())
             if outputs is None:
                 out.commit()
         except OSError as exc:
@@ -400,7 +403,7 @@ class RtsSmoother:
             'file': SMOOTHED_NAME,
             'method': 'rts',
             'records': rows,
-            't_start': first[0],
+            't_start': first[0] + getattr(outputs, 'epoch_ns', 0) / 1e9,
             'start': named(first[1:1 + n]),
             'sigma_start': named(first[1 + n:]),
             'time_average': named(acc['x'] / wsum),

@@ -25,9 +25,11 @@ written meanwhile in its place among them. The files hold the same bytes in the 
 order as writing each record at once would.
 
 Numbers in ``estimates.csv``: every float as the shortest decimal text that reads back
-as the same double (``orjson``'s formatting, e.g. ``1765000000.02``, ``0.00125``,
-``2.5e-7``, ``1e+16``; :mod:`kew_estimator.io.csvtext`), ``nan``, ``inf`` and ``-inf`` for
-the non-finite ones, ``nis_dof`` as an integer.
+as the same double (``orjson``'s formatting, e.g. ``0.00125``, ``2.5e-7``, ``1e+16``;
+:mod:`kew_estimator.io.csvtext`), ``nan``, ``inf`` and ``-inf`` for the non-finite ones,
+``nis_dof`` as an integer; ``t`` and ``stamp`` as the exact decimal seconds of their
+stamps on the input clock (``1765000000.02``), which an exact join on the input
+stamps can use.
 """
 from __future__ import annotations
 
@@ -43,12 +45,12 @@ from typing import Any, Iterable, Mapping, Optional, Sequence
 import numpy as np
 
 from msg_adapters.outputs import EstimateMessages, T_DIAG_ARRAY, TOPIC_DIAGNOSTICS
-from msg_adapters.stamps import ns_text, sec_to_ns
+from msg_adapters.stamps import sec_to_ns
 
 from kew_estimator.io.cdrtemplate import cdr_bytes, DiagnosticsSerialiser, record_arrays, \
-    RecordFramer, stamp_fields
+    RecordFramer
 from kew_estimator.core.params import VALVE_NAMES
-from kew_estimator.io.csvtext import csv_lines
+from kew_estimator.io.csvtext import csv_lines, time_texts
 from kew_estimator.core.events import MODE_NAMES as _MODE_NAMES, RecordLayout
 from kew_estimator.io.mcapwriter import McapWriter
 from kew_estimator.io.rostypes import jazzy_typestore
@@ -295,23 +297,13 @@ class CsvWriter:
         key = tuple(texts)
         if key != self._texts[0]:
             self._texts = (key, [str(m).encode() for m in key])
-        body = csv_lines(numbers[:, 2:], integer=1 + 2 * self._n, text_at=0,
-                         texts=self._texts[1], codes=codes)
         # t and stamp as the decimal text of their integer ns: an exact join on the
         # input stamps works on the text, and a float read of it is the stamp's float
-        lead = [f'{a},{b},'.encode() for a, b in zip(self._times(numbers[:, 0]),
-                                                      self._times(numbers[:, 1]))]
-        lines = body.split(b'\n')
-        self._write(b''.join([a + b + b'\n' for a, b in zip(lead, lines)]))
+        lead = [a + b',' + b for a, b in zip(time_texts(numbers[:, 0], self.epoch_ns),
+                                              time_texts(numbers[:, 1], self.epoch_ns))]
+        self._write(csv_lines(numbers[:, 2:], integer=1 + 2 * self._n, text_at=0,
+                              texts=self._texts[1], codes=codes, as_array=True, lead=lead))
         self.rows += k
-
-    def _times(self, t: np.ndarray) -> list[str]:
-        """Return times (s from the epoch) as the decimal seconds of their stamps."""
-        ns = stamp_fields(t, self.epoch_ns)[2]
-        if ns is not None:
-            return [ns_text(v) for v in ns.tolist()]
-        return [ns_text(sec_to_ns(v, self.epoch_ns)) if math.isfinite(v) else
-                repr(v) for v in t.tolist()]
 
 
 class RecordBatch:
