@@ -16,12 +16,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_types_from_msg, Stores, get_typestore
 
 from kew_estimator.io import bagio
 from kew_estimator.core import columns
-from kew_estimator.io.bagio import _BatchReorder, _McapIndexedSource, decode_imu_cdr, \
-    decode_joint_state_cdr, InputBag
+from kew_estimator.io.bagio import _BatchReorder, decode_imu_cdr, decode_joint_state_cdr, \
+    InputBag
 from kew_estimator.io.cdrbatch import imu_columns, joint_state_columns
 from kew_estimator.core.columns import EventColumns
 from kew_estimator.core.events import IruSample, ValveCommand
@@ -316,13 +316,15 @@ def test_batch_reorder_takes_clean_runs_at_once(monkeypatch):
     assert [e.t for e in out] == sorted(e.t for e in evs)
 
 
-# ------------------------------------------------------------------ indexed mcap reader
+# ------------------------------------------ batch decoding against one message at a time
 def _read(path: Path, fast: bool, monkeypatch, topics=tuple(bagio.INPUT_TOPICS), **kw):
     with monkeypatch.context() as mp:
-        if not fast:
-            mp.setattr(_McapIndexedSource, 'open', classmethod(lambda cls, p, ts: None))
+        calls = []
+        real = bagio.InputBag._packed_batches
+        mp.setattr(bagio.InputBag, '_packed_batches',
+                   lambda self, *a: calls.append(1) or real(self, *a))
+        mp.setattr(bagio, 'PACKED', fast)
         with InputBag(path, **kw) as bag:
-            assert isinstance(bag._src, _McapIndexedSource) == fast
             failure = None
             got = []
             try:
@@ -330,13 +332,14 @@ def _read(path: Path, fast: bool, monkeypatch, topics=tuple(bagio.INPUT_TOPICS),
                     got.append(ev)
             except bagio.BagTruncated as exc:
                 failure = str(exc)
+            assert bool(calls) == fast
             return got, failure, bag.stats, bag.message_counts, bag.reordered, \
                 bag.clock_jumps
 
 
 @pytest.mark.parametrize('case', ['plain', 'jitter', 'faults', 'file', 'iru_only',
                                   'valve_only', 'jump'])
-def test_indexed_reader_equals_anyreader(tmp_path, monkeypatch, case):
+def test_batch_decoding_equals_one_message_at_a_time(tmp_path, monkeypatch, case):
     msgs = bag_messages(40.0, jitter=0.3 if case != 'plain' else 0.0, seed=5)
     kw: dict = {}
     if case == 'faults':
@@ -403,7 +406,7 @@ def _raw_bag(path: Path, records: list[tuple[str, int, bytes]]) -> Path:
     return path
 
 
-def test_big_endian_and_odd_messages_in_an_indexed_bag(tmp_path, monkeypatch):
+def test_big_endian_and_odd_messages_in_a_batch(tmp_path, monkeypatch):
     rng = np.random.default_rng(8)
     records = []
     for k in range(3000):
@@ -443,16 +446,16 @@ def test_overlapping_chunks_and_foreign_schemas_go_through_anyreader(tmp_path):
             w.add_message(cid, ns, bytes(TS.serialize_cdr(_imu(rng, 1), IMU)), ns, k)
             w.add_message(cid2, ns, bytes(TS.serialize_cdr(_joint_state(rng, 0), JS)), ns, k)
         w.finish()
-    assert _McapIndexedSource.open(path, TS) is None
     with InputBag(path) as bag:
-        assert not isinstance(bag._src, _McapIndexedSource)
         assert len(list(bag.events())) == 800
+    # definitions unlike ROS 2 Jazzy's are decoded by the type store, not by hand
     text = TS.generate_msgdef(IMU)[0]
-    assert bagio._standard_schema(IMU, text, TS)
-    assert not bagio._standard_schema(IMU, text.replace('float64[9] orientation_covariance',
-                                                        'float32[9] orientation_covariance'),
-                                      TS)
-    assert not bagio._standard_schema(IMU, 'not a message definition ###', TS)
+    same_def, foreign = get_typestore(Stores.EMPTY), get_typestore(Stores.EMPTY)
+    same_def.register(get_types_from_msg(text, IMU))
+    foreign.register(get_types_from_msg(text.replace('float64[9] orientation_covariance',
+                                                     'float32[9] orientation_covariance'), IMU))
+    assert InputBag._standard_layout(None, same_def)
+    assert not InputBag._standard_layout(None, foreign)
 
 
 def test_events_made_without_init_only_for_plain_frozen_dataclasses():
@@ -490,35 +493,3 @@ def test_events_made_without_init_only_for_plain_frozen_dataclasses():
     assert not columns._plain_frozen(Plain, ('t', 'y'), sample)
     for cls in (Checked, Slotted, Mutable, tuple):
         assert not columns._plain_frozen(cls, names, sample), cls
-
-
-def test_record_walk_compiled_equals_python():
-    rng = np.random.default_rng(6)
-
-    def walk_py(data):
-        try:
-            return bagio._message_records_py(data).tolist()
-        except (ValueError, struct.error):
-            return 'error'
-
-    def walk_jit(data):
-        try:
-            return bagio._message_records(data).tolist()
-        except ValueError:
-            return 'error'
-
-    for k in range(300):
-        parts = []
-        for _ in range(int(rng.integers(0, 40))):
-            op = int(rng.choice([5, 5, 5, 6, 7, 3]))
-            body = bytes(int(rng.integers(0, 60)))
-            parts.append(bytes([op]) + struct.pack('<Q', len(body)) + body)
-        data = b''.join(parts)
-        if k % 3 == 1 and data:
-            data = data[:int(rng.integers(0, len(data)))]          # cut anywhere
-        if k % 3 == 2 and len(data) > 9:
-            at = int(rng.integers(0, len(data) - 9))
-            size = int(rng.integers(0, 2**63)) * int(rng.integers(1, 3))    # up to 2**64
-            data = data[:at] + bytes([5]) + struct.pack('<Q', size) + data[at + 9:]
-        assert walk_jit(data) == walk_py(data), k
-    assert bagio.JIT_ENABLED

@@ -25,8 +25,8 @@ F = TypeVar('F', bound=Callable)
 
 #: the modules that define compiled kernels (each imports :func:`jit` from here), relative
 #: to the package folder
-KERNEL_MODULES = ('core/_jit.py', 'io/bagio.py', 'core/diagnostics.py', 'core/ekf.py',
-                  'core/estimator.py', 'core/model.py', 'core/valve.py')
+KERNEL_MODULES = ('core/_jit.py', 'core/diagnostics.py', 'core/ekf.py', 'core/estimator.py',
+                  'core/model.py', 'core/valve.py')
 _HERE = Path(__file__).resolve().parent.parent
 
 

@@ -6,20 +6,15 @@ Accepted: a rosbag2 directory (mcap or sqlite3 storage), a bare ``.mcap`` file, 
 rosbag2 mcap directory whose recorder was killed (no ``metadata.yaml``, or an mcap
 without its summary), and a ROS 1 ``.bag``.
 
-- Indexed single-file mcap bags whose ``Imu`` and ``JointState`` schemas are ROS 2
-  Jazzy's (what ``ros2 bag record`` writes) are read a chunk at a time
-  (:class:`_McapIndexedSource`): the ``mcap`` library gives the summary and the chunk
-  records, and each chunk's messages are decoded together (:mod:`kew_estimator.io.cdrbatch`),
-  in the order ``AnyReader`` would yield them.
-- Other complete bags are read with ``rosbags.highlevel.AnyReader`` (default type
-  store ROS 2 Jazzy; bags that embed their definitions, ROS 1 ones included, use those).
+- Complete bags are read with ``rosbags.highlevel.AnyReader`` (default type store ROS 2
+  Jazzy; bags that embed their definitions, ROS 1 ones included, use those).
 - Bare or unfinished mcap files without a readable summary are read record by record
   with the ``mcap`` library's stream reader, which yields everything up to the first
   damaged record.
 
-Only ``/kew/iru`` and ``/kew/valve_cmd`` are read, a chunk or a few thousand messages
-at a time: memory does not grow with the length of the flight. Bags log in arrival
-order, which is not stamp order, so events go through a
+Only ``/kew/iru`` and ``/kew/valve_cmd`` are read, a few thousand messages at a time:
+memory does not grow with the length of the flight. Bags log in arrival order, which is
+not stamp order, so events go through a
 :class:`~kew_estimator.core.ordering.ReorderBuffer` with an offline window of
 :data:`OFFLINE_REORDER_WINDOW` (5 s of stamps), fed in runs (:class:`_BatchReorder`,
 the same result as one event at a time). Events that arrive later still are yielded as
@@ -29,10 +24,13 @@ they come, and the estimator counts them (``out_of_order`` / ``late``).
 :class:`~kew_estimator.core.columns.EventColumns` through the reordering, for the encoder of
 the compiled event loop; :meth:`InputBag.events` gives the same events as objects.
 
-Decoding: little-endian CDR ``Imu`` and ``JointState`` messages, which is what every
-ROS 2 recorder writes, are unpacked straight from their bytes (numpy for a chunk's
-worth, precompiled ``struct`` layouts one message at a time; both checked against the
-generic deserialiser in the tests); anything else goes through the bag's type store.
+Decoding: little-endian CDR ``Imu`` and ``JointState`` messages of ROS 2's layouts, which
+is what every ROS 2 recorder writes, are unpacked straight from their bytes, a few
+thousand at once (:mod:`kew_estimator.io.cdrbatch`, numpy) or one at a time
+(:func:`decode_imu_cdr`, :func:`decode_joint_state_cdr`, ``struct``; the live node's
+decoder), both checked against rosbags' deserialiser in the tests; anything else goes
+through the bag's type store. Decoding every message with rosbags would take about a
+third of a reduction (docs/performance.md).
 
 Errors are :class:`BagError` with one line naming the bag: unreadable or corrupt, a
 missing input topic, a wrong message type. A bag that breaks off part-way yields all it
@@ -46,7 +44,6 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Optional
-from zlib import crc32
 
 import numpy as np
 
@@ -54,7 +51,6 @@ from msg_adapters.inputs import AdapterError, imu_to_event, iru_event, joint_sta
     valve_event
 from msg_adapters.stamps import flight_epoch, stamp_to_ns
 
-from kew_estimator.core._jit import ENABLED as JIT_ENABLED, jit
 from kew_estimator.io.cdrbatch import imu_columns, joint_state_columns
 from kew_estimator.core.columns import EventColumns, interleave
 from kew_estimator.core.events import Event, ValveCommand
@@ -69,8 +65,11 @@ OFFLINE_REORDER_WINDOW = 5.0
 _NS = 1_000_000_000
 #: messages decoded one at a time before their events go to the reorder buffer together
 _BATCH = 2048
-#: messages of a chunk decoded together (bounds the events in memory at once)
+#: messages decoded together (bounds the events in memory at once)
 _SLICE = 4096
+#: decode little-endian CDR messages of the standard layouts many at a time
+#: (:mod:`kew_estimator.io.cdrbatch`); False: one at a time, as for other bags
+PACKED = True
 
 
 class BagError(RuntimeError):
@@ -239,6 +238,36 @@ class _AnySource:
         for conn, ts, raw in self.reader.messages(connections=conns):
             yield conn.topic, ts, raw
 
+    def packed(self, topics: frozenset[str]) -> Iterator[tuple[np.ndarray, ...]]:
+        """
+        Yield the messages of :meth:`messages`, :data:`_SLICE` at a time, in one buffer.
+
+        Yields
+        ------
+        tuple of ndarray
+            ``(buf, is_iru, start, length, log_time)``: the messages back to back as
+            uint8, and per message whether it is on the IRU topic, where it begins in
+            ``buf``, how long it is and its log time (ns). What was read before a
+            failure is yielded before the failure is raised.
+        """
+        raws: list = []
+        iru: list[bool] = []
+        logs: list[int] = []
+        try:
+            for topic, ts, raw in self.messages(topics):
+                raws.append(raw)
+                iru.append(topic == TOPIC_IRU)
+                logs.append(ts)
+                if len(raws) >= _SLICE:
+                    yield _pack(raws, iru, logs)
+                    raws, iru, logs = [], [], []
+        except Exception:
+            if raws:
+                yield _pack(raws, iru, logs)
+            raise
+        if raws:
+            yield _pack(raws, iru, logs)
+
     def close(self) -> None:
         self.reader.close()
 
@@ -317,266 +346,18 @@ class _McapStreamSource:
         pass
 
 
-#: parsed ros2msg schemas: (name, text) -> field definitions
-_SCHEMA_DEFS: dict[tuple[str, str], Any] = {}
 _LAYOUT_TYPES = ('sensor_msgs/msg/Imu', 'sensor_msgs/msg/JointState', 'std_msgs/msg/Header',
                  'builtin_interfaces/msg/Time', 'geometry_msgs/msg/Quaternion',
                  'geometry_msgs/msg/Vector3')
 
 
-def _standard_schema(name: str, text: str, ref: Any) -> bool:
-    """Whether a ros2msg schema defines the types the fast decoders know as ``ref`` does."""
-    key = (name, text)
-    defs = _SCHEMA_DEFS.get(key)
-    if defs is None:
-        from rosbags.typesys import get_types_from_msg
-
-        try:
-            defs = get_types_from_msg(text, name)
-        except Exception:  # noqa: BLE001 - a schema rosbags cannot parse is not standard
-            defs = {}
-        _SCHEMA_DEFS[key] = defs
-    if name not in defs:
-        return False
-    try:
-        return all(defs[n] == ref.fielddefs[n] for n in _LAYOUT_TYPES if n in defs)
-    except KeyError:
-        return False
-
-
-class _McapIndexedSource:
-    """
-    Indexed mcap files (rosbag2 mcap storage or a bare ``.mcap``), a chunk at a time.
-
-    The file's summary (``mcap`` library) gives channels, schemas, counts and the chunk
-    index. Each chunk holding an input topic is read and decompressed once; the
-    positions of its Message records are found in one pass, and :meth:`chunks` hands
-    them on, in the order rosbags' reader yields them (log time, then file order), for
-    decoding many at a time (:mod:`kew_estimator.io.cdrbatch`).
-
-    Only what rosbags would read the same way qualifies (:meth:`open` returns None
-    otherwise and the bag goes through ``AnyReader``): a single mcap file with profile
-    ``ros2``, a summary with statistics, chunks that do not overlap in time, CDR
-    channels, and ``Imu`` / ``JointState`` schemas equal to ROS 2 Jazzy's.
-    """
-
-    is_cdr = True
-
-    def __init__(self, file: Path, typestore: Any, summary: Any, fh: Any,
-                 channels: dict[int, str], chunks: list[Any]) -> None:
-        self.file = file
-        self.typestore = typestore
-        self._fh = fh
-        self._channels = channels
-        self._chunks = chunks
-        stats = summary.statistics
-        self.types: dict[str, str] = {}
-        self.counts: dict[str, int] = {}
-        for cid, topic in channels.items():
-            ch = summary.channels[cid]
-            name = summary.schemas[ch.schema_id].name if ch.schema_id in summary.schemas else ''
-            have = self.types.setdefault(topic, name)
-            if name != have:
-                self.types[topic] = f'{have} and {name}'
-            self.counts[topic] = self.counts.get(topic, 0) + \
-                stats.channel_message_counts.get(cid, 0)
-        self.start_ns = stats.message_start_time if stats.message_count else 0
-        self.end_ns = stats.message_end_time if stats.message_count else 0
-
-    @classmethod
-    def open(cls, path: Path, typestore: Any) -> Optional[_McapIndexedSource]:
-        """Return the source, or None when the bag is not one this reader takes."""
-        file = cls._mcap_file(path)
-        if file is None:
-            return None
-        from mcap.reader import make_reader
-
-        fh = None
-        try:
-            fh = file.open('rb')
-            reader = make_reader(fh)
-            if reader.get_header().profile != 'ros2':
-                raise ValueError('not a ros2 mcap')
-            summary = reader.get_summary()
-            src = cls._from_summary(file, typestore, summary, fh)
-        except Exception:  # noqa: BLE001 - anything unusual: the general reader decides
-            src = None
-        if src is None and fh is not None:
-            fh.close()
-        return src
-
-    @staticmethod
-    def _mcap_file(path: Path) -> Optional[Path]:
-        if path.is_file():
-            return path if path.suffix == '.mcap' else None
-        meta = path / 'metadata.yaml'
-        if not meta.is_file():
-            return None
-        import yaml
-
-        try:
-            loader = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
-            info = yaml.load(meta.read_text(), Loader=loader)['rosbag2_bagfile_information']
-            files = info.get('relative_file_paths') or []
-            if info.get('storage_identifier') != 'mcap' or len(files) != 1 or \
-                    info.get('compression_format') or \
-                    str(info.get('compression_mode') or 'none').lower() != 'none':
-                return None
-        except Exception:  # noqa: BLE001
-            return None
-        file = path / files[0]
-        return file if file.is_file() and file.suffix == '.mcap' else None
-
-    @classmethod
-    def _from_summary(cls, file: Path, typestore: Any, summary: Any,
-                      fh: Any) -> Optional[_McapIndexedSource]:
-        if summary is None or summary.statistics is None or not summary.chunk_indexes:
-            return None
-        channels: dict[int, str] = {}
-        for cid, ch in summary.channels.items():
-            if ch.topic not in INPUT_TOPICS:
-                continue
-            schema = summary.schemas.get(ch.schema_id)
-            if ch.message_encoding != 'cdr' or schema is None or schema.encoding != 'ros2msg':
-                return None
-            if schema.name == INPUT_TOPICS[ch.topic] and not _standard_schema(
-                    schema.name, schema.data.decode(), jazzy_typestore()):
-                return None
-            channels[cid] = ch.topic
-        chunks = sorted((c for c in summary.chunk_indexes
-                         if channels.keys() & c.message_index_offsets.keys()),
-                        key=lambda c: c.chunk_start_offset)
-        for a, b in zip(chunks, chunks[1:]):
-            if b.message_start_time < a.message_end_time:
-                return None                  # overlapping chunks: merged by rosbags
-        return cls(file, typestore, summary, fh, channels, chunks)
-
-    def chunks(self, topics: frozenset[str]) -> Iterator[tuple[np.ndarray, ...]]:
-        """
-        Yield the input messages of each chunk, in reading order.
-
-        Yields
-        ------
-        tuple of ndarray
-            ``(buf, is_iru, start, length, log_time)``: the decompressed chunk as uint8,
-            and per message whether it is on the IRU topic, where its serialised data
-            begins and how long it is, and its log time (ns).
-        """
-        from mcap.data_stream import ReadDataStream
-        from mcap.records import Chunk
-
-        ids = {cid: topic == TOPIC_IRU for cid, topic in self._channels.items()
-               if topic in topics}
-        if not ids:
-            return
-        want = np.array(sorted(ids), np.int64)
-        iru_ids = np.array([cid for cid, is_iru in ids.items() if is_iru], np.int64)
-        fh = self._fh
-        for index in self._chunks:
-            if not ids.keys() & index.message_index_offsets.keys():
-                continue
-            fh.seek(index.chunk_start_offset + 9)
-            chunk = Chunk.read(ReadDataStream(fh))
-            data = _decompress(chunk)
-            buf = np.frombuffer(data, np.uint8)
-            pos = _message_records(data)
-            if not len(pos):
-                continue
-            length = _gather_u(buf, pos + 1, 8, '<u8').astype(np.int64)
-            if (length < 22).any():
-                raise ValueError('invalid message record length in chunk')
-            cid = _gather_u(buf, pos + 9, 2, '<u2').astype(np.int64)
-            log = _gather_u(buf, pos + 15, 8, '<u8').astype(np.int64)
-            keep = np.isin(cid, want) & (log >= index.message_start_time) & \
-                (log <= index.message_end_time)
-            sel = np.flatnonzero(keep)
-            sel = sel[np.argsort(log[sel], kind='stable')]
-            yield (buf, np.isin(cid[sel], iru_ids), pos[sel] + 31, length[sel] - 22,
-                   log[sel])
-
-    def close(self) -> None:
-        self._fh.close()
-
-
-def _gather_u(buf: np.ndarray, at: np.ndarray, size: int, dtype: str) -> np.ndarray:
-    """Return the little-endian unsigned integers of ``size`` bytes at each offset."""
-    idx = at[:, None] + np.arange(size)
-    return np.ascontiguousarray(buf[idx]).view(dtype)[:, 0]
-
-
-def _decompress(chunk: Any) -> bytes:
-    """Return a chunk's records, decompressed and checked as rosbags' reader does."""
-    if chunk.compression == 'zstd':
-        import zstandard
-
-        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
-    elif chunk.compression == 'lz4':
-        import lz4.frame
-
-        data = lz4.frame.decompress(chunk.data)
-    elif chunk.compression == '':
-        data = chunk.data
-    else:
-        raise ValueError(f'unsupported chunk compression {chunk.compression!r}')
-    if len(data) != chunk.uncompressed_size:
-        raise ValueError('chunk size mismatch')
-    if chunk.uncompressed_crc and crc32(data) != chunk.uncompressed_crc:
-        raise ValueError('chunk checksum mismatch')
-    return data
-
-
-_RECORD = struct.Struct('<BQ')
-
-
-@jit
-def _walk_records(buf: np.ndarray) -> tuple[np.ndarray, int]:    # pragma: no cover - compiled
-    """
-    Return the offsets of the Message records (opcode 5) in ``buf``, and where the walk ended.
-
-    The end is ``len(buf)`` for well-formed records, -1 when a record runs past it.
-    """
-    n = buf.shape[0]
-    out = np.empty(n // 9 + 1, np.int64)
-    k = 0
-    pos = 0
-    while pos + 9 <= n:
-        size = np.int64(0)
-        for j in range(8):
-            size |= np.int64(buf[pos + 1 + j]) << np.int64(8 * j)
-        if size < 0 or size > n - pos - 9:
-            return out[:k], -1
-        if buf[pos] == 5:
-            out[k] = pos
-            k += 1
-        pos += 9 + size
-    return out[:k], pos
-
-
-def _message_records(data: bytes) -> np.ndarray:
-    """Return the offsets of the Message records among a chunk's records."""
-    if JIT_ENABLED:
-        offsets, end = _walk_records(np.frombuffer(data, np.uint8))
-        if end != len(data):
-            raise ValueError('chunk records run past the chunk')
-        return offsets
-    return _message_records_py(data)
-
-
-def _message_records_py(data: bytes) -> np.ndarray:
-    """:func:`_message_records` without numba: one ``struct`` unpack per record."""
-    unpack = _RECORD.unpack_from
-    end = len(data)
-    pos = 0
-    out = []
-    append = out.append
-    while pos < end:
-        op, size = unpack(data, pos)
-        if op == 5:
-            append(pos)
-        pos += 9 + size
-    if pos != end:
-        raise ValueError('chunk records run past the chunk')
-    return np.array(out, np.int64)
+def _pack(raws: list, is_iru: list[bool], logs: list[int]) -> tuple[np.ndarray, ...]:
+    """Return messages as one buffer: ``(buf, is_iru, start, length, log_time)``."""
+    length = np.fromiter(map(len, raws), np.int64, len(raws))
+    start = np.zeros(len(raws), np.int64)
+    np.cumsum(length[:-1], out=start[1:])
+    return (np.frombuffer(b''.join(raws), np.uint8), np.array(is_iru, np.bool_), start, length,
+            np.array(logs, np.int64))
 
 
 def _open_source(path: Path, typestore: Any) -> Any:
@@ -591,9 +372,6 @@ def _open_source(path: Path, typestore: Any) -> Any:
         raise BagError(f'{path}: not a bag (no metadata.yaml and no .mcap file)')
     if path.is_file() and path.suffix not in ('.bag', '.mcap'):
         raise BagError(f'{path}: not a bag (expected a rosbag2 directory, .mcap or .bag)')
-    fast = _McapIndexedSource.open(path, typestore)
-    if fast is not None:
-        return fast
     try:
         return _AnySource(path, typestore)
     except Exception as exc:  # noqa: BLE001 - storage back ends raise their own types
@@ -638,7 +416,8 @@ class InputBag:
         Flight epoch, ns: events' times are float seconds from it, so that a stamp
         survives the way back (:func:`msg_adapters.stamps.sec_to_ns`). ``None``: the
         whole second at or before the stamp of the bag's first input message, as the
-        live node chooses it (:attr:`epoch_ns` tells which); 0 (default): seconds on the stamps' own clock.
+        live node chooses it (:attr:`epoch_ns` tells which); 0 (default): seconds on
+        the stamps' own clock.
 
     Raises
     ------
@@ -677,20 +456,11 @@ class InputBag:
         src = self._src
         topics = frozenset(INPUT_TOPICS)
         try:
-            if isinstance(src, _McapIndexedSource):
-                for data, is_iru, start, length, _ in src.chunks(topics):
-                    if len(start):
-                        topic = TOPIC_IRU if is_iru[0] else TOPIC_VALVE
-                        raw = data[start[0]:start[0] + length[0]].tobytes()
-                        break
-                else:
-                    return 0
-            else:
-                it = src.messages(topics)
-                try:
-                    topic, _, raw = next(it)
-                finally:
-                    it.close()
+            it = src.messages(topics)
+            try:
+                topic, _, raw = next(it)
+            finally:
+                it.close()
             ts = src.typestore
             generic = ts.deserialize_cdr if src.is_cdr else ts.deserialize_ros1
             return flight_epoch(stamp_to_ns(generic(raw, INPUT_TOPICS[topic]).header.stamp))
@@ -856,8 +626,9 @@ class InputBag:
         stats = self.stats
         src = self._src
         streaming_check = isinstance(src, _McapStreamSource) and not src.summary_ok
-        if isinstance(src, _McapIndexedSource):
-            batches = self._chunk_batches(topics, iru, valve)
+        if isinstance(src, _AnySource) and PACKED and src.is_cdr and \
+                self._standard_layout(src.typestore):
+            batches = self._packed_batches(topics, iru, valve)
         else:
             batches = (EventColumns.of_events(evs) for evs in
                        self._message_batches(topics, iru, valve, streaming_check))
@@ -925,12 +696,12 @@ class InputBag:
         if evs:
             yield evs
 
-    def _chunk_batches(self, topics: frozenset[str], iru: Callable[[Any], Optional[Event]],
-                       valve: Callable[[Any], Optional[Event]]) -> Iterator[EventColumns]:
-        """Decode a chunk's messages together; yield their events in arrival order."""
+    def _packed_batches(self, topics: frozenset[str], iru: Callable[[Any], Optional[Event]],
+                        valve: Callable[[Any], Optional[Event]]) -> Iterator[EventColumns]:
+        """Decode messages many at a time; yield their events in arrival order."""
         stats = self.stats
-        for data, is_iru_all, start_all, length_all, log in self._src.chunks(topics):
-            # a slice of the chunk at a time: only so many events exist at once
+        for data, is_iru_all, start_all, length_all, log in self._src.packed(topics):
+            # a slice at a time: only so many events exist at once
             for a in range(0, len(start_all), _SLICE):
                 is_iru = is_iru_all[a:a + _SLICE]
                 start, length = start_all[a:a + _SLICE], length_all[a:a + _SLICE]
@@ -953,7 +724,7 @@ class InputBag:
     def _valve_batch(self, data: np.ndarray, start: np.ndarray, length: np.ndarray,
                      vi: np.ndarray, parts: list, objects: dict,
                      valve: Callable[[Any], Optional[Event]]) -> None:
-        """Decode the valve commands ``vi`` of a chunk into ``parts`` and ``objects``."""
+        """Decode the valve commands ``vi`` of a batch into ``parts`` and ``objects``."""
         stats = self.stats
         left = vi
         for _ in range(_NAME_SECTIONS_MAX + 1):
