@@ -37,7 +37,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from kew_estimator import estimator as core, reduce  # noqa: E402
+from kew_estimator.apps import reduce  # noqa: E402
+from kew_estimator.core import estimator as core  # noqa: E402
 from kew_estimator.io.bagio import InputBag  # noqa: E402
 from kew_estimator.core.params import load_params  # noqa: E402
 from kew_estimator.core.diagnostics import filter_status, NisMonitor  # noqa: E402

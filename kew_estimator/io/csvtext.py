@@ -25,7 +25,10 @@ _NUMPY = orjson.OPT_SERIALIZE_NUMPY
 def _run_lines(M: np.ndarray) -> list[bytes]:
     """Return each row of ``M`` as ``orjson``'s comma-separated numbers."""
     raw = orjson.dumps(np.ascontiguousarray(M), option=_NUMPY)
-    lines = raw[2:-2].split(b'],[')
+    # splitting at each ']' is twice as fast as at '],['; the rows after the first then
+    # begin with ',['
+    lines = raw[2:-2].split(b']')
+    lines[1:] = [line[2:] for line in lines[1:]]
     for i in np.flatnonzero(~np.isfinite(M).all(axis=1)).tolist():
         fields = lines[i].split(b',')
         for j, v in enumerate(M[i].tolist()):

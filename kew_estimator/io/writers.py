@@ -300,7 +300,9 @@ class CsvWriter:
         # t and stamp as the decimal text of their integer ns: an exact join on the
         # input stamps works on the text, and a float read of it is the stamp's float
         t = time_texts(numbers[:, 0], self.epoch_ns)
-        stamp = time_texts(numbers[:, 1], self.epoch_ns)
+        # the estimate time is the stamp itself (no offset) in the default model
+        same = np.array_equal(numbers[:, 0], numbers[:, 1])
+        stamp = t if same else time_texts(numbers[:, 1], self.epoch_ns)
         lead = [a + b',' + b for a, b in zip(t, stamp)]
         self._write(csv_lines(numbers[:, 2:], integer=1 + 2 * self._n, text_at=0,
                               texts=self._texts[1], codes=codes, as_array=True, lead=lead))
