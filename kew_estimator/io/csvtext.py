@@ -75,7 +75,7 @@ def _integer_lines(col: np.ndarray) -> list[bytes]:
 
 
 def csv_lines(values: np.ndarray, *, integer: int = -1, text_at: int = -1,
-              texts: Sequence[bytes] = (), codes: Optional[Sequence[int]] = None,
+              texts: Sequence[bytes] = (), codes: Optional[Sequence[int] | np.ndarray] = None,
               as_array: bool = False, lead: Optional[Sequence[bytes]] = None) -> Any:
     """
     Format the rows of a float array as comma-separated lines.
