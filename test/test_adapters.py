@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from kew_estimator.io.bagio import decode_imu_cdr, decode_joint_state_cdr
+from msg_adapters.cdr import decode_imu_cdr, decode_joint_state_cdr
 from kew_estimator.core.params import params_from_mapping
 from kew_estimator.core.diagnostics import Status
 from kew_estimator.core.events import IruSample, ValveCommand

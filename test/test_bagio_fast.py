@@ -19,8 +19,9 @@ from rosbags.typesys import get_types_from_msg, Stores, get_typestore
 
 from kew_estimator.io import bagio
 from kew_estimator.core import columns
-from kew_estimator.io.bagio import _BatchReorder, decode_imu_cdr, decode_joint_state_cdr, \
-    InputBag
+from kew_estimator.io.bagio import _BatchReorder, InputBag
+from msg_adapters import cdr
+from msg_adapters.cdr import decode_imu_cdr, decode_joint_state_cdr
 from kew_estimator.io.cdrbatch import imu_columns, joint_state_columns
 from kew_estimator.core.columns import EventColumns
 from kew_estimator.core.events import IruSample, ValveCommand
@@ -198,7 +199,7 @@ def _scalar_valve(raw: bytes, rejected: Counter):
 
 
 def test_joint_state_batch_decoder_agrees_with_the_one_message_path(monkeypatch):
-    monkeypatch.setattr(bagio, '_NAME_SECTIONS', [])
+    monkeypatch.setattr(cdr, '_NAME_SECTIONS', [])
     rng = np.random.default_rng(4)
     raws = []
     for k in range(400):
@@ -207,13 +208,13 @@ def test_joint_state_batch_decoder_agrees_with_the_one_message_path(monkeypatch)
             raw = raw[:int(rng.integers(0, len(raw)))]
         raws.append(raw)
     buf, start, length = _pack(raws, rng)
-    got, fallback = per_message(joint_state_columns(buf, start, length, bagio._NAME_SECTIONS),
+    got, fallback = per_message(joint_state_columns(buf, start, length, cdr._NAME_SECTIONS),
                                 len(raws))
     assert fallback.all()                       # no name list known yet
     ref_rejected = Counter()
     want = [_scalar_valve(raw, ref_rejected) for raw in raws]     # learns the lists
-    assert len(bagio._NAME_SECTIONS) == 5
-    got, fallback = per_message(joint_state_columns(buf, start, length, bagio._NAME_SECTIONS),
+    assert len(cdr._NAME_SECTIONS) == 5
+    got, fallback = per_message(joint_state_columns(buf, start, length, cdr._NAME_SECTIONS),
                                 len(raws))
     for k, raw in enumerate(raws):
         if fallback[k]:
@@ -420,9 +421,9 @@ def test_big_endian_and_odd_messages_in_a_batch(tmp_path, monkeypatch):
                         bytes(TS.serialize_cdr(j, JS, little_endian=k % 7 != 2))))
     records.sort(key=lambda r: r[1])          # chunks in time order, as a recorder writes
     path = _raw_bag(tmp_path / 'bag', records)
-    monkeypatch.setattr(bagio, '_NAME_SECTIONS', [])
+    monkeypatch.setattr(cdr, '_NAME_SECTIONS', [])
     fast = _read(path, True, monkeypatch)
-    monkeypatch.setattr(bagio, '_NAME_SECTIONS', [])
+    monkeypatch.setattr(cdr, '_NAME_SECTIONS', [])
     slow = _read(path, False, monkeypatch)
     assert same(fast[0], slow[0]) and len(fast[0]) > 4000
     assert same(fast[1:], slow[1:])

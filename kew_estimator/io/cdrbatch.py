@@ -8,7 +8,7 @@ An mcap chunk holds thousands of ``sensor_msgs/msg/Imu`` and
 each message lies in the chunk, :func:`imu_columns` and :func:`joint_state_columns` read
 the fields of all of them with numpy (one gather per field group), apply the
 adapters' checks (:mod:`msg_adapters.inputs`) element-wise, and build the same events
-as the one-message decoders of :mod:`kew_estimator.io.bagio` would, as
+as the one-message decoders of :mod:`msg_adapters.cdr` would, as
 :class:`~kew_estimator.core.columns.EventColumns` (the offline reader keeps them so up to the
 encoder of the compiled loop).
 
@@ -159,7 +159,7 @@ def joint_state_columns(buf: np.ndarray, start: np.ndarray, length: np.ndarray,
     Decode ``sensor_msgs/msg/JointState`` valve commands lying in ``buf`` as columns.
 
     Only messages whose ``name`` list is one of ``sections`` (byte for byte, as kept by
-    :func:`kew_estimator.io.bagio.decode_joint_state_cdr`) and that hold one position per
+    :func:`msg_adapters.cdr.decode_joint_state_cdr`) and that hold one position per
     name are decoded here; they become ``ValveCommand(t, tuple(zip(names, positions)))``
     rows.
 

@@ -293,7 +293,7 @@ def _make_node_class() -> type:
     from rclpy.node import Node
     from rclpy.serialization import deserialize_message
 
-    from kew_estimator.io.bagio import decode_imu_cdr, decode_joint_state_cdr
+    from msg_adapters.cdr import decode_imu_cdr, decode_joint_state_cdr
     from msg_adapters import (AdapterError, imu_to_event, iru_event, joint_state_to_event,
                               valve_event)
 
