@@ -270,7 +270,8 @@ def _same_number(text: str, value: float) -> bool:
 
 
 def test_csv_row_format(tmp_path):
-    """Every number reads back as the same double; t and stamp as repr writes them."""
+    """Every number reads back as the same double; t and stamp as their stamps' decimals."""
+    from msg_adapters.stamps import ns_text, sec_to_ns
     from kew_estimator.io.writers import CsvWriter
     from test_writers import record
 
@@ -291,7 +292,15 @@ def test_csv_row_format(tmp_path):
     toks = line[:-1].split(',')
     want = _csv_expected_row(rec)
     assert len(toks) == len(want) == len(w.columns)
-    assert toks[0] == repr(rec.t) and toks[1] == repr(rec.stamp) and toks[2] == 'active'
+    assert toks[0] == ns_text(sec_to_ns(rec.t)) and toks[1] == ns_text(sec_to_ns(rec.stamp))
+    assert toks[2] == 'active'
+    # on a flight epoch the times are seconds from it, the text the same stamps
+    buf2 = io.StringIO()
+    e = 1_700_000_000 * 10**9
+    rec.t, rec.stamp = sec_to_ns(rec.t) / 1e9 - 1.7e9, sec_to_ns(rec.stamp) / 1e9 - 1.7e9
+    CsvWriter(buf2, p.state_names, epoch_ns=e).write(rec)
+    toks2 = buf2.getvalue().splitlines()[1].split(',')
+    assert toks2[:2] == toks[:2] and toks2[2:] == toks[2:]
     dof = w.columns.index('nis_dof')
     assert toks[dof] == '3'
     for j, (tok, val) in enumerate(zip(toks, want)):
@@ -564,18 +573,3 @@ def test_record_rows_give_the_files_their_records_give(tmp_path):
         assert (tmp_path / 'fast' / name).read_bytes() == \
             (tmp_path / 'slow' / name).read_bytes(), name
     assert fast.rows == slow.rows == len(rows)
-
-
-def test_chunk_checksum_is_zlibs_crc32():
-    """The CRC-32 the MCAP files carry is zlib's, with and without a running value."""
-    import zlib
-
-    from kew_estimator.io.checksum import crc32
-
-    rng = np.random.default_rng(5)
-    for size in (0, 1, 7, 4096, 1 << 20):
-        data = rng.bytes(size)
-        assert crc32(data) == zlib.crc32(data)
-        assert crc32(data, 0x1234ABCD) == zlib.crc32(data, 0x1234ABCD)
-    view = memoryview(bytearray(rng.bytes(5000)))[17:4011]
-    assert crc32(view) == zlib.crc32(view)

@@ -242,9 +242,10 @@ def reduce_bag(bag: str | Path, params: Params | str | Path, out: str | Path, *,
     core = _load_core()
     source = _open_bag(bag_path, params)
     try:
-        isp_scale = _isp_scale(core, params, bag_path)
+        isp_scale = _isp_scale(core, params, bag_path, source.epoch_ns)
         filt = GuardedFilter(params, isp_scale, core=core)
-        outputs = Outputs(out_dir, params, filt.estimator.state_names)
+        outputs = Outputs(out_dir, params, filt.estimator.state_names,
+                          epoch_ns=source.epoch_ns)
     except BaseException:
         source.close()
         raise
@@ -267,24 +268,28 @@ def reduce_bag(bag: str | Path, params: Params | str | Path, out: str | Path, *,
 def _open_bag(bag_path: Path, params: Params) -> InputBag:
     """Open the bag for the reduction's pass."""
     # offline, stamps are put in order over OFFLINE_REORDER_WINDOW (5 s of stamps); a
-    # stamp further off than twice that is a clock jump, not a late message
+    # stamp further off than twice that is a clock jump, not a late message. Times in
+    # the core are seconds from the flight's first whole second (epoch_ns=None): the
+    # output stamps are then the input stamps to the nanosecond
     return InputBag(bag_path, jump=max(clock_jump_threshold(params),
-                                       2.0 * OFFLINE_REORDER_WINDOW))
+                                       2.0 * OFFLINE_REORDER_WINDOW), epoch_ns=None)
 
 
-def _topic_events(bag_path: Path, topic: str, kind: type) -> Generator[Any, None, None]:
+def _topic_events(bag_path: Path, topic: str, kind: type, epoch_ns: int
+                  ) -> Generator[Any, None, None]:
     """Events of one kind from one topic, in stamp order; the bag opens on the first."""
-    with InputBag(bag_path) as bag:
+    with InputBag(bag_path, epoch_ns=epoch_ns) as bag:
         for ev in bag.events(topics=(topic,)):
             if isinstance(ev, kind):
                 yield ev
 
 
-def _isp_scale(core: Any, params: Params, bag_path: Path) -> float:
+def _isp_scale(core: Any, params: Params, bag_path: Path, epoch_ns: int) -> float:
     """Offline Isp calibration (ICD section 2): two extra streaming passes over the bag."""
-    iru_times = (ev.t for ev in _topic_events(bag_path, TOPIC_IRU, IruSample))
+    iru_times = (ev.t for ev in _topic_events(bag_path, TOPIC_IRU, IruSample, epoch_ns))
     try:
-        with closing(_topic_events(bag_path, TOPIC_VALVE, ValveCommand)) as commands:
+        with closing(_topic_events(bag_path, TOPIC_VALVE, ValveCommand,
+                                   epoch_ns)) as commands:
             return calibrated_isp_scale(params, iru_times, commands, core=core)
     except BagTruncated as exc:
         # before the reduction proper, a broken bag is refused as unreadable
@@ -536,7 +541,10 @@ def build_summary(est: Any, record: Any, *, params: Any, bag: InputBag, complete
     valve_rejected = dict(est.stats.valve_rejected)
     for k, v in bag.stats.valve_rejected.items():
         valve_rejected[k] = valve_rejected.get(k, 0) + v
-    resets = [[float(t), str(k)] for t, k in getattr(est.stats, 'resets', ())]
+    # the core's times are seconds from the flight epoch; the summary's are on the input
+    # clock
+    e = getattr(bag, 'epoch_ns', 0) / 1e9
+    resets = [[float(t) + e, str(k)] for t, k in getattr(est.stats, 'resets', ())]
     out: dict[str, Any] = {
         'final': dict(zip(names, x.tolist())),
         'sigma': dict(zip(names, sig.tolist())),
@@ -552,19 +560,20 @@ def build_summary(est: Any, record: Any, *, params: Any, bag: InputBag, complete
                   'reorder_window_s': bag.reorder_window,
                   'notes': dict(sorted(bag.stats.notes.items()))},
         'switches': {'count': len(est.stats.switches),
-                     'events': [[float(t), str(k)] for t, k in est.stats.switches]},
+                     'events': [[float(t) + e, str(k)] for t, k in est.stats.switches]},
         'resets': {'count': len(resets), 'events': resets,
                    'by_reason': dict(sorted(Counter(k for _, k in resets).items()))},
         'mode_time': {k: float(v) for k, v in est.stats.mode_time.items()},
-        't_start': t_start,
-        't_end': float(record.t),
-        'stamp_end': float(record.stamp),
+        't_start': None if t_start is None else t_start + e,
+        't_end': float(record.t) + e,
+        'stamp_end': float(record.stamp) + e,
         'mode_final': record.mode,
         'mass_final': float(record.mass),
         'isp_scale': isp_scale,
         'states': names,
         'correlation': correlation(P),
         'diagnostics': status.as_dict(),
+        'epoch_ns': getattr(bag, 'epoch_ns', 0),
         'bag': str(bag.path),
         'params': {'path': params.source_path, 'sha256': params.source_sha256},
         'tool': {'name': 'kew_estimator', 'version': __version__},

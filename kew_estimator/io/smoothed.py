@@ -18,7 +18,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from kew_estimator.core.smoother import RtsSmoother
-from kew_estimator.io.csvtext import csv_lines
+from kew_estimator.io.csvtext import csv_lines, time_texts
 from kew_estimator.io.writers import AtomicFile, OutputError, Outputs
 
 SMOOTHED_NAME = 'smoothed.csv'
@@ -97,10 +97,11 @@ def write_smoothed(smoother: RtsSmoother, outputs: Optional[Outputs] = None,
         table = np.memmap(table_fh, dtype='<f8', mode='w+',
                           shape=(max(rows, 1), 1 + 2 * smoother.n))
         _fill_table(smoother, table, rows, avg)
-        _write_table(table, rows, names, outputs, path)
+        epoch = int(getattr(outputs, 'epoch_ns', 0))
+        _write_table(table, rows, names, outputs, path, epoch)
         first = table[0].tolist()
         del table
-    return _summary_block(first, rows, names, avg, truth)
+    return _summary_block(first, rows, names, avg, truth, epoch)
 
 
 def _fill_table(smoother: RtsSmoother, table: np.ndarray, rows: int, avg: _Averages) -> None:
@@ -119,7 +120,7 @@ def _fill_table(smoother: RtsSmoother, table: np.ndarray, rows: int, avg: _Avera
 
 
 def _write_table(table: np.ndarray, rows: int, names: Sequence[str],
-                 outputs: Optional[Outputs], path: Optional[str | Path]) -> None:
+                 outputs: Optional[Outputs], path: Optional[str | Path], epoch: int) -> None:
     """Write the header and the first ``rows`` rows of ``table`` as ``smoothed.csv``."""
     try:
         if outputs is not None:
@@ -132,7 +133,9 @@ def _write_table(table: np.ndarray, rows: int, names: Sequence[str],
         fh = out.fh
         fh.write(','.join(['t', *names, *(f'sigma_{s}' for s in names)]) + '\n')
         for r0 in range(0, rows, _CSV_BLOCK):
-            fh.write(csv_lines(np.asarray(table[r0:min(rows, r0 + _CSV_BLOCK)])).decode())
+            # t as in estimates.csv: the exact decimal of its stamp on the input clock
+            part = np.asarray(table[r0:min(rows, r0 + _CSV_BLOCK)])
+            fh.write(csv_lines(part[:, 1:], lead=time_texts(part[:, 0], epoch)).decode())
         if outputs is None:
             out.commit()
     except OSError as exc:
@@ -146,7 +149,7 @@ def _write_table(table: np.ndarray, rows: int, names: Sequence[str],
 
 
 def _summary_block(first: list[float], rows: int, names: Sequence[str], avg: _Averages,
-                   truth: Optional[dict]) -> dict[str, Any]:
+                   truth: Optional[dict], epoch: int) -> dict[str, Any]:
     """Assemble the ``smoothed`` block of ``summary.json`` (see :func:`write_smoothed`)."""
     n = len(names)
 
@@ -157,7 +160,7 @@ def _summary_block(first: list[float], rows: int, names: Sequence[str], avg: _Av
         'file': SMOOTHED_NAME,
         'method': 'rts',
         'records': rows,
-        't_start': first[0],
+        't_start': first[0] + epoch / 1e9,
         'start': named(first[1:1 + n]),
         'sigma_start': named(first[1 + n:]),
         'time_average': named(avg.mean('x')),

@@ -43,6 +43,7 @@ import math
 import os
 import signal
 import sys
+import struct
 import time
 from typing import Any, Callable, Optional, Sequence
 
@@ -61,12 +62,13 @@ from kew_estimator.core.params import nest, node_key_mismatch, ParamError, param
 from kew_estimator.core.params import read_param_file, ros_declarations
 from kew_estimator.icd import T_DIAG_ARRAY, T_IMU, T_JOINT_STATE, TOPIC_DIAGNOSTICS, \
     TOPIC_IRU, TOPIC_VALVE
-from kew_estimator.io.bagio import decode_imu_cdr, decode_joint_state_cdr
 from kew_estimator.ros.health import BacklogMeter, InputHealth, Throttle
 from kew_estimator.ros.recorder import Recorder
 from kew_estimator.ros.settings import NodeError, node_settings, NodeSettings
 from kew_estimator.ros.startup import coerce_mixed_lists, init_error, make_executor, \
     params_files
+from msg_adapters.cdr import decode_imu_cdr, decode_joint_state_cdr
+from msg_adapters.stamps import flight_epoch
 from msg_adapters import (AdapterError, diagnostics_to_msg, EstimateMessages, import_types,
                           imu_to_event, iru_event, joint_state_to_event, valve_event)
 
@@ -266,6 +268,9 @@ class KewEstimatorNode(Node):
         self._types = import_types()
         self._builder = EstimateMessages(self.params, self._types)
         self._framer = self._make_framer()
+        # core times are seconds from the flight epoch, chosen at the first message
+        # (_epoch): output stamps are then the input stamps to the nanosecond
+        self._epoch_ns: Optional[int] = None
         out_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                              reliability=ReliabilityPolicy.RELIABLE)
         self._pubs = {topic: self.create_publisher(self._types[tname], topic, out_qos)
@@ -341,20 +346,39 @@ class KewEstimatorNode(Node):
     def _on_valve(self, data: bytes) -> None:
         self._on_input('valve', TOPIC_VALVE, data, self._valve_event)
 
+    def _epoch(self, data: bytes) -> int:
+        """Return the flight epoch: the whole second of the first stamp received, ns."""
+        if self._epoch_ns is None:
+            try:    # header.stamp leads every input message (CDR, either byte order)
+                sec, nsec = struct.unpack_from(
+                    '<iI' if bytes(data[1:2]) == b'\x01' else '>iI', data, 4)
+            except struct.error:
+                return 0            # not this one: the next message chooses
+            epoch = flight_epoch(sec * 1_000_000_000 + nsec)
+            self._epoch_ns = epoch
+            for builder in (self._builder, getattr(self._framer, 'messages', None),
+                            getattr(self, '_rec_builder', None)):
+                if builder is not None:
+                    builder.epoch_ns = epoch
+        return self._epoch_ns
+
     def _iru_event(self, data: bytes, receipt: float) -> Any:
         """Convert a serialised ``Imu`` into an IRU event (the reducer's decoder first)."""
-        f = decode_imu_cdr(data)
+        epoch = self._epoch(data)
+        f = decode_imu_cdr(data, epoch)
         if f is not None:
             return iru_event(f[0], f[1], f[2], f[3], f[4], receipt, self.health.notes)
         return imu_to_event(deserialize_message(data, Imu), receipt=receipt,
-                            notes=self.health.notes)
+                            notes=self.health.notes, epoch_ns=epoch)
 
     def _valve_event(self, data: bytes, receipt: float) -> Any:
         """Convert a serialised ``JointState`` into a valve event."""
-        f = decode_joint_state_cdr(data)
+        epoch = self._epoch(data)
+        f = decode_joint_state_cdr(data, epoch)
         if f is not None:
             return valve_event(f[0], f[1], f[2], receipt)
-        return joint_state_to_event(deserialize_message(data, JointState), receipt=receipt)
+        return joint_state_to_event(deserialize_message(data, JointState), receipt=receipt,
+                                    epoch_ns=epoch)
 
     def _on_input(self, kind: str, topic: str, data: bytes,
                   convert: Callable[[bytes, float], Any]) -> None:
@@ -616,11 +640,11 @@ class KewEstimatorNode(Node):
         try:
             statuses = self.statuses()
             t = self.get_clock().now().nanoseconds
-            self._diag_pub.publish(diagnostics_to_msg(statuses, t * 1e-9, self._types))
+            self._diag_pub.publish(diagnostics_to_msg(statuses, 0.0, self._types, t))
             if self._recorder is not None:
                 self._recorder.write_message(
                     TOPIC_DIAGNOSTICS,
-                    diagnostics_to_msg(statuses, t * 1e-9, self._recorder.types), t)
+                    diagnostics_to_msg(statuses, 0.0, self._recorder.types, t), t)
         except Exception as exc:
             self.health.errors['diagnostics'] += 1
             self._throttle.warn('diagnostics', f'/diagnostics failed ({exc!r})')
