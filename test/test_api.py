@@ -79,8 +79,10 @@ def test_readme_example_gives_the_reduction(case3):
 
 def test_run_estimator_ends_where_the_reduction_does(case3):
     params, summary, _ = case3
-    with InputBag(ROOT / 'bags' / 'case3') as bag:
+    # the reduction's times are seconds from the flight epoch the bag chooses
+    with InputBag(ROOT / 'bags' / 'case3', epoch_ns=None) as bag:
         events = list(bag.events())
+        e = bag.epoch_ns / 1e9
     records = kew.run_estimator(events, params)
     assert len(records) == summary.samples['processed']
     last = records[-1]
@@ -88,7 +90,7 @@ def test_run_estimator_ends_where_the_reduction_does(case3):
     names = params.state_names
     assert dict(zip(names, last.x.tolist())) == summary.final
     assert dict(zip(names, np.sqrt(np.diagonal(last.P)).tolist())) == summary.sigma
-    assert last.t == summary.data['t_end'] and records[0].t == summary.data['t_start']
+    assert last.t + e == summary.data['t_end'] and records[0].t + e == summary.data['t_start']
 
 
 def test_run_estimator_is_the_event_by_event_filter():
@@ -200,7 +202,7 @@ def test_isp_calibration_is_the_same_in_both(tmp_path):
     bag = ROOT / 'bags' / 'case2'
     summary = kew.reduce_bag(bag, params, tmp_path / 'out')
     assert summary.data['isp_scale'] == pytest.approx(0.98760, abs=1e-4)
-    with InputBag(bag) as source:
+    with InputBag(bag, epoch_ns=None) as source:
         events = list(source.events())
     last = kew.run_estimator(events, params)[-1]
     assert dict(zip(params.state_names, last.x.tolist())) == summary.final
