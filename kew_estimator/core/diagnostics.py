@@ -7,14 +7,20 @@ Content of the ``kew_estimator: filter`` diagnostic status (ICD section 5), ROS-
 and the reducer both call it and convert the result with
 ``msg_adapters.diagnostics_to_msg``.
 
-Levels:
+Levels: WARN is kept for what the crew must act on, so that a good flight shows no
+warning from start to end (a warning that is always on teaches the crew to ignore it).
 
 - ERROR: no IRU sample processed yet, or a non-finite estimate or covariance.
 - WARN: estimation frozen by the timing-mismatch switch for longer than
   :data:`FROZEN_WARN_S`; no valve command seen; the normalised innovation squared
-  persistently outside its band (a :class:`NisMonitor` is needed for this one); any
-  warning the caller passes in (input health of the live node).
-- OK otherwise; the message says what the filter is doing.
+  persistently *above* its band (the filter is optimistic: its σ understate the errors
+  and a go/no-go on them cannot be trusted; a :class:`NisMonitor` is needed for this
+  one); the filter lost and restarted (a run of gated samples, or a non-finite state)
+  within the last :data:`RESET_WARN_S`; any warning the caller passes in (input health
+  of the live node).
+- OK otherwise; the message says what the filter is doing, and adds as information a
+  NIS persistently *below* its band: σ conservative (the configured noise is larger
+  than the errors seen), which makes the estimates' σ an upper bound, not a fault.
 """
 from __future__ import annotations
 
@@ -31,6 +37,10 @@ STATUS_NAME = 'kew_estimator: filter'
 HARDWARE_ID = 'kew_estimator'
 #: s of continuous freeze after which the status warns
 FROZEN_WARN_S = 2.0
+#: s of estimate time a lost-filter restart keeps the status at WARN
+RESET_WARN_S = 10.0
+#: reset reasons that mean the filter was lost (a data gap or clock jump is no fault of it)
+LOST_RESETS = ('gated_run', 'non_finite_state')
 _MODE_TEXT = {
     'active': 'estimating c.g. and misalignments',
     'off': 'rates only (no estimated divert thruster firing)',
@@ -113,6 +123,16 @@ class NisMonitor:
         """True when warmed up and the mean lies outside the band."""
         return self.count >= self.span and not (self.low <= self.mean <= self.high)
 
+    @property
+    def above(self) -> bool:
+        """True when warmed up and the mean lies above the band (the filter is optimistic)."""
+        return self.count >= self.span and self.mean > self.high
+
+    @property
+    def below(self) -> bool:
+        """True when warmed up and the mean lies below the band (σ conservative)."""
+        return self.count >= self.span and self.mean < self.low
+
 
 @jit
 def _ewma(nis: np.ndarray, dof: np.ndarray, alpha: float, mean: float,
@@ -143,6 +163,14 @@ def _sigma_keys(names: tuple[str, ...]) -> tuple[str, ...]:
             _SIGMA_KEYS.clear()
         keys = _SIGMA_KEYS[names] = tuple(f'sigma_{n}' for n in names)
     return keys
+
+
+def _recent_loss(resets: Sequence[tuple[float, str]], t: float) -> str:
+    """Return the text of a lost-filter restart in the last :data:`RESET_WARN_S`, or ''."""
+    for t_reset, reason in reversed(resets[-16:]):
+        if reason in LOST_RESETS and 0.0 <= t - t_reset <= RESET_WARN_S:
+            return f'filter restarted {t - t_reset:.1f} s ago ({reason})'
+    return ''
 
 
 def filter_status(est: Any, record: Any, extra: Optional[Mapping[str, Any]] = None, *,
@@ -207,9 +235,15 @@ def filter_status(est: Any, record: Any, extra: Optional[Mapping[str, Any]] = No
                 t_sw, kind = stats.switches[-1]
                 if kind == 'freeze' and record.t - t_sw > FROZEN_WARN_S:
                     problems.append(f'frozen for {record.t - t_sw:.1f} s')
-            if nis_monitor is not None and nis_monitor.out_of_band:
-                problems.append(f'NIS/dof persistently {nis_monitor.mean:.2g}, outside '
-                                f'[{nis_monitor.low:g}, {nis_monitor.high:g}]')
+            lost = _recent_loss(stats.resets, float(record.t))
+            if lost:
+                problems.append(lost)
+            if nis_monitor is not None and nis_monitor.above:
+                problems.append(f'NIS/dof persistently {nis_monitor.mean:.2g}, above '
+                                f'{nis_monitor.high:g}: σ optimistic')
+            elif nis_monitor is not None and nis_monitor.below:
+                message += (f'; σ conservative (NIS/dof {nis_monitor.mean:.2g}, below '
+                            f'{nis_monitor.low:g})')
     if valve_seen is False:
         problems.append('no valve data')
     if level == OK and problems:
