@@ -25,6 +25,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any, Callable, Optional
 
 import pytest
@@ -244,6 +245,74 @@ def test_staleness_and_banner() -> None:
     assert snap['estimate']['stale'] and snap['estimate']['x']['x_cg'] == 0.005
 
 
+def test_flight_complete_when_the_iru_input_ended() -> None:
+    """
+    Estimates stopped and the node says its IRU input stopped: the flight is complete.
+
+    The final values and the verdict stay; no red staleness bar; input rows that
+    went quiet with the flight are information, not warnings. Estimates stopping while
+    the IRU still arrives stays a fault (``quiet``).
+    """
+    clock = FakeClock()
+    state = make_state(clock, stale_after=1.0)
+    state.on_diagnostics([filter_status()])
+    for k in range(200):
+        feed(state, 1765000000.0 + 0.01 * k)
+    clock.now += 5.0
+    state.on_diagnostics([filter_status(), (mon.INPUTS_STATUS, 2,
+                                            'no IRU sample on /kew/iru for 5.0 s',
+                                            [('iru_age_s', '5.000')])])
+    snap = state.snapshot()
+    assert snap['banner']['mode'] == 'complete' and snap['banner']['level'] == 'complete'
+    assert snap['banner']['title'] == 'FLIGHT COMPLETE \u2014 FINAL VALUES'
+    assert snap['banner']['detail'].startswith('last estimate at T+1.990 s (5.0 s ago)')
+    assert snap['verdict']['overall'] == 'go'
+    assert snap['staleness']['estimate']['stale']
+    assert snap['staleness']['estimate']['text'] == ''
+    rows = {r['key']: r for r in snap['health']}
+    assert rows['inputs']['level'] == 'info'
+    assert snap['clock'] == {'t0': 1765000000.0, 'start_utc': '2025-12-06 05:46:40.000 UTC',
+                             'elapsed_s': pytest.approx(1.99), 'elapsed': 'T+1.990 s'}
+    # the fall-back without an inputs status: the node's IRU rate went to zero
+    assert mon.input_ended(None, {'iru_rate_hz': '0.0'}, 1.0)
+    assert not mon.input_ended(None, {'iru_rate_hz': '99.0'}, 1.0)
+    assert not mon.input_ended(None, {}, 1.0)
+    # the IRU comes back but estimates do not: a fault again
+    state.on_diagnostics([filter_status(), (mon.INPUTS_STATUS, 0, 'arriving',
+                                            [('iru_age_s', '0.010')])])
+    snap = state.snapshot()
+    assert snap['banner']['mode'] == 'quiet'
+    assert snap['staleness']['estimate']['text'] == 'no estimate for 5.0 s'
+
+
+def test_times_from_the_start_of_the_flight() -> None:
+    assert mon.flight_time_text(1765000012.5, 1765000010.0) == 'T+2.500 s'
+    assert mon.flight_time_text(None, 1.0) == '-'
+    assert mon.utc_text(0.0) == '1970-01-01 00:00:00.000 UTC'
+    assert mon.utc_text(math.nan) == ''
+    rows = mon.filter_rows({'t': '1765000012.5'}, 1765000010.0)
+    assert rows == [{'label': 'status time', 'value': 'T+2.500 s'}]
+
+
+def test_several_parameter_files_later_wins(tmp_path: Path) -> None:
+    """The vehicle's file for the IRU rate, then the example for the tolerances."""
+    example = REPO / 'config' / 'monitor_example.yaml'
+    cfg = mon.load_monitor_configs([str(REFERENCE), str(example)])
+    assert cfg.tolerance == TOLERANCE and cfg.sigma_factor == 3.0
+    assert cfg.iru_rate_hz == pytest.approx(100.0) and cfg.source == str(example)
+    # the example is the section as it goes into a parameter file: under ros__parameters
+    doc = yaml.safe_load(example.read_text())
+    assert set(doc) == {'kew_estimator'} and set(doc['kew_estimator']) == {'ros__parameters'}
+    assert mon.load_monitor_config(str(example)).tolerance == TOLERANCE
+    other = _params_file(tmp_path / 'p.yaml', {'tolerance': {'x_cg': 0.005}})
+    assert mon.load_monitor_configs([str(example), str(other)]).tolerance == {'x_cg': 0.005}
+    # a later file without a section keeps the earlier section
+    assert mon.load_monitor_configs([str(example), str(REFERENCE)]).tolerance == TOLERANCE
+    bad = _params_file(tmp_path / 'bad.yaml', {'tolerance': {'x_cg': -1.0}})
+    with pytest.raises(mon.MonitorConfigError, match='monitor.tolerance.x_cg'):
+        mon.load_monitor_configs([str(bad), str(example)])
+
+
 @pytest.mark.parametrize('mode,level,title', [
     ('active', 'ok', 'ACTIVE'), ('frozen', 'warn', 'FROZEN'), ('off', 'info', 'THRUSTER OFF'),
     ('none', 'error', 'NO IRU DATA'), ('warp', 'warn', 'WARP'),
@@ -308,7 +377,7 @@ def test_snapshot_shape() -> None:
     """The keys the page reads are all there, before and after data."""
     keys = {'server', 'config', 'flight', 'names', 'params', 'history', 'estimate', 'cg',
             'filter', 'inputs', 'staleness', 'banner', 'verdict', 'health', 'filter_rows',
-            'counts', 'node_restarts', 'kinds'}
+            'counts', 'node_restarts', 'kinds', 'clock'}
     state = make_state()
     empty = state.snapshot()
     assert set(empty) == keys
@@ -885,7 +954,8 @@ def test_page_shows_live_estimates(tmp_path: Path, domain: int, chromium_exe: st
 
     The page's c.g. must update while the flight plays and, once it is over, show
     exactly the last ``/kew/estimate/cg`` the node published; then it must say the
-    estimate went stale. A screenshot is saved beside the test's other outputs.
+    flight is complete, keeping those values and the verdict. A screenshot is saved
+    beside the test's other outputs.
     """
     from geometry_msgs.msg import PointStamped
 
@@ -966,7 +1036,7 @@ def test_page_shows_live_estimates(tmp_path: Path, domain: int, chromium_exe: st
             f'{last.point.x * 1e3:.3f}'
         # banner, verdict colouring and input health are on the page
         assert browser.js("document.getElementById('banner').dataset.mode") in (
-            'active', 'frozen', 'off', 'quiet')
+            'active', 'frozen', 'off', 'complete')
         assert browser.js("document.getElementById('verdict').dataset.verdict") in (
             'go', 'nogo', 'marginal')
         assert browser.js("document.getElementById('card-x_cg').dataset.verdict") in (
@@ -978,10 +1048,14 @@ def test_page_shows_live_estimates(tmp_path: Path, domain: int, chromium_exe: st
         browser.screenshot(tmp_path / 'monitor.png')
         assert (tmp_path / 'monitor.png').stat().st_size > 10_000
 
-        # no estimate for more than a second: the page says so, and keeps polling
-        assert wait_until(lambda: 'no estimate for' in browser.js(
-            "document.getElementById('staleness').textContent"), timeout=30)
-        assert browser.js("document.getElementById('banner').dataset.mode") == 'quiet'
+        # the flight is over (the node says its IRU input ended): complete, with the
+        # final values and the verdict kept, and no staleness bar; the page keeps polling
+        verdict = browser.js("document.getElementById('verdict').dataset.verdict")
+        assert wait_until(lambda: browser.js(
+            "document.getElementById('banner').dataset.mode") == 'complete', timeout=30)
+        assert browser.js("document.getElementById('verdict').dataset.verdict") == verdict
+        assert browser.js("document.getElementById('staleness').hidden") is True
+        assert float(browser.js(_DATA.format('val-x_cg'))) == last.point.x
         assert browser.page_errors() == []
     finally:
         if browser is not None:
@@ -991,3 +1065,229 @@ def test_page_shows_live_estimates(tmp_path: Path, domain: int, chromium_exe: st
             probe.close()
     assert codes[0] == 0 or codes[0] is None, procs[-1].output()   # play ended by itself
     assert all(c == 0 for c in codes[1:]), [p.output() for p in procs]
+
+
+# --- the page in a browser, fed a reduced flight (no DDS) -----------------------------------
+
+def reduce_case3(out: Path) -> Path:
+    """Reduce the shipped case 3 with the reference parameters into ``out``."""
+    from kew_estimator.apps.reduce import main as reduce_main
+
+    assert reduce_main([str(REPO / 'bags' / 'case3'), '--params', str(REFERENCE),
+                        '--out', str(out), '--quiet']) == 0
+    return out
+
+
+def node_statuses(processed: int, t: float, iru_age: float) -> list:
+    """The node's two statuses as the bridge hands them over (a good flight: all OK)."""
+    filt = (mon.FILTER_STATUS, 0, 'estimating c.g. and misalignments; σ conservative '
+            '(NIS/dof 0.21, below 0.25)',
+            [('mode', 'active'), ('t', repr(t)), ('samples_processed', str(processed)),
+             ('samples_rejected', '0'), ('iru_rate_hz', '100.0' if iru_age < 1 else '0.0'),
+             ('valve_rate_hz', '140.0' if iru_age < 1 else '0.0'),
+             ('iru_received', str(processed)), ('late_iru', '0'), ('late_valve', '0'),
+             ('nis_mean_per_dof', '0.21'), ('switches', '0'), ('time_active', '8.0')])
+    if iru_age < 1:
+        inputs = (mon.INPUTS_STATUS, 0, 'IRU samples and valve commands arriving',
+                  [('iru_age_s', f'{iru_age:.3f}'), ('valve_age_s', '0.005')])
+    else:
+        inputs = (mon.INPUTS_STATUS, 2, f'no IRU sample on /kew/iru for {iru_age:.1f} s',
+                  [('iru_age_s', f'{iru_age:.3f}'), ('valve_age_s', f'{iru_age:.3f}')])
+    return [filt, inputs]
+
+
+def feed_flight(state: mon.MonitorState, csv_path: Path, clock: FakeClock) -> dict:
+    """Give the state every record of a reduction as the node publishes it, at 100 Hz."""
+    import numpy as np
+
+    with csv_path.open() as fh:
+        header = fh.readline().strip().split(',')
+    names = json.loads((csv_path.parent / 'summary.json').read_text())['states']
+    cols = [header.index(c) for c in ['t', *names, *(f'sigma_{n}' for n in names)]]
+    data = np.loadtxt(csv_path, delimiter=',', skiprows=1, usecols=cols, ndmin=2)
+    n = len(names)
+    for i, row in enumerate(data):
+        clock.now += 0.01
+        t = float(row[0])
+        state.on_state(t, names, row[1:1 + n].tolist(), row[1 + n:].tolist())
+        cg = dict(zip(names, row[1:1 + n]))
+        state.on_cg(t, cg['x_cg'], cg['y_cg'], 0.0)
+        if i % 100 == 0:
+            state.on_diagnostics(node_statuses(i + 1, t, 0.01))
+    return {'names': names, 't0': float(data[0, 0]), 't_end': float(data[-1, 0]),
+            'last': dict(zip(names, data[-1, 1:1 + n])), 'rows': len(data)}
+
+
+@pytest.fixture(scope='module')
+def flight_page(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    """A monitor server (fake clock) holding case 3, and chromium at 1400 px on its page."""
+    exe = shutil.which('chromium')
+    if exe is None:
+        pytest.skip('chromium is not installed (`bash scripts/setup.sh --test` installs it)')
+    tmp = tmp_path_factory.mktemp('monitor_page')
+    out = reduce_case3(tmp / 'case3')
+    clock = FakeClock()
+    cfg = mon.load_monitor_configs([str(REFERENCE), str(REPO / 'config' /
+                                                        'monitor_example.yaml')])
+    state = mon.MonitorState(cfg, clock=clock)
+    flight = feed_flight(state, out / 'estimates.csv', clock)
+    srv = mon.MonitorServer('127.0.0.1', 0, state)
+    thread = threading.Thread(target=srv.serve_forever, kwargs={'poll_interval': 0.05},
+                              daemon=True)
+    thread.start()
+    browser = Chromium(exe, tmp / 'profile', tmp / 'chromium.log', size=(1400, 1000))
+    try:
+        browser.open(srv.url)
+        assert wait_until(lambda: browser.js('document.body.dataset.updates | 0') > 2,
+                          timeout=60), browser.page_errors()
+        yield SimpleNamespace(browser=browser, state=state, clock=clock, flight=flight,
+                              out=tmp, config=cfg)
+    finally:
+        browser.close()
+        srv.shutdown()
+        srv.server_close()
+        thread.join(timeout=10)
+
+
+def _wait_drawn(browser: 'Chromium') -> None:
+    """Wait for two more updates and a frame, so the page shows the state as it is now."""
+    n = browser.js('document.body.dataset.updates | 0')
+    assert wait_until(lambda: browser.js('document.body.dataset.updates | 0') >= n + 2,
+                      timeout=30)
+    browser.js('new Promise((ok) => requestAnimationFrame(() => ok(1)))')
+    time.sleep(0.2)
+
+
+@pytest.mark.browser
+def test_page_units_per_state_kind(flight_page: Any) -> None:
+    """Every state is shown in the display unit and scale of its kind (icd.state_kind)."""
+    b, flight = flight_page.browser, flight_page.flight
+    _wait_drawn(b)
+    for name in flight['names']:
+        if name in icd.RATE_NAMES:
+            continue
+        kind = icd.state_kind(name)
+        unit = b.js(f"document.querySelector('#card-{name} .unit, #row-{name} .unit')"
+                    '.textContent')
+        assert unit == kind.display_unit, name
+        x = flight['last'][name]
+        assert b.js(f"document.getElementById('val-{name}').textContent") == \
+            f'{x * kind.display_scale:.3f}', name
+        assert float(b.js(_DATA.format(f'val-{name}'))) == x
+    # issue 21: a thrust factor is no angle and an elastic velocity no angle either
+    assert b.js("document.querySelector('#row-k_dvt1 .unit').textContent") == '%'
+    assert b.js("document.querySelector('#row-flexv_dvt1_x .unit').textContent") == 'mm/s'
+    assert b.js("document.getElementById('val-k_dvt1').textContent").startswith('100.')
+    rates = b.js("document.getElementById('rates').textContent")
+    assert rates.count('mrad/s') == 3
+
+
+@pytest.mark.browser
+def test_page_folds_considered_states_below_the_estimated(flight_page: Any) -> None:
+    """Cards for the c.g. and misalignments; thrust factors and flex in a closed fold."""
+    b, flight = flight_page.browser, flight_page.flight
+    _wait_drawn(b)
+    cards = b.js("[...document.querySelectorAll('#params .card')].map((c) => c.id)")
+    params = [n for n in flight['names'] if icd.state_kind(n).parameter]
+    assert cards == [f'card-{n}' for n in params] == [
+        'card-x_cg', 'card-y_cg', 'card-dtheta1', 'card-dphi1']
+    folded = b.js("[...document.querySelectorAll('#considered-table tr')].map((r) => r.id)")
+    others = [n for n in flight['names'] if n not in params and n not in icd.RATE_NAMES]
+    assert folded == [f'row-{n}' for n in others] and len(others) == 11
+    assert b.js("document.getElementById('considered').open") is False
+    assert not b.js("document.getElementById('considered').hidden")
+    # folded: the rows take no room, and the fold sits below the last card
+    assert b.js("document.getElementById('row-k_acs1').checkVisibility()") is False
+    assert b.js("document.getElementById('considered').getBoundingClientRect().height") < 60
+    fold_top = b.js("document.getElementById('considered').getBoundingClientRect().top")
+    last_card = b.js("document.getElementById('card-dphi1').getBoundingClientRect().bottom")
+    assert fold_top >= last_card
+    assert '11 other states' in b.js("document.getElementById('considered-summary')"
+                                     '.textContent')
+
+
+@pytest.mark.browser
+def test_page_axes_labels_fit_and_bands_inside(flight_page: Any) -> None:
+    """Tick labels fit the left margin, the unit has its own strip, the band is inside."""
+    b, flight = flight_page.browser, flight_page.flight
+    _wait_drawn(b)
+    for name in ('x_cg', 'y_cg', 'dtheta1', 'dphi1'):
+        ds = b.js(f"Object.assign({{}}, document.getElementById('plot-{name}').dataset)")
+        assert float(ds['labelWidth']) + 4 <= float(ds['left']), (name, ds)
+        labels = ds['ticks'].split()
+        assert len(labels) >= 3, ds
+        decimals = {len(t.split('.')[1]) if '.' in t else 0 for t in labels}
+        assert len(decimals) == 1, labels        # one precision per axis, nothing cut
+        assert ds['unit'] == icd.state_kind(name).display_unit
+        lo, hi = float(ds['ylo']), float(ds['yhi'])
+        assert lo <= float(ds['bandLo']) < float(ds['bandHi']) <= hi, (name, ds)
+        tol = flight_page.config.tolerance[name] * icd.state_kind(name).display_scale
+        assert lo <= -tol and hi >= tol        # the tolerance band's edges are in view
+
+
+@pytest.mark.browser
+def test_page_times_from_the_start_of_the_flight(flight_page: Any) -> None:
+    """Times read T+ from the first estimate; the start is given once, in UTC."""
+    b, flight = flight_page.browser, flight_page.flight
+    _wait_drawn(b)
+    elapsed = flight['t_end'] - flight['t0']
+    assert b.js("document.getElementById('clock-elapsed').textContent") == f'T+{elapsed:.3f} s'
+    start = b.js("document.getElementById('clock-start').textContent")
+    assert start == 'flight start ' + mon.utc_text(flight['t0'])
+    assert start.endswith(' UTC') and start.startswith('flight start 20')
+    assert b.js("document.getElementById('cg-t').textContent") == f'T+{elapsed:.3f} s'
+    assert float(b.js(_DATA.format('cg-t'))) == flight['t_end']   # the stamp itself kept
+    page = b.js('document.body.innerText')
+    assert '1765000' not in page                                 # no epoch seconds shown
+    rows = b.js("[...document.querySelectorAll('#filter tr')].map((r) => r.textContent)")
+    assert any(r.startswith('status timeT+') for r in rows), rows
+
+
+@pytest.mark.browser
+def test_page_no_horizontal_overflow(flight_page: Any) -> None:
+    b = flight_page.browser
+    _wait_drawn(b)
+    assert b.js('document.documentElement.scrollWidth') <= 1400
+
+
+@pytest.mark.browser
+def test_page_flight_complete_keeps_final_values_and_verdict(flight_page: Any) -> None:
+    """After the flight: 'flight complete, final values', the verdict kept, no red bar."""
+    b, state, clock, flight = (flight_page.browser, flight_page.state, flight_page.clock,
+                               flight_page.flight)
+    _wait_drawn(b)
+    live_verdict = b.js("document.getElementById('verdict').dataset.verdict")
+    assert live_verdict == 'go'
+    assert b.js("document.getElementById('banner').dataset.mode") == 'active'
+    b.screenshot(flight_page.out / 'monitor.png')
+    # the flight ends: the node stays up, says its IRU input stopped, keeps its statuses
+    for _ in range(11):
+        clock.now += 1.0
+        state.on_diagnostics(node_statuses(flight['rows'], flight['t_end'],
+                                           clock.now - 1000.0 - 0.01 * flight['rows']))
+    _wait_drawn(b)
+    assert b.js("document.getElementById('banner').dataset.mode") == 'complete'
+    title = b.js("document.getElementById('banner-title').textContent")
+    assert title == 'FLIGHT COMPLETE \u2014 FINAL VALUES'
+    detail = b.js("document.getElementById('banner-detail').textContent")
+    elapsed = flight['t_end'] - flight['t0']
+    assert f'last estimate at T+{elapsed:.3f} s' in detail
+    assert b.js("document.getElementById('verdict').dataset.verdict") == live_verdict
+    assert b.js("document.getElementById('verdict').textContent") == 'GO'
+    assert b.js("document.getElementById('staleness').hidden") is True
+    assert 'no estimate for' not in b.js('document.body.innerText')
+    assert float(b.js(_DATA.format('val-x_cg'))) == flight['last']['x_cg']
+    levels = b.js("Object.fromEntries([...document.querySelectorAll('#health tr')]"
+                  ".map((r) => [r.dataset.key, r.className]))")
+    assert levels['inputs'] == 'info' and levels['iru_rate_hz'] in ('', 'info'), levels
+    b.screenshot(flight_page.out / 'monitor-complete.png')
+    shots = os.environ.get('KEW_SCREENSHOTS')
+    if shots:   # docs/monitor.png is the live page of this test
+        for name in ('monitor.png', 'monitor-complete.png'):
+            shutil.copy(flight_page.out / name, Path(shots) / name)
+    # estimates stopping while the IRU still arrives is a fault, and shows as one
+    state.on_diagnostics(node_statuses(flight['rows'], flight['t_end'], 0.01))
+    _wait_drawn(b)
+    assert b.js("document.getElementById('banner').dataset.mode") == 'quiet'
+    assert 'no estimate for' in b.js("document.getElementById('staleness').textContent")
+    assert b.page_errors() == []

@@ -20,7 +20,9 @@ The page (``static/``: ``index.html``, ``monitor.css``, ``monitor.js``) polls
 and draws each estimated state with its σ band in the display unit of its kind
 (:func:`kew_estimator.icd.state_kind`, sent as ``kinds``), the filter mode as a banner,
 input health, and a go/no-go verdict against the tolerances of the parameter file's
-optional ``monitor`` section (:mod:`.config`)::
+optional ``monitor`` section (:mod:`.config`; ``config/monitor_example.yaml`` is an
+example, which may also be given as a second ``--params``). The section goes under the
+node's ``ros__parameters``::
 
     kew_estimator:
       ros__parameters:
@@ -43,17 +45,20 @@ loopback host (DNS rebinding).
 from kew_estimator.apps.monitor.command import DEFAULT_PORT, main
 from kew_estimator.apps.monitor.config import (DEFAULT_SIGMA_FACTOR, ICD_STATES, NODE_NAME,
                                                MonitorConfig, MonitorConfigError, assess,
-                                               load_monitor_config, monitor_config)
+                                               load_monitor_config, load_monitor_configs,
+                                               monitor_config)
 from kew_estimator.apps.monitor.server import (ASSETS, MonitorHandler, MonitorServer,
                                                _host_of, _is_loopback)
 from kew_estimator.apps.monitor.state import (FILTER_STATUS, INPUTS_STATUS, LEVELS,
                                               NEW_FLIGHT_GAP_S, RATE_STATES, MonitorState,
                                               banner, display_kinds, filter_rows,
-                                              health_rows, verdicts)
+                                              flight_time_text, health_rows, input_ended,
+                                              utc_text, verdicts)
 
 __all__ = ['ASSETS', 'DEFAULT_PORT', 'DEFAULT_SIGMA_FACTOR', 'FILTER_STATUS', 'ICD_STATES',
            'INPUTS_STATUS', 'LEVELS', 'NEW_FLIGHT_GAP_S', 'NODE_NAME', 'RATE_STATES',
            'MonitorConfig', 'MonitorConfigError', 'MonitorHandler', 'MonitorServer',
            'MonitorState', '_host_of', '_is_loopback', 'assess', 'banner', 'display_kinds',
-           'filter_rows', 'health_rows', 'load_monitor_config', 'main', 'monitor_config',
+           'filter_rows', 'flight_time_text', 'health_rows', 'input_ended',
+           'load_monitor_config', 'load_monitor_configs', 'main', 'monitor_config', 'utc_text',
            'verdicts']

@@ -9,7 +9,7 @@ import threading
 from typing import Any, Optional, Sequence
 
 from kew_estimator.apps.monitor.config import (MonitorConfig, MonitorConfigError,
-                                               load_monitor_config)
+                                               load_monitor_configs)
 from kew_estimator.apps.monitor.server import MonitorServer
 from kew_estimator.apps.monitor.state import MonitorState
 from kew_estimator.ros.args import split_ros_args
@@ -23,9 +23,11 @@ def _parser() -> argparse.ArgumentParser:
         prog='kew-estimator monitor',
         description='Serve the live monitor page: estimates with sigma bands, filter mode, '
                     'input health and go/no-go against the parameter file\'s tolerances.')
-    p.add_argument('--params', metavar='FILE',
-                   help='ICD parameter file; its optional monitor section gives the '
-                        'tolerances (monitor: {tolerance: {x_cg: 0.01, ...}})')
+    p.add_argument('--params', metavar='FILE', action='append', default=[],
+                   help='ICD parameter file; its optional monitor section (under '
+                        'kew_estimator: ros__parameters:) gives the go/no-go tolerances, '
+                        'see config/monitor_example.yaml. May be repeated, as ROS 2\'s '
+                        '--params-file: later files win')
     p.add_argument('--host', default='127.0.0.1',
                    help='address to bind (default 127.0.0.1; 0.0.0.0 to serve the range '
                         'network)')
@@ -64,7 +66,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
               file=sys.stderr)
         return 2
     try:
-        config = load_monitor_config(args.params) if args.params else MonitorConfig()
+        config = load_monitor_configs(args.params) if args.params else MonitorConfig()
     except MonitorConfigError as exc:
         print(f'kew-estimator monitor: {exc}', file=sys.stderr)
         return 2

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from kew_estimator.icd import CG_NAMES, MISALIGNMENT_NAMES, RATE_NAMES
 
@@ -141,6 +141,52 @@ def load_monitor_config(path: str, node_name: str = NODE_NAME) -> MonitorConfig:
     MonitorConfigError
         When the file cannot be read or parsed, or a key is refused.
     """
+    section, rate = _read_file(path, node_name)
+    return monitor_config(section, source=str(path), iru_rate_hz=rate)
+
+
+def load_monitor_configs(paths: Sequence[str], node_name: str = NODE_NAME) -> MonitorConfig:
+    """
+    Read several parameter files as ROS 2 reads repeated ``--params-file``: later ones win.
+
+    The ``monitor`` section comes from the last file that has one, the IRU rate from the
+    last file that gives ``iru.sample_period``; so the vehicle's file and a separate
+    tolerance file (``config/monitor_example.yaml``) can be given together.
+
+    Parameters
+    ----------
+    paths : sequence of str
+        Parameter files, in order.
+    node_name : str
+        Node whose parameters are read.
+
+    Returns
+    -------
+    MonitorConfig
+        The validated settings (``source``: the file of the ``monitor`` section).
+
+    Raises
+    ------
+    MonitorConfigError
+        When a file cannot be read or parsed, or a key is refused.
+    """
+    section: Any = None
+    source = ''
+    rate = math.nan
+    for path in paths:
+        sec, r = _read_file(path, node_name)
+        if sec is not None:
+            monitor_config(sec, source=str(path))   # refuse a bad section of any file
+            section, source = sec, str(path)
+        if math.isfinite(r):
+            rate = r
+    if not source and paths:
+        source = str(paths[-1])
+    return monitor_config(section, source=source, iru_rate_hz=rate)
+
+
+def _read_file(path: str, node_name: str) -> tuple[Any, float]:
+    """Return the ``monitor`` section (None when absent) and the IRU rate of one file."""
     import yaml
 
     from kew_estimator.core.params import yaml_load
@@ -167,7 +213,7 @@ def load_monitor_config(path: str, node_name: str = NODE_NAME) -> MonitorConfig:
         if isinstance(period, (int, float)) and not isinstance(period, bool) \
                 and math.isfinite(period) and period > 0.0:
             rate = 1.0 / float(period)
-    return monitor_config(ros.get('monitor'), source=str(path), iru_rate_hz=rate)
+    return ros.get('monitor'), rate
 
 
 def assess(value: float, sigma: float, tolerance: float, nominal: float = 0.0,

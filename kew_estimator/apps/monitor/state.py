@@ -6,11 +6,15 @@ The ROS thread feeds a :class:`MonitorState`; the HTTP threads read
 :meth:`MonitorState.snapshot`. Ages are taken on the server's monotonic clock at
 receipt, so the page reports staleness ("no estimate for 3.2 s") however its own clock
 runs. A new flight (estimate time going backwards, or a gap of more than
-:data:`NEW_FLIGHT_GAP_S`) restarts the history.
+:data:`NEW_FLIGHT_GAP_S`) restarts the history. When the estimates stop because the
+node's IRU input stopped too (the node is up, its flight is over) the page shows the
+flight as complete with its final values and verdict, not as a fault. Times are shown
+from the first estimate of the flight, whose UTC the page gives once.
 """
 from __future__ import annotations
 
 import bisect
+import datetime as _dt
 import math
 import secrets
 import threading
@@ -49,6 +53,54 @@ def _age_text(what: str, age: Optional[float]) -> str:
 
 def _level_name(level: int) -> str:
     return LEVELS[level] if 0 <= level < len(LEVELS) else 'error'
+
+
+def utc_text(t: Optional[float]) -> str:
+    """Return a Unix time as ``YYYY-MM-DD HH:MM:SS.mmm UTC`` ('' when unknown)."""
+    if t is None or not math.isfinite(t):
+        return ''
+    try:
+        when = _dt.datetime.fromtimestamp(t, _dt.timezone.utc)
+    except (OverflowError, OSError, ValueError):
+        return ''
+    return when.strftime('%Y-%m-%d %H:%M:%S.%f')[:-3] + ' UTC'
+
+
+def flight_time_text(t: Optional[float], t0: Optional[float]) -> str:
+    """Return an estimate time as time from the start of the flight, ``T+12.345 s``."""
+    if t is None or t0 is None or not (math.isfinite(t) and math.isfinite(t0)):
+        return '-'
+    return f'T+{t - t0:.3f} s'
+
+
+def input_ended(inputs: Optional['_Status'], values: Mapping[str, str],
+                stale_after: float) -> bool:
+    """
+    Whether the node says its IRU input stopped (the flight is over, or the sensor is).
+
+    Parameters
+    ----------
+    inputs : _Status or None
+        The ``kew_estimator: inputs`` status; its ``iru_age_s`` is read.
+    values : Mapping
+        The filter status values; ``iru_rate_hz`` (0: no IRU sample lately) is the
+        fallback.
+    stale_after : float
+        s without an IRU sample that count as stopped.
+
+    Returns
+    -------
+    bool
+        False when the node does not say (then the page cannot tell an ended flight
+        from a fault, and says that estimates stopped).
+    """
+    age = _num(inputs.values.get('iru_age_s')) if inputs is not None else None
+    if age is not None:
+        return age > stale_after
+    if inputs is not None and 'iru_age_s' in inputs.values:
+        return True   # 'inf': no IRU sample yet, or none since the node started
+    rate = _num(values.get('iru_rate_hz'))
+    return rate is not None and rate == 0.0
 
 
 def display_kinds(names: Sequence[str]) -> dict[str, dict[str, Any]]:
@@ -244,9 +296,11 @@ class MonitorState:
         -------
         dict
             See the README; keys ``server``, ``config``, ``flight``, ``names``,
-            ``params``, ``kinds`` (see :func:`display_kinds`), ``history``,
-            ``estimate``, ``cg``, ``filter``, ``inputs``, ``banner``, ``staleness``,
-            ``verdict``, ``health``, ``filter_rows``, ``counts``, ``node_restarts``.
+            ``params``, ``kinds`` (see :func:`display_kinds`), ``history``, ``clock``
+            (``t0``, the first estimate time of the flight, its ``start_utc``, and the
+            latest estimate's ``elapsed_s`` from it), ``estimate``, ``cg``, ``filter``,
+            ``inputs``, ``banner``, ``staleness``, ``verdict``, ``health``,
+            ``filter_rows``, ``counts``, ``node_restarts``.
         """
         with self._lock:
             now = self._clock()
@@ -269,6 +323,18 @@ class MonitorState:
         diag_age = None if filt is None else now - filt.received
         est_stale = est_age is None or est_age > self.stale_after
         diag_stale = diag_age is None or diag_age > self.diag_stale_after
+        fvals = filt.values if filt else {}
+        head = banner(fvals.get('mode'), filt.message if filt else '', est_age, diag_age,
+                      self.stale_after, self.diag_stale_after,
+                      ended=input_ended(inputs, fvals, self.stale_after),
+                      last=None if est is None else flight_time_text(est[0], t0))
+        complete = head['mode'] == 'complete'
+        health = health_rows(fvals, inputs, cfg)
+        if complete:
+            # an input that stopped at the end of the flight is no fault to flag
+            for row in health:
+                if row['key'] in _ENDED_ROWS:
+                    row['level'] = 'info'
         estimate = None
         if est is not None:
             estimate = {'t': _num(est[0]), 'x': dict(zip(names, _nums(est[1]))),
@@ -288,6 +354,9 @@ class MonitorState:
             'history': {'reset': reset, 'seq': seq, 't0': _num(t0),
                         'points': [[p[0], _num(p[1]), _nums(p[2]), _nums(p[3])]
                                    for p in points]},
+            'clock': {'t0': _num(t0), 'start_utc': utc_text(t0),
+                      'elapsed_s': None if est is None or t0 is None else _num(est[0] - t0),
+                      'elapsed': flight_time_text(est[0] if est else None, t0)},
             'estimate': estimate,
             'cg': None if cg is None else {
                 't': _num(cg[0]), 'x': _num(cg[1]), 'y': _num(cg[2]), 'z': _num(cg[3]),
@@ -302,16 +371,15 @@ class MonitorState:
                 'age_s': now - inputs.received},
             'staleness': {
                 'estimate': {'age_s': est_age, 'stale': est_stale,
-                             'text': _age_text('estimate', est_age) if est_stale else ''},
+                             'text': _age_text('estimate', est_age)
+                             if est_stale and not complete else ''},
                 'diagnostics': {'age_s': diag_age, 'stale': diag_stale,
                                 'text': _age_text('diagnostics from the node', diag_age)
                                 if diag_stale else ''}},
-            'banner': banner(filt.values.get('mode') if filt else None,
-                             filt.message if filt else '', est_age, diag_age,
-                             self.stale_after, self.diag_stale_after),
+            'banner': head,
             'verdict': verdicts(names, est[1] if est else (), est[2] if est else (), cfg),
-            'health': health_rows(filt.values if filt else {}, inputs, cfg),
-            'filter_rows': filter_rows(filt.values if filt else {}),
+            'health': health,
+            'filter_rows': filter_rows(fvals, t0),
             'counts': counts,
             'node_restarts': restarts,
         }
@@ -335,9 +403,13 @@ _MODES = {
 }
 
 
+#: health rows whose warning means nothing once the flight is complete
+_ENDED_ROWS = ('inputs', 'iru_rate_hz', 'valve_rate_hz')
+
+
 def banner(mode: Optional[str], message: str, est_age: Optional[float],
-           diag_age: Optional[float], stale_after: float, diag_stale_after: float
-           ) -> dict[str, Any]:
+           diag_age: Optional[float], stale_after: float, diag_stale_after: float, *,
+           ended: bool = False, last: Optional[str] = None) -> dict[str, Any]:
     """
     Return the banner: ``mode``, ``level`` (css class), ``title`` and ``detail``.
 
@@ -351,13 +423,18 @@ def banner(mode: Optional[str], message: str, est_age: Optional[float],
         s since the latest estimate / filter status (None: never).
     stale_after, diag_stale_after : float
         The staleness bounds, s.
+    ended : bool
+        The node says its IRU input stopped (:func:`input_ended`).
+    last : str, optional
+        The latest estimate's time from the start of the flight, for the text.
 
     Returns
     -------
     dict
         ``mode`` is the filter mode, or ``waiting`` (nothing from the node yet),
-        ``silent`` (diagnostics stopped) or ``quiet`` (the node is up, estimates
-        stopped).
+        ``silent`` (diagnostics stopped), ``complete`` (the node is up, its IRU input
+        and the estimates stopped: the flight is over and the values shown are final)
+        or ``quiet`` (the node is up and still gets IRU samples, yet estimates stopped).
     """
     if diag_age is None and est_age is None:
         return {'mode': 'waiting', 'level': 'stale', 'title': 'WAITING',
@@ -369,6 +446,12 @@ def banner(mode: Optional[str], message: str, est_age: Optional[float],
         return {'mode': 'silent', 'level': 'stale', 'title': 'NODE SILENT', 'detail': detail}
     level, title, detail = _MODES.get(mode or '', ('warn', str(mode or 'unknown').upper(),
                                                    message))
+    if mode != 'none' and est_age is not None and est_age > stale_after and ended:
+        when = f' at {last}' if last else ''
+        return {'mode': 'complete', 'level': 'complete',
+                'title': 'FLIGHT COMPLETE \u2014 FINAL VALUES',
+                'detail': f'last estimate{when} ({est_age:.1f} s ago), IRU input ended; '
+                          f'verdict on the final estimate; last filter mode: {title}'}
     if mode != 'none' and (est_age is None or est_age > stale_after):
         return {'mode': 'quiet', 'level': 'stale', 'title': 'NO ESTIMATES',
                 'detail': f'{_age_text("estimate", est_age)}; last filter mode: {title}'}
@@ -502,8 +585,22 @@ def health_rows(values: Mapping[str, str], inputs: Optional[_Status],
     return rows
 
 
-def filter_rows(values: Mapping[str, str]) -> list[dict[str, str]]:
-    """Return the filter table (``label``, ``value``): switches, NIS, time per mode, mass."""
+def filter_rows(values: Mapping[str, str], t0: Optional[float] = None
+                ) -> list[dict[str, str]]:
+    """
+    Return the filter table (``label``, ``value``): switches, NIS, time per mode, mass.
+
+    Parameters
+    ----------
+    values : Mapping
+        The filter status values.
+    t0 : float, optional
+        First estimate time of the flight: the status time is shown from it.
+
+    Returns
+    -------
+    list of dict
+    """
     rows = []
     if 'switches' in values:
         rows.append({'label': 'freeze/resume switches', 'value': values['switches']})
@@ -519,5 +616,6 @@ def filter_rows(values: Mapping[str, str]) -> list[dict[str, str]]:
         rows.append({'label': 'mass', 'value': f'{mass:.3f} kg'})
     t = _num(values.get('t'))
     if t is not None:
-        rows.append({'label': 'estimate time', 'value': f'{t:.3f} s'})
+        rows.append({'label': 'status time', 'value': flight_time_text(t, t0)
+                     if t0 is not None else f'{t:.3f} s'})
     return rows

@@ -7,8 +7,8 @@
   const VERDICT_TEXT = {go: 'GO', nogo: 'NO-GO', marginal: 'MARGINAL', none: 'NO TOLERANCES'};
   const st = {
     instance: null, flight: 0, seq: 0, t0: null, t: [], x: {}, s: {}, names: [],
-    params: [], kinds: {}, data: null, updates: 0, lastOk: null, failing: false,
-    drawPending: false,
+    params: [], considered: [], kinds: {}, data: null, updates: 0, lastOk: null,
+    failing: false, drawPending: false,
   };
   const $ = (id) => document.getElementById(id);
 
@@ -31,6 +31,36 @@
 
   function clearHistory() {
     st.seq = 0; st.t = []; st.x = {}; st.s = {}; st.t0 = null;
+  }
+
+  // the parameters the flight is for get a card with a plot; the rest (rates aside:
+  // thrust factors, structural deflections, mostly considered and never updated) one
+  // folded table row each
+  function isParameter(name) {
+    const kind = st.kinds[name];
+    return Boolean(kind && kind.parameter);
+  }
+
+  function buildConsidered(names) {
+    const box = $('considered');
+    const tab = $('considered-table');
+    tab.textContent = '';
+    box.hidden = names.length === 0;
+    $('considered-summary').textContent =
+      `${names.length} other states (thrust factors, structural deflection; ` +
+      'considered: carried for an honest \u03c3, not estimated)';
+    for (const name of names) {
+      const sc = scaleOf(name);
+      const tr = document.createElement('tr');
+      tr.id = 'row-' + name;
+      tr.innerHTML = '<th></th><td><span class="v" data-value="">-</span> &plusmn; ' +
+        '<span class="sig" data-value="">-</span> <span class="unit"></span></td>';
+      tr.querySelector('th').textContent = name;
+      tr.querySelector('.v').id = 'val-' + name;
+      tr.querySelector('.sig').id = 'sig-' + name;
+      tr.querySelector('.unit').textContent = sc.unit;
+      tab.appendChild(tr);
+    }
   }
 
   function buildCards(params) {
@@ -89,8 +119,10 @@
     const namesKey = d.names.join(',');
     if (namesKey !== st.names.join(',')) {
       st.names = d.names.slice();
-      st.params = d.params.slice();
+      st.params = d.params.filter(isParameter);
+      st.considered = d.params.filter((n) => !isParameter(n));
       buildCards(st.params);
+      buildConsidered(st.considered);
     }
     if (!take) { st.data = d; render(d); return; }
     st.t0 = d.history.t0;
@@ -130,8 +162,19 @@
     verdict.textContent = VERDICT_TEXT[v] || v;
     const stale = [d.staleness.estimate.text, d.staleness.diagnostics.text].filter((x) => x);
     showStale(stale.join(' \u2014 '));
+    const clock = d.clock || {};
+    $('clock').dataset.value = clock.elapsed_s === null || clock.elapsed_s === undefined
+      ? '' : String(clock.elapsed_s);
+    $('clock-elapsed').textContent = clock.elapsed || 'T+ -';
+    $('clock-start').textContent = 'flight start ' + (clock.start_utc || '-');
+    $('no-tolerances').hidden = Object.keys(d.config.tolerance).length > 0;
     const est = d.estimate;
     const tol = d.config.tolerance;
+    for (const name of st.considered) {
+      const sc = scaleOf(name);
+      setValue($('val-' + name), est ? est.x[name] : null, sc.k, 3);
+      setValue($('sig-' + name), est ? est.sigma[name] : null, sc.k, 3);
+    }
     for (const name of st.params) {
       const sc = scaleOf(name);
       setValue($('val-' + name), est ? est.x[name] : null, sc.k, 3);
@@ -155,8 +198,11 @@
       setValue($('cg-' + a), cg ? cg[a] : null, sc.k, 3);
       $('cg-unit-' + a).textContent = sc.unit;
     }
+    // the stamp itself stays in data-value; people read time from the flight's start
     const cgt = cg && cg.t !== null ? cg.t : null;
-    $('cg-t').textContent = cgt === null ? '-' : cgt.toFixed(3) + ' s';
+    const t0 = clock.t0 === undefined ? null : clock.t0;
+    $('cg-t').textContent = cgt === null ? '-'
+      : (t0 === null ? cgt.toFixed(3) + ' s' : `T+${(cgt - t0).toFixed(3)} s`);
     $('cg-t').dataset.value = cgt === null ? '' : String(cgt);
     table($('rates'), RATES.filter((n) => est && n in est.x).map((n) => {
       const sc = scaleOf(n);
@@ -171,8 +217,11 @@
     table($('health'), d.health);
     const restarts = d.node_restarts ? `; node restarted ${d.node_restarts}\u00d7` : '';
     const rate = est ? `${est.rate_hz.toFixed(0)} estimates/s` : 'no estimates';
+    const tolText = Object.keys(d.config.tolerance).length
+      ? `tolerances from ${d.config.source}`
+      : `no tolerances in ${d.config.source || '(no parameter file)'}`;
     $('footer').textContent = `flight ${d.flight}, ${st.t.length} points, ${rate}${restarts}` +
-      `; tolerances from ${d.config.source || '(no parameter file)'}; updated ` +
+      `; ${tolText}; updated ` +
       new Date(d.server.wall_time * 1000).toISOString().replace('T', ' ').slice(0, 23) +
       ' UTC';
   }
@@ -188,6 +237,17 @@
     const p = Math.pow(10, Math.floor(Math.log10(raw)));
     const m = raw / p;
     return (m < 1.5 ? 1 : m < 3 ? 2 : m < 7 ? 5 : 10) * p;
+  }
+
+  // tick values in display units and their labels, all with the decimals of the step
+  function ticks(lo, hi, step) {
+    const decimals = Math.max(0, Math.min(8, -Math.floor(Math.log10(step) + 1e-9)));
+    const out = [];
+    for (let i = Math.ceil(lo / step); i * step <= hi + step * 1e-9; i++) {
+      const v = i * step;
+      out.push({v: v, text: (Math.abs(v) < step / 1e6 ? 0 : v).toFixed(decimals)});
+    }
+    return out;
   }
 
   function drawAll() {
@@ -211,12 +271,13 @@
     ctx.clearRect(0, 0, w, h);
     const T = st.t, X = st.x[name] || [], S = st.s[name] || [];
     const sc = scaleOf(name);
-    const L = 52, R = 8, TOP = 6, B = 18;
-    const pw = w - L - R, ph = h - TOP - B;
+    // the unit and the band legend get a strip of their own above the plot, so no
+    // tick label runs under them; the left margin is as wide as the widest label
+    const R = 14, TOP = 18, B = 18;
     ctx.font = '11px system-ui, sans-serif';
     ctx.fillStyle = '#94a3b8';
     if (!T.length || st.t0 === null) {
-      ctx.fillText('no estimate yet', L + 8, TOP + ph / 2);
+      ctx.fillText('no estimate yet', 60, TOP + (h - TOP - B) / 2);
       return;
     }
     const t0 = st.t0;
@@ -228,25 +289,41 @@
       lo = Math.min(lo, ver.nominal - ver.tolerance);
       hi = Math.max(hi, ver.nominal + ver.tolerance);
     }
+    const k = d.config.sigma_factor;
+    const kb = Math.max(k, 1);
+    // the latest estimate's whole k-sigma band is always inside the axes (the early,
+    // wide bands of the start-up may run off them)
     const lastS = S[S.length - 1];
-    if (lastS !== null && Number.isFinite(lastS)) {
-      const lastX = X[X.length - 1];
-      lo = Math.min(lo, lastX - 3 * lastS); hi = Math.max(hi, lastX + 3 * lastS);
+    const lastX = X[X.length - 1];
+    let bandLo = null, bandHi = null;
+    if (lastS !== null && Number.isFinite(lastS) && lastX !== null) {
+      bandLo = lastX - kb * lastS; bandHi = lastX + kb * lastS;
+      lo = Math.min(lo, bandLo); hi = Math.max(hi, bandHi);
     }
     if (!Number.isFinite(lo) || !Number.isFinite(hi)) { lo = -1e-3; hi = 1e-3; }
     if (hi - lo < 1e-6) { lo -= 5e-4; hi += 5e-4; }
     const pad = 0.06 * (hi - lo); lo -= pad; hi += pad;
+    const yt = ticks(lo * sc.k, hi * sc.k, niceStep((hi - lo) * sc.k, 4));
+    let labelW = 0;
+    for (const tk of yt) labelW = Math.max(labelW, ctx.measureText(tk.text).width);
+    const L = Math.ceil(labelW) + 10;
+    const pw = w - L - R, ph = h - TOP - B;
     const px = (t) => L + (t - t0) / tmax * pw;
     const py = (v) => TOP + (hi - v) / (hi - lo) * ph;
+    // for tests and screen readers: what the axes hold, in display units
+    Object.assign(canvas.dataset, {
+      ylo: String(lo * sc.k), yhi: String(hi * sc.k), left: String(L),
+      labelWidth: String(labelW), ticks: yt.map((tk) => tk.text).join(' '),
+      bandLo: bandLo === null ? '' : String(bandLo * sc.k),
+      bandHi: bandHi === null ? '' : String(bandHi * sc.k), unit: sc.unit,
+    });
     // grid and y ticks in display units
     ctx.strokeStyle = '#334155'; ctx.lineWidth = 1;
-    const step = niceStep((hi - lo) * sc.k, 4);
     ctx.textAlign = 'right'; ctx.textBaseline = 'middle';
-    for (let v = Math.ceil(lo * sc.k / step) * step; v <= hi * sc.k; v += step) {
-      const y = Math.round(py(v / sc.k)) + 0.5;
+    for (const tk of yt) {
+      const y = Math.round(py(tk.v / sc.k)) + 0.5;
       ctx.beginPath(); ctx.moveTo(L, y); ctx.lineTo(L + pw, y); ctx.stroke();
-      ctx.fillText(Math.abs(v) < step / 1e6 ? '0' : v.toPrecision(3).replace(/\.?0+$/, ''),
-                   L - 4, y);
+      ctx.fillText(tk.text, L - 4, y);
     }
     const tstep = niceStep(tmax, 6);
     ctx.textAlign = 'center'; ctx.textBaseline = 'top';
@@ -279,7 +356,6 @@
       ctx.fillStyle = colour;
       ctx.fill();
     };
-    const k = d.config.sigma_factor;
     if (k > 1) band(k, 'rgba(56, 189, 248, 0.16)');
     band(1, 'rgba(56, 189, 248, 0.38)');
     // tolerance band edges
@@ -304,9 +380,10 @@
     ctx.strokeStyle = '#475569';
     ctx.strokeRect(L + 0.5, TOP + 0.5, pw, ph);
     ctx.fillStyle = '#94a3b8'; ctx.textAlign = 'left'; ctx.textBaseline = 'top';
-    ctx.fillText(sc.unit, 4, TOP);
+    ctx.fillText(sc.unit ? `[${sc.unit}]` : '[-]', 2, 2);
     ctx.textAlign = 'right';
-    ctx.fillText(k > 1 ? `band 1\u03c3 and ${k}\u03c3` : 'band 1\u03c3', L + pw - 4, TOP + 3);
+    ctx.fillText((k > 1 ? `band 1\u03c3 and ${k}\u03c3` : 'band 1\u03c3') +
+                 '; time from flight start', L + pw, 2);
   }
 
   async function poll() {
