@@ -96,6 +96,22 @@ def shown(page: Page, cell: str) -> float:
     return float(page.by_id[cell]['text'].strip())
 
 
+def text(page: Page, cell: str) -> str:
+    return page.by_id[cell]['text'].strip()
+
+
+def decimals_of(sigma_shown: float) -> int:
+    """Decimals of σ to two significant figures ('%#.2g' keeps a trailing zero)."""
+    t = '%#.2g' % sigma_shown
+    assert 'e' not in t, t
+    return len(t.split('.')[1]) if '.' in t else 0
+
+
+def as_shown(value: float, decimals: int, sign: str = '') -> str:
+    t = f'{value:{sign}.{decimals}f}'
+    return f'{0.0:.{decimals}f}' if float(t) == 0.0 else t
+
+
 def test_every_figure_is_written_and_embedded(reduced):
     html_path = reduced / 'report.html'
     page = parse(html_path)
@@ -133,8 +149,13 @@ def test_summary_table_matches_summary_json(reduced):
         x, s = summ['final'][name], summ['sigma'][name]
         assert value(page, f'final-{name}') == x
         assert value(page, f'sigma-{name}') == s
-        assert shown(page, f'final-{name}') == pytest.approx(x, rel=1e-5)
-        assert shown(page, f'sigma-{name}') == pytest.approx(s, rel=1e-5)
+        # shown in the row's display unit, stopping at σ's second significant figure
+        scale = icd.state_kind(name).display_scale
+        dec = decimals_of(s * scale)
+        assert text(page, f'final-{name}') == as_shown(x * scale, dec), name
+        assert text(page, f'sigma-{name}') == f'{s * scale:.{dec}f}', name
+        assert shown(page, f'final-{name}') == pytest.approx(x * scale, abs=0.5 * 10 ** -dec)
+        assert shown(page, f'sigma-{name}') == pytest.approx(s * scale, rel=0.05)
         if x != 0.0:
             assert value(page, f'relsigma-{name}') == pytest.approx(100 * s / abs(x), rel=1e-12)
         else:   # a considered state that stays at zero has no relative sigma
@@ -143,11 +164,21 @@ def test_summary_table_matches_summary_json(reduced):
             assert value(page, f'truth-{name}') == summ['truth'][name]
             assert value(page, f'error-{name}') == summ['errors'][name]
             assert value(page, f'errsigma-{name}') == summ['errors_sigma'][name]
+            # one unit per row: truth and error in the estimate's unit and decimals
+            assert text(page, f'truth-{name}') == as_shown(summ['truth'][name] * scale, dec)
+            assert text(page, f'error-{name}') == as_shown(summ['errors'][name] * scale, dec,
+                                                           '+')
+    shown_est = [n for n in summ['states'] if not n.startswith(('k_', 'flex'))]
     for i, a in enumerate(summ['states']):
         for j, b in enumerate(summ['states']):
             assert value(page, f'corr-{a}-{b}') == summ['correlation'][i][j]
             flagged = 'flag' in page.by_id[f'corr-{a}-{b}']['attrs']['class'].split()
             assert flagged == (i != j and abs(summ['correlation'][i][j]) > 0.9)
+            # the estimated states' matrix is the same numbers, without the considered
+            if a in shown_est and b in shown_est:
+                assert value(page, f'corre-{a}-{b}') == summ['correlation'][i][j]
+            else:
+                assert f'corre-{a}-{b}' not in page.by_id
     assert value(page, 'samples-processed') == summ['samples']['processed'] == 1000
     assert value(page, 'samples-rejected') == summ['samples']['rejected']
     for reason in ('non_finite', 'duplicate', 'out_of_order', 'gated'):
@@ -179,19 +210,103 @@ def test_whiteness_and_nis_from_the_csv(reduced):
 
 
 def test_units_are_the_icds(reduced):
-    """The unit column and the estimate ± 1σ text use each state's kind in icd.py."""
+    """Each row's unit is its state kind's display unit (icd.py), for every number in it."""
     summ = json.loads((reduced / 'summary.json').read_text())
-    text = (reduced / 'report.html').read_text(encoding='utf-8')
+    text_ = (reduced / 'report.html').read_text(encoding='utf-8')
     assert any(n.startswith('k_') for n in summ['states'])   # a thrust factor (issue 21)
     for name in summ['states']:
         kind = icd.state_kind(name)
         row = (f'<td>{html.escape(report.state_label(name))} <span class="small">({name})'
-               f'</span></td><td>{html.escape(kind.unit)}</td>')
-        assert row in text, name
-        x, s = summ['final'][name], summ['sigma'][name]
-        pm = (f'{x * kind.display_scale:.4g} ± {s * kind.display_scale:.2g} '
-              f'{kind.display_unit}</td>')
-        assert pm in text, name
+               f'</span></td><td>{html.escape(kind.display_unit)}</td>')
+        assert row in text_, name
+    page = parse(reduced / 'report.html')
+    assert text(page, 'final-k_dvt1') == '100.0' and text(page, 'sigma-k_dvt1') == '3.0'
+    assert text(page, 'final-x_cg') == as_shown(summ['final']['x_cg'] * 1e3,
+                                                decimals_of(summ['sigma']['x_cg'] * 1e3))
+
+
+def test_considered_states_in_their_own_table(reduced):
+    """The never-updated k_* and flex* states are apart from the estimated ones."""
+    summ = json.loads((reduced / 'summary.json').read_text())
+    doc = (reduced / 'report.html').read_text(encoding='utf-8')
+    estimates = doc[doc.index('<table id="estimates"'):]
+    estimates = estimates[:estimates.index('</table>')]
+    considered = doc[doc.index('<table id="considered"'):]
+    considered = considered[:considered.index('</table>')]
+    never = [n for n in summ['states'] if n.startswith(('k_', 'flex'))]
+    assert len(never) == 11
+    for name in summ['states']:
+        inside = f'id="final-{name}"'
+        assert (inside in considered) == (name in never), name
+        assert (inside in estimates) == (name not in never), name
+
+
+@pytest.mark.parametrize('sigma,decimals', [(0.1806, 2), (0.0996, 2), (9.96, 0), (20.0, 0),
+                                            (3.0166, 1), (1.0, 1), (0.00123, 4)])
+def test_sigma_decimals(sigma, decimals):
+    from kew_estimator.apps.report.page import fixed, sigma_decimals
+
+    assert sigma_decimals(sigma) == decimals == decimals_of(sigma)
+    assert sigma_decimals(0.0) is None and sigma_decimals(math.nan) is None
+    assert fixed(-0.0001, 2) == '0.00' and fixed(-0.004, 2, sign=True) == '0.00'
+    assert fixed(0.016, 2, sign=True) == '+0.02' and fixed(None, 2) == '–'
+
+
+def test_consistency_verdict():
+    """One verdict from the NIS band; correlated innovations and truth as notes."""
+    from kew_estimator.apps.report.stats import consistency, Stats
+
+    white = [{'axis': 'q', 'rho': [-0.8, 0.4], 'n': 1000}, {'axis': 'fz', 'rho': [0.1, 0.0],
+                                                             'n': 1000}]
+    st = Stats(white, 0.25, (0.965, 1.036), 0.611, 1000, 0.609, 0.002)
+    v = consistency(st, {'x_cg': -0.09, 'y_cg': 0.24})
+    assert (v.verdict, v.level) == ('conservative', 'good')
+    assert v.title == 'CONSERVATIVE: σ are upper bounds'
+    assert '60.9 % of the samples lie below' in v.reason and '0.2 % above' in v.reason
+    assert 'correlated in time on 1 of 2 measurements (largest |ρ(1)| 0.80, q)' in v.notes[0]
+    assert 'largest |error| / σ is 0.24 (y_cg)' in v.notes[1]
+    st = Stats(white, 2.0, (0.965, 1.036), 0.3, 1000, 0.0, 0.3)
+    assert consistency(st).verdict == 'optimistic' and consistency(st).level == 'bad'
+    st = Stats(white[1:], 1.0, (0.965, 1.036), 0.05, 1000, 0.025, 0.025)
+    v = consistency(st)
+    assert v.verdict == 'consistent' and v.notes == [
+        'Innovations close to white: every |ρ(1)| is at most 0.10.']
+    assert consistency(Stats([], math.nan, (math.nan, math.nan), math.nan, 0)).verdict == \
+        'unknown'
+
+
+def test_consistency_verdict_on_the_page(reduced):
+    page = parse(reduced / 'report.html')
+    fl = report.read_estimates(reduced / 'estimates.csv', ['nis', 'nis_dof'])
+    lo, hi = report.chi2_interval(float(fl['nis_dof'].sum()))
+    mean = fl['nis'].sum() / fl['nis_dof'].sum()
+    expected = 'conservative' if mean < lo / fl['nis_dof'].sum() else 'consistent'
+    assert page.by_id['consistency']['attrs']['data-value'] == expected
+    below, above = value(page, 'nis-below'), value(page, 'nis-above')
+    assert below + above == pytest.approx(value(page, 'nis-outside'))
+    lo6, hi6 = report.chi2_interval(6.0)
+    six = fl['nis_dof'] == 6
+    assert below >= 100 * float((fl['nis'][six] < lo6).sum()) / fl['nis'].size - 1e-9
+
+
+def test_innovation_axes_hold_band_and_peaks(reduced):
+    """Each innovation panel shows its largest innovation and the edge of its 2σ band."""
+    page = parse(reduced / 'report.html')
+    fig = next(f for f in page.figures if f['attrs']['id'] == 'fig-innovations')
+    limits = json.loads(fig['attrs']['data-limits'])
+    cols = [f'innov_{a}' for a in report.common.AXES6]
+    fl = report.read_estimates(reduced / 'estimates.csv',
+                               cols + [f'innov_sigma_{a}' for a in report.common.AXES6])
+    assert len(limits) == 6
+    for a in report.common.AXES6:
+        scale = 1e3 if a in 'pqr' else 1.0
+        name = a if a in 'pqr' else f'f_{a[1]}'
+        lo, hi = limits[name]['ylim']
+        v = fl[f'innov_{a}'] * scale
+        s = fl[f'innov_sigma_{a}'] * scale
+        assert hi >= np.nanmax(np.abs(v)) and lo <= -np.nanmax(np.abs(v)), name
+        assert hi >= 2 * np.nanmedian(s) and hi >= 2 * np.nanpercentile(s, 99), name
+        assert hi <= 1.1 * max(np.nanmax(np.abs(v)), 2 * np.nanpercentile(s, 99)), name
 
 
 def test_page_text_is_escaped(reduced, tmp_path):

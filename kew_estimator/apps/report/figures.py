@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import io
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Optional, Sequence
 
 import numpy as np
@@ -41,12 +41,13 @@ DIVERT_AXES = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0],
 
 @dataclass
 class Figure:
-    """One rendered figure."""
+    """One rendered figure; ``limits``: what its axes hold, for the page's ``data-limits``."""
 
     name: str
     title: str
     caption: str
     png: bytes
+    limits: dict[str, Any] = field(default_factory=dict)
 
 
 class _Plotter:
@@ -74,6 +75,8 @@ class _Plotter:
         self.frz_iv = intervals(fl['mode'] == MODE_CODES['frozen'], fl.t, period, merge)
         self.hist = truth_hist
         self.hist_dt = truth_t0 - fl.t0
+        #: axis limits of the figure drawn last, by panel
+        self.limits: dict[str, Any] = {}
 
     # -- helpers
     def new(self, rows: int, cols: int = 1, height: float = 2.3, sharex: bool = True) -> Any:
@@ -269,6 +272,7 @@ class _Plotter:
 
     def innovations(self, title: str) -> bytes:
         fl = self.fl
+        self.limits = {}
         fig, axes = self.new(3, 2, height=2.1)
         for j, a in enumerate(AXES6):
             ax = axes[j % 3, j // 3]
@@ -290,12 +294,10 @@ class _Plotter:
             ax.set_ylabel(f'{name} [{unit}]', fontsize=9)
             ax.set_title(f'innovation of {name} (measured − predicted) [{unit}]', fontsize=9,
                          loc='left')
-            fin = np.isfinite(s)
-            if fin.any():
-                lim = 4.0 * float(np.nanpercentile(s[fin], 99))
-                peak = float(np.nanmax(np.abs(v)))
-                ax.set_ylim(-min(lim, max(peak, 1e-12)) * 1.05, min(lim, max(peak, 1e-12))
-                            * 1.05)
+            half = innovation_half_range(v, s)
+            if half is not None:
+                ax.set_ylim(-half, half)
+                self.limits[name] = {'ylim': [-half, half], 'unit': unit}
         self.legend(fig, ['innovation', '±2σ from S', 'divert on (valve model)',
                           'frozen (adaptive switch)'])
         return self.finish(fig, title)
@@ -381,6 +383,34 @@ class _Plotter:
         self.legend(fig, ['estimate'] + (['truth'] if has_truth else [])
                     + ['divert on (valve model)', 'frozen (adaptive switch)'])
         return self.finish(fig, title)
+
+
+def innovation_half_range(v: np.ndarray, s: np.ndarray) -> Optional[float]:
+    """
+    Return the half-height of an innovation panel: the 2σ band's edge and the peaks.
+
+    Both the largest innovation and the band that judges it must be in view (a band
+    running past the axes hides its edge; cut to the innovations, the band is never
+    seen when the filter is conservative). The band is taken at its 99th percentile, so
+    the wide band of the first samples does not flatten the rest.
+
+    Parameters
+    ----------
+    v, s : ndarray
+        Innovation and its σ from S, in the unit plotted (NaN where the row was unused).
+
+    Returns
+    -------
+    float or None
+        None when no σ is finite.
+    """
+    fin = np.isfinite(s)
+    if not fin.any():
+        return None
+    band = 2.0 * float(np.percentile(s[fin], 99))
+    ok = np.isfinite(v)
+    peak = float(np.max(np.abs(v[ok]))) if ok.any() else 0.0
+    return 1.08 * max(band, peak, 1e-12)
 
 
 def _plot_line(ax: Any, t: np.ndarray, y: np.ndarray, **kw: Any) -> None:
@@ -475,11 +505,12 @@ def draw_figures(fl: Flight, summary: dict[str, Any], period: float, names: Sequ
                                'divert_implied_z')):
         figs += _divert_figures(pl, zoom_window(fl, period, summary))
     if any(fl.has(f'innov_{a}') for a in AXES6):
+        png = pl.innovations('innovations (measured − predicted) with ±2σ of S')
         figs.append(Figure(
             'innovations', 'Innovations of each IRU measurement with ±2σ from S',
             'Innovation = measured interval mean − predicted; the accelerometer rows are not '
-            'used while frozen.', pl.innovations('innovations (measured − predicted) with ±2σ '
-                                                 'of S')))
+            'used while frozen. Each panel holds both its largest innovation and the 2σ band '
+            '(99th percentile).', png, dict(pl.limits)))
     if fl.has('nis') and fl.has('nis_dof'):
         figs.append(Figure(
             'nis', 'Normalised innovation squared against its χ² band',

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Optional, Sequence
 
 import numpy as np
 
@@ -87,6 +87,107 @@ class Stats:
     nis_band: tuple[float, float]
     nis_outside_frac: float
     nis_samples: int
+    nis_below_frac: float = math.nan
+    nis_above_frac: float = math.nan
+
+
+#: |rho(1)| from which the innovations count as correlated in time for the verdict: the
+#: 95 % white-noise bound (0.06 at 1000 samples) flags effects too small to matter
+RHO_NOTABLE = 0.3
+
+
+@dataclass
+class Consistency:
+    """
+    One verdict on the filter's consistency, with its reason, for the signer.
+
+    Attributes
+    ----------
+    verdict : str
+        ``consistent``, ``conservative``, ``optimistic`` or ``unknown``.
+    level : str
+        ``good``, ``bad`` or ``none`` (css class).
+    title : str
+        The verdict in words.
+    reason : str
+        Why, from the NIS.
+    notes : list of str
+        What qualifies it: correlated innovations, errors against truth.
+    """
+
+    verdict: str
+    level: str
+    title: str
+    reason: str
+    notes: list[str]
+
+
+def consistency(st: Stats, errors_sigma: Optional[dict[str, Any]] = None) -> Consistency:
+    """
+    Judge whether the filter's σ describe its errors, from the NIS and the whiteness.
+
+    The time-averaged NIS per degree of freedom against its 95 % χ² band decides:
+    inside, consistent; below, conservative (the σ are upper bounds: the noise the
+    filter assumes is larger than the errors seen, acceptable for sign-off); above,
+    optimistic (the errors are larger than the σ say: not acceptable without review).
+    Correlated innovations and, for a simulated flight, the errors against truth are
+    given as notes.
+
+    Parameters
+    ----------
+    st : Stats
+        Innovation and NIS statistics.
+    errors_sigma : dict, optional
+        State name to (estimate - truth) / σ, for a simulated flight.
+
+    Returns
+    -------
+    Consistency
+    """
+    lo, hi = st.nis_band
+    m = st.nis_mean_per_dof
+    if not math.isfinite(m):
+        return Consistency('unknown', 'none', 'NO NIS', 'no sample had an innovation', [])
+    shares = (f'{100 * st.nis_below_frac:.1f} % of the samples lie below their per-sample '
+              f'χ² 95 % band and {100 * st.nis_above_frac:.1f} % above it (2.5 % expected '
+              'each)')
+    band = f'time-averaged NIS per degree of freedom {m:.3f}, 95 % band {lo:.3f} – {hi:.3f}'
+    if m > hi:
+        out = Consistency('optimistic', 'bad', 'OPTIMISTIC: σ understate the errors',
+                          f'{band}: above it. The errors are larger than the filter\'s σ '
+                          f'allow; do not rely on these σ without review. {shares}.', [])
+    elif m < lo:
+        out = Consistency('conservative', 'good', 'CONSERVATIVE: σ are upper bounds',
+                          f'{band}: below it. The noise the filter assumes is larger than '
+                          f'the errors seen, so the reported σ overstate the uncertainty. '
+                          f'{shares}.', [])
+    else:
+        out = Consistency('consistent', 'good', 'CONSISTENT', f'{band}: inside it. {shares}.',
+                          [])
+    rho1 = [(abs(r['rho'][0]), r['axis']) for r in st.whiteness
+            if r['rho'] and math.isfinite(r['rho'][0])]
+    notable = [a for v, a in rho1 if v > RHO_NOTABLE]
+    if notable:
+        top, axis = max(rho1)
+        out.notes.append(
+            f'Innovations correlated in time on {len(notable)} of {len(rho1)} measurements '
+            f'(largest |ρ(1)| {top:.2f}, {_axis_label(axis)}): the white-noise measurement '
+            'model does not describe them (structural vibration, IRU lag, thrust timing), '
+            'and the χ² band assumes it does.')
+    elif rho1:
+        out.notes.append(f'Innovations close to white: every |ρ(1)| is at most '
+                         f'{max(rho1)[0]:.2f}.')
+    errs = [(abs(float(v)), k) for k, v in (errors_sigma or {}).items()
+            if v is not None and math.isfinite(float(v))]
+    if errs:
+        top, name = max(errs)
+        out.notes.append(f'Against truth (simulated flight): the largest |error| / σ is '
+                         f'{top:.2f} ({name}).')
+    return out
+
+
+def _axis_label(axis: str) -> str:
+    return axis if axis in 'pqr' else f'f_{axis[1]}'
 
 
 def innovation_stats(fl: Flight) -> Stats:
@@ -125,13 +226,15 @@ def innovation_stats(fl: Flight) -> Stats:
     if ok.any():
         tot = float(dof[ok].sum())
         lo, hi = chi2_interval(tot)
-        outside = 0
+        below = above = 0
         for d in np.unique(dof[ok]):
             sel = ok & (dof == d)
             plo, phi = chi2_interval(float(d))
-            outside += int(((nis[sel] < plo) | (nis[sel] > phi)).sum())
+            below += int((nis[sel] < plo).sum())
+            above += int((nis[sel] > phi).sum())
+        n = int(ok.sum())
         return Stats(rows, float(nis[ok].sum()) / tot, (lo / tot, hi / tot),
-                     outside / int(ok.sum()), int(ok.sum()))
+                     (below + above) / n, n, below / n, above / n)
     return Stats(rows, math.nan, (math.nan, math.nan), math.nan, 0)
 
 
