@@ -457,3 +457,50 @@ def test_autocorrelation_of_white_noise_within_bound_and_gaps_ignored():
 def test_chi2_interval():
     lo, hi = report.chi2_interval(6)
     assert lo == pytest.approx(1.2373, abs=1e-4) and hi == pytest.approx(14.4494, abs=1e-4)
+
+
+@pytest.mark.browser
+def test_report_in_a_browser_at_1400_px(reduced, tmp_path):
+    """
+    The rendered page at 1400 px: no sideways scroll (full matrix folded or not), the
+    estimated states' matrix shown, the considered states apart, one verdict on top of
+    its detail. The screenshot is docs/report.png when ``KEW_SCREENSHOTS`` names a folder.
+    """
+    from test_monitor import Chromium
+
+    exe = shutil.which('chromium')
+    if exe is None:
+        pytest.skip('chromium is not installed (`bash scripts/setup.sh --test` installs it)')
+    b = Chromium(exe, tmp_path / 'profile', tmp_path / 'chromium.log', size=(1400, 1500))
+    try:
+        b.open((reduced / 'report.html').as_uri())
+        assert b.js('document.documentElement.scrollWidth') <= 1400
+        assert b.js("document.getElementById('correlation-full-fold').open") is False
+        assert b.js("document.getElementById('correlation').checkVisibility()") is False
+        shown = b.js("document.getElementById('correlation-estimated').getBoundingClientRect()"
+                     '.right')
+        assert 0 < shown <= 1400
+        # opened, the full matrix scrolls in its own box, the page still does not
+        b.js("document.getElementById('correlation-full-fold').open = true")
+        assert b.js("document.getElementById('correlation').checkVisibility()") is True
+        assert b.js('document.documentElement.scrollWidth') <= 1400
+        b.js("document.getElementById('correlation-full-fold').open = false")
+        # the verdict comes before its detail
+        order = b.js("['consistency', 'nis-stats', 'whiteness'].map((id) => "
+                     'document.getElementById(id).getBoundingClientRect().top)')
+        assert order == sorted(order)
+        assert b.js("document.getElementById('consistency-title').textContent").startswith(
+            ('CONSERVATIVE', 'CONSISTENT', 'OPTIMISTIC'))
+        top_est = b.js("document.getElementById('estimates').getBoundingClientRect().bottom")
+        top_con = b.js("document.getElementById('considered').getBoundingClientRect().top")
+        assert top_con > top_est
+        # the first screen of the summary, for the README
+        b.js("document.getElementById('summary').scrollIntoView()")
+        b.screenshot(tmp_path / 'report.png')
+        assert (tmp_path / 'report.png').stat().st_size > 10_000
+        shots = os.environ.get('KEW_SCREENSHOTS')
+        if shots:
+            shutil.copy(tmp_path / 'report.png', Path(shots) / 'report.png')
+        assert b.page_errors() == []
+    finally:
+        b.close()
