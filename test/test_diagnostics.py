@@ -158,3 +158,50 @@ def test_shipped_flights_raise_no_warning(tmp_path: Path, case: str) -> None:
     assert [s for s in statuses if s[0] != diag.OK] == []
     final = json.loads((out / 'summary.json').read_text())['diagnostics']
     assert final['level'] == diag.OK
+
+
+def _copy_cut(bag: Path, path: Path, topic: str, after: float) -> Path:
+    """Write a bag's messages to one MCAP file, those of ``topic`` only up to ``after`` s."""
+    from mcap.writer import CompressionType, Writer
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import get_typestore, Stores
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    with AnyReader([bag]) as reader, path.open('wb') as fh:
+        w = Writer(fh, compression=CompressionType.NONE)
+        w.start(profile='ros2', library='test')
+        channels = {}
+        for c in reader.connections:
+            text = ts.generate_msgdef(c.msgtype, ros_version=2)[0]
+            sid = w.register_schema(name=c.msgtype, encoding='ros2msg', data=text.encode())
+            channels[c.topic] = w.register_channel(topic=c.topic, message_encoding='cdr',
+                                                   schema_id=sid)
+        cut = reader.start_time + int(after * 1e9)
+        for c, t, raw in reader.messages():
+            if c.topic != topic or t <= cut:
+                w.add_message(channels[c.topic], log_time=t, data=bytes(raw), publish_time=t)
+        w.finish()
+    return path
+
+
+@pytest.mark.slow
+def test_flight_whose_valve_topic_goes_warns(tmp_path: Path) -> None:
+    """
+    A real fault still warns: case 3 whose valve commands stop after 3 s.
+
+    The divert thrusters keep firing while the valve model says they are off: the
+    innovations outgrow their σ (NIS above its band) and runs of gated samples restart
+    the filter; both warn.
+    """
+    from kew_estimator.apps.reduce import main as reduce_main
+
+    bag = _copy_cut(REPO / 'bags' / 'case3', tmp_path / 'cut.mcap', '/kew/valve_cmd', 3.0)
+    out = tmp_path / 'out'
+    assert reduce_main([str(bag), '--params', str(REPO / 'config' / 'reference.yaml'),
+                        '--out', str(out), '--quiet']) == 0
+    statuses = _statuses(out)
+    warned = [m for level, m in statuses if level == diag.WARN]
+    assert warned, statuses
+    assert all(level == diag.OK for level, _ in statuses[:3]), statuses
+    assert any('(gated_run)' in m for m in warned), warned
+    assert any('σ optimistic' in m for m in warned), warned
