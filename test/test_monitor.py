@@ -1209,7 +1209,7 @@ def test_page_folds_considered_states_below_the_estimated(flight_page: Any) -> N
 @pytest.mark.browser
 def test_page_axes_labels_fit_and_bands_inside(flight_page: Any) -> None:
     """Tick labels fit the left margin, the unit has its own strip, the band is inside."""
-    b, flight = flight_page.browser, flight_page.flight
+    b = flight_page.browser
     _wait_drawn(b)
     for name in ('x_cg', 'y_cg', 'dtheta1', 'dphi1'):
         ds = b.js(f"Object.assign({{}}, document.getElementById('plot-{name}').dataset)")

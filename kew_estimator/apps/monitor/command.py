@@ -22,11 +22,11 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog='kew-estimator monitor',
         description='Serve the live monitor page: estimates with sigma bands, filter mode, '
-                    'input health and go/no-go against the parameter file\'s tolerances.')
+                    "input health and go/no-go against the parameter file's tolerances.")
     p.add_argument('--params', metavar='FILE', action='append', default=[],
                    help='ICD parameter file; its optional monitor section (under '
                         'kew_estimator: ros__parameters:) gives the go/no-go tolerances, '
-                        'see config/monitor_example.yaml. May be repeated, as ROS 2\'s '
+                        "see config/monitor_example.yaml. May be repeated, as ROS 2's "
                         '--params-file: later files win')
     p.add_argument('--host', default='127.0.0.1',
                    help='address to bind (default 127.0.0.1; 0.0.0.0 to serve the range '

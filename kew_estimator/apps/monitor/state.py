@@ -329,12 +329,6 @@ class MonitorState:
                       ended=input_ended(inputs, fvals, self.stale_after),
                       last=None if est is None else flight_time_text(est[0], t0))
         complete = head['mode'] == 'complete'
-        health = health_rows(fvals, inputs, cfg)
-        if complete:
-            # an input that stopped at the end of the flight is no fault to flag
-            for row in health:
-                if row['key'] in _ENDED_ROWS:
-                    row['level'] = 'info'
         estimate = None
         if est is not None:
             estimate = {'t': _num(est[0]), 'x': dict(zip(names, _nums(est[1]))),
@@ -354,9 +348,7 @@ class MonitorState:
             'history': {'reset': reset, 'seq': seq, 't0': _num(t0),
                         'points': [[p[0], _num(p[1]), _nums(p[2]), _nums(p[3])]
                                    for p in points]},
-            'clock': {'t0': _num(t0), 'start_utc': utc_text(t0),
-                      'elapsed_s': None if est is None or t0 is None else _num(est[0] - t0),
-                      'elapsed': flight_time_text(est[0] if est else None, t0)},
+            'clock': _clock(est[0] if est else None, t0),
             'estimate': estimate,
             'cg': None if cg is None else {
                 't': _num(cg[0]), 'x': _num(cg[1]), 'y': _num(cg[2]), 'z': _num(cg[3]),
@@ -378,7 +370,7 @@ class MonitorState:
                                 if diag_stale else ''}},
             'banner': head,
             'verdict': verdicts(names, est[1] if est else (), est[2] if est else (), cfg),
-            'health': health,
+            'health': health_rows(fvals, inputs, cfg, ended=complete),
             'filter_rows': filter_rows(fvals, t0),
             'counts': counts,
             'node_restarts': restarts,
@@ -391,6 +383,13 @@ class MonitorState:
         first = self._receipts[0]
         elapsed = min(span, now - first)
         return len(recent) / elapsed if elapsed > 0.0 else 0.0
+
+
+def _clock(t: Optional[float], t0: Optional[float]) -> dict[str, Any]:
+    """Return the page's clock: the flight's first estimate time, its UTC, the time since."""
+    return {'t0': _num(t0), 'start_utc': utc_text(t0),
+            'elapsed_s': None if t is None or t0 is None else _num(t - t0),
+            'elapsed': flight_time_text(t, t0)}
 
 
 _MODES = {
@@ -505,7 +504,7 @@ def _int(values: Mapping[str, str], key: str) -> Optional[int]:
 
 
 def health_rows(values: Mapping[str, str], inputs: Optional[_Status],
-                config: MonitorConfig) -> list[dict[str, Any]]:
+                config: MonitorConfig, ended: bool = False) -> list[dict[str, Any]]:
     """
     Return the input-health table: rows of ``label``, ``value`` (text) and ``level``.
 
@@ -517,15 +516,19 @@ def health_rows(values: Mapping[str, str], inputs: Optional[_Status],
         The ``kew_estimator: inputs`` status.
     config : MonitorConfig
         For the expected IRU rate.
+    ended : bool
+        The flight is complete: the inputs that stopped with it are ``info``, no fault.
 
     Returns
     -------
     list of dict
-        ``level`` is ``ok``, ``warn`` or ``error``.
+        ``level`` is ``ok``, ``warn``, ``error`` or ``info``.
     """
     rows: list[dict[str, Any]] = []
 
     def add(key: str, label: str, value: str, level: str = 'ok') -> None:
+        if ended and key in _ENDED_ROWS:
+            level = 'info'
         rows.append({'key': key, 'label': label, 'value': value, 'level': level})
 
     if inputs is not None:

@@ -28,7 +28,7 @@ AXES6 = MEASUREMENT_NAMES
 MODE_CODES = {'active': 0, 'off': 1, 'frozen': 2}
 MODE_TEXT = {
     'active': 'a divert thruster whose parameters are estimated produces thrust (valve '
-              'model): c.g. and that thruster\'s misalignments are updated with all six '
+              "model): c.g. and that thruster's misalignments are updated with all six "
               'IRU rows',
     'off': 'no estimated divert thruster fires: only the body rates are updated; c.g. and '
            'misalignments are held, their cross-covariances reset (seed modifications 1, 2)',

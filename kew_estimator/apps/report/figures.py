@@ -544,7 +544,7 @@ def _estimate_figures(pl: _Plotter, names: Sequence[str]) -> list[Figure]:
     if mis:
         figs.append(Figure(
             'misalignment', 'Divert-thruster misalignment estimates (cf. seed Figs 5, 6 and '
-            '8)', 'Estimate with ±1σ/±3σ bands; a thruster\'s misalignments are updated only '
+            '8)', "Estimate with ±1σ/±3σ bands; a thruster's misalignments are updated only "
             'while it produces thrust.',
             pl.states(mis, 'divert-thruster misalignments [mrad] (cf. seed Figs 5, 6, 8)')))
     if others:

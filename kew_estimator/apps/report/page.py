@@ -146,7 +146,7 @@ def _header(summary: dict[str, Any], out_dir: Path, fl: Flight,
 
 
 def _estimate_row(summary: dict[str, Any], n: str, truth_cols: bool) -> dict[str, Any]:
-    """One row of an estimates table: every number in the state's display unit."""
+    """Return one row of an estimates table: every number in the state's display unit."""
     truth = summary.get('truth') or {}
     x = summary['final'].get(n)
     s = summary['sigma'].get(n)
@@ -176,7 +176,7 @@ def _scaled(value: Optional[float], scale: float) -> Optional[float]:
 
 
 def _estimates(summary: dict[str, Any], considered: Sequence[str]) -> dict[str, Any]:
-    """The estimated states (parameters, then rates) and the considered ones, apart."""
+    """Return the estimated states (parameters, then rates) and the considered ones, apart."""
     names = list(summary.get('states') or summary['final'].keys())
     truth = bool(summary.get('truth'))
     head = ['state', 'unit', 'estimate', '1σ', 'relative σ [%]']
@@ -225,7 +225,7 @@ def considered_states(names: Sequence[str], params: Any, fl: Flight) -> list[str
 
 def _correlation(summary: dict[str, Any], considered: Sequence[str],
                  ) -> Optional[dict[str, Any]]:
-    """The estimated states' correlation matrix, and the full one (ids ``corr-a-b``)."""
+    """Return the estimated states' correlation matrix, and the full one (``corr-a-b``)."""
     names = list(summary.get('states') or [])
     C = summary.get('correlation')
     if not names or not C:

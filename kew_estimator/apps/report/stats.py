@@ -154,7 +154,7 @@ def consistency(st: Stats, errors_sigma: Optional[dict[str, Any]] = None) -> Con
     band = f'time-averaged NIS per degree of freedom {m:.3f}, 95 % band {lo:.3f} – {hi:.3f}'
     if m > hi:
         out = Consistency('optimistic', 'bad', 'OPTIMISTIC: σ understate the errors',
-                          f'{band}: above it. The errors are larger than the filter\'s σ '
+                          f"{band}: above it. The errors are larger than the filter's σ "
                           f'allow; do not rely on these σ without review. {shares}.', [])
     elif m < lo:
         out = Consistency('conservative', 'good', 'CONSERVATIVE: σ are upper bounds',
