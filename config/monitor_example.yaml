@@ -1,10 +1,10 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
 # Go/no-go tolerances for the live monitor (kew-estimator monitor): an example to copy.
 #
-# The monitor section sits under the node's ros__parameters, beside estimate: and
-# filter:, in the parameter file the node runs with:
+# The monitor section sits under ros__parameters, beside estimate: and filter:, in the
+# parameter file the node runs with (keyed `/**:` or `kew_estimator:`):
 #
-#   kew_estimator:
+#   /**:
 #     ros__parameters:
 #       estimate: {...}
 #       monitor:
@@ -21,7 +21,7 @@
 # |estimate - nominal| - k*sigma > tolerance, MARGINAL in between. Values are SI (m, rad),
 # as the estimates; the page shows them in mm and mrad. The numbers below are examples
 # (c.g. within 10 mm, misalignments within 20 mrad): set your test plan's bands.
-kew_estimator:
+/**:
   ros__parameters:
     monitor:
       tolerance:        # allowed |estimate - nominal| per state

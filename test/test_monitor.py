@@ -302,7 +302,7 @@ def test_several_parameter_files_later_wins(tmp_path: Path) -> None:
     assert cfg.iru_rate_hz == pytest.approx(100.0) and cfg.source == str(example)
     # the example is the section as it goes into a parameter file: under ros__parameters
     doc = yaml.safe_load(example.read_text())
-    assert set(doc) == {'kew_estimator'} and set(doc['kew_estimator']) == {'ros__parameters'}
+    assert set(doc) == {'/**'} and set(doc['/**']) == {'ros__parameters'}
     assert mon.load_monitor_config(str(example)).tolerance == TOLERANCE
     other = _params_file(tmp_path / 'p.yaml', {'tolerance': {'x_cg': 0.005}})
     assert mon.load_monitor_configs([str(example), str(other)]).tolerance == {'x_cg': 0.005}

@@ -25,7 +25,7 @@ def _parser() -> argparse.ArgumentParser:
                     "input health and go/no-go against the parameter file's tolerances.")
     p.add_argument('--params', metavar='FILE', action='append', default=[],
                    help='ICD parameter file; its optional monitor section (under '
-                        'kew_estimator: ros__parameters:) gives the go/no-go tolerances, '
+                        'ros__parameters:) gives the go/no-go tolerances, '
                         "see config/monitor_example.yaml. May be repeated, as ROS 2's "
                         '--params-file: later files win')
     p.add_argument('--host', default='127.0.0.1',
