@@ -47,8 +47,8 @@
     tab.textContent = '';
     box.hidden = names.length === 0;
     $('considered-summary').textContent =
-      `${names.length} other states (thrust factors, structural deflection; ` +
-      'considered: carried for an honest \u03c3, not estimated)';
+      `${names.length} other states: thrust factors, structural deflection (those ` +
+      'considered are carried for an honest \u03c3 and never updated)';
     for (const name of names) {
       const sc = scaleOf(name);
       const tr = document.createElement('tr');
