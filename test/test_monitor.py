@@ -1248,6 +1248,18 @@ def test_page_no_horizontal_overflow(flight_page: Any) -> None:
     b = flight_page.browser
     _wait_drawn(b)
     assert b.js('document.documentElement.scrollWidth') <= 1400
+    # with tolerances the hint on where they go stays out of the way
+    assert b.js("document.getElementById('no-tolerances').hidden") is True
+
+
+def test_page_says_where_tolerances_go() -> None:
+    """Without tolerances the page names the section's place and the example file."""
+    page = mon.ASSETS['/'][1].decode()
+    hint = page[page.index('id="no-tolerances"'):]
+    hint = hint[:hint.index('</div>')]
+    assert '<code>monitor:</code>' in hint and '<code>ros__parameters:</code>' in hint
+    assert 'config/monitor_example.yaml' in hint
+    assert b"$('no-tolerances').hidden" in mon.ASSETS['/monitor.js'][1]
 
 
 @pytest.mark.browser
