@@ -87,22 +87,45 @@ def test_uncommitted_outputs_leave_previous_ones_intact(tmp_path):
 
 
 def test_kill_mid_reduction_leaves_previous_outputs(tmp_path):
-    write(tmp_path, 10)
-    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    out = tmp_path / 'out'
+    write(out, 10)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
     script = textwrap.dedent(f'''
         import os
         from test_writers import write
-        o = write({str(tmp_path)!r}, 3000, commit=False)
+        o = write({str(out)!r}, 3000, commit=False)
         o._csv_file.fh.flush()
         os.kill(os.getpid(), 9)
     ''')
-    proc = subprocess.run([sys.executable, '-c', script], capture_output=True,
-                          env=python_env())
-    assert proc.returncode == -9, proc.stderr.decode()
-    after = {p.name: p.read_bytes() for p in tmp_path.iterdir() if not p.name.startswith('.')}
-    assert after == before
-    leftovers = [p for p in tmp_path.iterdir() if p.name.startswith('.')]
-    assert leftovers and all(p.name.endswith('.tmp') for p in leftovers)
+    for _ in range(3):
+        proc = subprocess.run([sys.executable, '-c', script], capture_output=True,
+                              env=python_env())
+        assert proc.returncode == -9, proc.stderr.decode()
+        # the folder holds the previous set, untouched, and nothing else
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    staged = [p for p in tmp_path.iterdir() if p.name.startswith('.out.')]
+    assert len(staged) == 3 and all(p.name.endswith('.partial') for p in staged)
+    # a run that completes removes what the killed ones left, and replaces the set
+    write(out, 20)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith('.out.')]
+    assert sorted(p.name for p in out.iterdir()) == sorted(before)
+    assert not [p for p in out.iterdir() if p.name.startswith('.')]
+    assert (out / 'estimates.csv').read_bytes() != before['estimates.csv']
+
+
+def test_outputs_are_replaced_as_one_set(tmp_path):
+    """A previous run's smoothed.csv and report go with its set; a user's file stays."""
+    out = tmp_path / 'out'
+    write(out, 10)
+    (out / 'smoothed.csv').write_text('t\n1\n')          # of another flight
+    (out / 'report').mkdir()
+    (out / 'report' / 'cg.png').write_bytes(b'png')
+    (out / 'notes.txt').write_text('pilot report')
+    write(out, 20)
+    assert sorted(p.name for p in out.iterdir()) == ['estimates.csv', 'estimates.mcap',
+                                                     'notes.txt', 'summary.json']
+    assert (out / 'notes.txt').read_text() == 'pilot report'
+    assert len((out / 'estimates.csv').read_text().splitlines()) == 21
 
 
 def test_summary_json_is_strict(tmp_path):

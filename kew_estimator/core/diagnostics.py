@@ -235,7 +235,7 @@ def filter_status(est: Any, record: Any, extra: Optional[Mapping[str, Any]] = No
                 t_sw, kind = stats.switches[-1]
                 if kind == 'freeze' and record.t - t_sw > FROZEN_WARN_S:
                     problems.append(f'frozen for {record.t - t_sw:.1f} s')
-            lost = _recent_loss(stats.resets, float(record.t))
+            lost = _recent_loss(getattr(stats, 'resets', ()), float(record.t))
             if lost:
                 problems.append(lost)
             if nis_monitor is not None and nis_monitor.above:

@@ -53,6 +53,7 @@ from kew_estimator.core.params import VALVE_NAMES
 from kew_estimator.io.csvtext import csv_lines, time_texts
 from kew_estimator.core.events import MODE_NAMES as _MODE_NAMES, RecordLayout
 from kew_estimator.io.mcapwriter import McapWriter
+from kew_estimator.io.outdir import OutputFolder
 from kew_estimator.io.rostypes import jazzy_typestore
 
 CSV_NAME = 'estimates.csv'
@@ -148,15 +149,16 @@ class AtomicFile:
         self.replace()
 
     def abort(self) -> None:
-        """Close and delete the temporary file."""
+        """Close and delete the temporary file (a failing close, e.g. a full disk, too)."""
         try:
             if not self.fh.closed:
                 self.fh.close()
-        finally:
-            try:
-                self.tmp.unlink()
-            except FileNotFoundError:
-                pass
+        except OSError:
+            pass        # the error that made us abort, again: nothing more to say
+        try:
+            self.tmp.unlink()
+        except FileNotFoundError:
+            pass
 
 
 # --- CSV ---------------------------------------------------------------------------------
@@ -594,7 +596,11 @@ def _ns(t: float, epoch_ns: int = 0) -> int:
 
 class Outputs:
     """
-    The three output files of one reduction, replaced atomically by :meth:`commit`.
+    The output files of one reduction, replaced as one set by :meth:`commit`.
+
+    They are written into a staging folder beside ``out_dir`` and swapped in together
+    (:class:`~kew_estimator.io.outdir.OutputFolder`): a run killed at any moment leaves
+    the previous set or the new one, and a later run removes what it left.
 
     Parameters
     ----------
@@ -613,13 +619,15 @@ class Outputs:
 
     def __init__(self, out_dir: str | Path, params: Any, state_names: Sequence[str],
                  typestore: Any = None, epoch_ns: int = 0) -> None:
-        self.dir = Path(out_dir)
+        self.final = Path(out_dir)
         self.epoch_ns = int(epoch_ns)
         try:
-            self.dir.mkdir(parents=True, exist_ok=True)
+            self.folder = OutputFolder(self.final)
         except OSError as exc:
-            raise OutputError(f'{self.dir}: cannot create output folder ({exc.strerror})') \
+            raise OutputError(f'{self.final}: cannot create output folder ({exc.strerror})') \
                 from None
+        #: where the files are written until commit
+        self.dir = self.folder.staging
         self.typestore = typestore or jazzy_typestore()
         self._files: list[AtomicFile] = []
         try:
@@ -627,7 +635,7 @@ class Outputs:
             self._mcap_file = self._open(MCAP_NAME, binary=True)
         except OSError as exc:
             self.abort()
-            raise OutputError(f'{self.dir}: cannot write ({exc.strerror})') from None
+            raise OutputError(f'{self.final}: cannot write ({exc.strerror})') from None
         self.csv = CsvWriter(self._csv_file.fh, state_names, self.epoch_ns)
         self.mcap = McapOutput(self._mcap_file.fh, self.typestore,
                                compression=MCAP_COMPRESSION)
@@ -784,10 +792,16 @@ class Outputs:
                 f.finish()
         except (OSError, ValueError) as exc:
             self.abort()
-            raise OutputError(f'{self.dir}: cannot write outputs ({exc})') from None
-        for f in self._files:
-            f.replace()
-        self._files = []
+            raise OutputError(f'{self.final}: cannot write outputs ({exc})') from None
+        try:
+            for f in self._files:
+                f.replace()
+            self._files = []
+            self.folder.commit()
+        except OSError as exc:
+            self.abort()
+            raise OutputError(f'{self.final}: cannot replace outputs ({exc.strerror})') \
+                from None
 
     def abort(self) -> None:
         """Delete the temporary files; previous outputs stay as they were."""
@@ -798,6 +812,9 @@ class Outputs:
         for f in self._files:
             f.abort()
         self._files = []
+        folder = getattr(self, 'folder', None)
+        if folder is not None:
+            folder.abort()
 
 
 def _jsonable(obj: Any) -> Any:
