@@ -591,7 +591,13 @@ class McapOutput:
 
 
 def _ns(t: float, epoch_ns: int = 0) -> int:
-    return sec_to_ns(t, epoch_ns)
+    """
+    Return the MCAP log time of a time ``t`` (s from ``epoch_ns``), ns.
+
+    MCAP log times are unsigned: a stamp before 1970 (legal in a ROS header, which keeps
+    it) is logged at 0.
+    """
+    return max(0, sec_to_ns(t, epoch_ns))
 
 
 class Outputs:
