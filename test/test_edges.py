@@ -90,3 +90,53 @@ def test_a_full_disk_from_the_command_line_is_one_line(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and 'No space left' in lines[0], proc.stderr
     assert not json.dumps(lines).count('Traceback')
+
+
+def _copy_bag(src: Path, dst: Path, repeat_iru: int = 1, squeeze: bool = False) -> None:
+    """``src`` with each IRU message written ``repeat_iru`` times, or every other one
+    stamped a quarter period after the one before it (``squeeze``)."""
+    with AnyReader([src], default_typestore=TS) as r, \
+            Writer(dst, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {c.topic: w.add_connection(c.topic, c.msgtype, typestore=TS)
+                 for c in r.connections}
+        k = 0
+        for c, t, raw in r.messages():
+            if c.topic != '/kew/iru':
+                w.write(conns[c.topic], t, raw)
+                continue
+            k += 1
+            if squeeze and k % 2 == 0:
+                msg = r.deserialize(raw, c.msgtype)
+                ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec - 7_500_000
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 10**9)
+                raw = TS.serialize_cdr(msg, c.msgtype)
+            for _ in range(repeat_iru):
+                w.write(conns[c.topic], t, raw)
+
+
+def test_a_flight_mostly_rejected_warns_in_the_summary_and_on_stderr(tmp_path):
+    bag = tmp_path / 'dups'
+    _copy_bag(ROOT / 'bags' / 'case1', bag, repeat_iru=10)
+    proc = subprocess.run([sys.executable, '-m', 'kew_estimator.apps.reduce', str(bag),
+                           '--params', str(CONFIG), '--out', str(tmp_path / 'o'), '--quiet',
+                           '--no-progress'], capture_output=True, text=True,
+                          env=python_env(), timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((tmp_path / 'o' / 'summary.json').read_text())
+    processed = summary['samples']['processed']
+    assert summary['rejected_by_reason']['duplicate'] == 9 * processed
+    (warning,) = summary['warnings']
+    assert f'{9 * processed} of {10 * processed} IRU samples were rejected' in warning
+    assert 'duplicate' in warning
+    assert proc.stderr.strip() == f'kew-estimator reduce: warning: {warning}'
+    ok = kew.reduce_bag(ROOT / 'bags' / 'case1', kew.load_params(CONFIG), tmp_path / 'ok')
+    assert ok.data['warnings'] == []
+
+
+def test_in_order_samples_closer_than_half_a_period_are_overlaps(tmp_path):
+    """Counted as what they are, not as out of order."""
+    bag = tmp_path / 'squeezed'
+    _copy_bag(ROOT / 'bags' / 'case1', bag, squeeze=True)
+    summary = kew.reduce_bag(bag, kew.load_params(CONFIG), tmp_path / 'o')
+    reasons = summary.data['rejected_by_reason']
+    assert reasons.get('overlap', 0) > 0 and 'out_of_order' not in reasons

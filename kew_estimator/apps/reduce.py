@@ -552,6 +552,7 @@ def build_summary(est: Any, record: Any, *, params: Any, bag: InputBag, complete
                     'rejected': int(sum(rejected.values()))},
         'complete': bool(complete),
         'failure': failure,
+        'warnings': _rejection_warnings(int(est.stats.processed), rejected),
         'rejected_by_reason': dict(sorted(rejected.items())),
         'valve_rejected_by_reason': dict(sorted(valve_rejected.items())),
         'input': {'iru_messages': bag.stats.iru_messages,
@@ -666,6 +667,22 @@ class _Progress:
             self.shown = False
 
 
+def _rejection_warnings(processed: int, rejected: dict[str, int]) -> list[str]:
+    """
+    Return a warning when most of the flight's IRU samples were rejected.
+
+    A reduction of the few samples left is still written, but an engineer must not take
+    it for the flight's: say so in the summary and on stderr.
+    """
+    total = processed + sum(rejected.values())
+    if total == 0 or sum(rejected.values()) <= 0.5 * total:
+        return []
+    reasons = ', '.join(f'{k} {v}' for k, v in sorted(rejected.items(), key=lambda kv: -kv[1])
+                        if v)
+    return [f'{sum(rejected.values())} of {total} IRU samples were rejected ({reasons}): '
+            f'the estimates rest on {processed}']
+
+
 def _print_summary(summary: dict[str, Any], out_dir: Path) -> None:
     s = summary['samples']
     state = 'complete' if summary['complete'] else 'INCOMPLETE'
@@ -732,6 +749,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return _fail(str(exc), exit_status(exc))
     finally:
         progress.close()
+    for warning in summary.data.get('warnings', ()):
+        print(f'{PROG}: warning: {warning}', file=sys.stderr)
     if not args.quiet:
         _print_summary(summary.data, summary.out)
     if not summary.complete:

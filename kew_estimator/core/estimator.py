@@ -35,15 +35,15 @@ from kew_estimator.core import ekf  # noqa: F401 - the step's algebra, patched b
 from kew_estimator.core.columns import EventColumns, ROW_IRU, ROW_OBJECT, ROW_VALVE
 from kew_estimator.core.events import Event, IruSample, Record, RecordLayout, ValveCommand
 from kew_estimator.core.layout import MODE_NAMES, StateLayout
-from kew_estimator.core.loop import A_CLOCK_BACK, A_GAP_RESET, A_OUT_OF_ORDER, A_START
+from kew_estimator.core.loop import A_CLOCK_BACK, A_GAP_RESET, A_OVERLAP, A_START
 from kew_estimator.core.loop import accept_iru, EV_IRU, EV_OTHER, EV_VALVE, EventTable
 from kew_estimator.core.loop import Filter, Rules, run_events, start_filter, valve_message
-from kew_estimator.core.loop import WHY_ERROR
+from kew_estimator.core.loop import REJECT_REASONS, WHY_ERROR
 from kew_estimator.core.model import Geometry, thrust_matrices
 from kew_estimator.core.params import DIVERT_NAMES, G0, Params, VALVE_NAMES
 from kew_estimator.core.step import FilterState, LOG_FREEZE, LOG_GATED_RUN, make_work, Model
 from kew_estimator.core.step import N_COV_IGNORED, N_DUPLICATE, N_GATED, N_NON_FINITE
-from kew_estimator.core.step import N_OUT_OF_ORDER, N_SIZE, N_V_LATE, N_V_NON_FINITE
+from kew_estimator.core.step import N_OUT_OF_ORDER, N_OVERLAP, N_SIZE, N_V_LATE, N_V_NON_FINITE
 from kew_estimator.core.step import N_V_RANGE, N_V_UNKNOWN, N_VALVE_MESSAGES, Output
 from kew_estimator.core.step import bridge_gap, reset_rates, ST_FINITE
 from kew_estimator.core.step import ST_LAST, ST_MASS, ST_MODE_TIME, ST_NLOG, ST_PAUSE
@@ -58,6 +58,7 @@ _VALVE_INDEX = {name: i for i, name in enumerate(VALVE_NAMES)}
 _COUNT_NAMES = ((N_NON_FINITE, 'rejected', 'non_finite'),
                 (N_DUPLICATE, 'rejected', 'duplicate'),
                 (N_OUT_OF_ORDER, 'rejected', 'out_of_order'),
+                (N_OVERLAP, 'rejected', 'overlap'),
                 (N_GATED, 'rejected', 'gated'),
                 (N_V_UNKNOWN, 'valve_rejected', 'unknown_name'),
                 (N_V_NON_FINITE, 'valve_rejected', 'non_finite'),
@@ -606,8 +607,8 @@ class Estimator:
             self.stats.resets.append((t, 'clock_jump'))
             self._reset_all()
             action, t0, t1 = accept_iru(self.fs.st, self.filter.rules, t, z)
-        if action <= A_OUT_OF_ORDER:
-            self.stats.rejected[('non_finite', 'duplicate', 'out_of_order')[action]] += 1
+        if action <= A_OVERLAP:
+            self.stats.rejected[REJECT_REASONS[action]] += 1
             return None
         if action == A_START:
             start_filter(self.fs.st, self.valves.arrays, t0, self.tau_lag)

@@ -31,11 +31,14 @@ from kew_estimator.core.step import ST_LAST, ST_NLOG, ST_FINITE, ST_T, step_inte
 from kew_estimator.core.step import Tuning, Work
 from kew_estimator.core.valve import advance_bank, BankArrays, set_command
 
-#: what :func:`accept_iru` says of a sample: rejected (by reason), a step from the filter
-#: time, the first sample, a gap to coast over (and a long one: the rates restart), a
-#: clock jump backwards (restart the filter)
-(A_NON_FINITE, A_DUPLICATE, A_OUT_OF_ORDER, A_STEP, A_START, A_COAST, A_GAP_RESET,
- A_CLOCK_BACK) = range(8)
+#: what :func:`accept_iru` says of a sample: rejected (by reason: not finite, a repeated
+#: stamp, an earlier stamp, in order but less than half a period after the last), a step
+#: from the filter time, the first sample, a gap to coast over (and a long one: the rates
+#: restart), a clock jump backwards (restart the filter)
+(A_NON_FINITE, A_DUPLICATE, A_OUT_OF_ORDER, A_OVERLAP, A_STEP, A_START, A_COAST,
+ A_GAP_RESET, A_CLOCK_BACK) = range(9)
+#: the reasons of the rejections, by action (their counters are N_NON_FINITE + action)
+REJECT_REASONS = ('non_finite', 'duplicate', 'out_of_order', 'overlap')
 #: the rejections' actions are numbered as their counters (N_NON_FINITE + action)
 
 
@@ -133,8 +136,8 @@ def accept_iru(st: np.ndarray, rules: Rules, t: float, z: np.ndarray
     if tf != tf:
         return A_START, t_end - T, t_end
     if t_end <= tf + 0.5 * T:
-        # overlaps the interval already used (stamp far off the sample period)
-        return A_OUT_OF_ORDER, 0.0, 0.0
+        # in order, but overlaps the interval already used (stamp far off the period)
+        return A_OVERLAP, 0.0, 0.0
     t_start = max(t_end - T, tf)
     gap = t_start - tf
     # stamps are integer nanoseconds; their float seconds round by ~0.1 us, no gap
@@ -250,7 +253,7 @@ def run_events(ev: EventTable, k: int, k_end: int, stop_t: float, max_coast: flo
         if last == last and t - last > max_coast:
             return k, nrows, WHY_EVENT
         action, t0, t1 = accept_iru(fs.st, flt.rules, t, ev.z[k])
-        if action <= A_OUT_OF_ORDER:
+        if action <= A_OVERLAP:
             out.counts[N_NON_FINITE + action] += 1
             k += 1
             continue

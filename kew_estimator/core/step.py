@@ -60,9 +60,9 @@ from kew_estimator.core.valve import advance_bank, BankArrays
  ST_MODE_TIME) = range(9)
 ST_SIZE = ST_MODE_TIME + 3
 # counters of Output.counts: rejected IRU samples, dropped valve entries, others
-(N_NON_FINITE, N_DUPLICATE, N_OUT_OF_ORDER, N_GATED, N_V_UNKNOWN, N_V_NON_FINITE,
- N_V_RANGE, N_V_LATE, N_COV_IGNORED, N_VALVE_MESSAGES) = range(10)
-N_SIZE = 10
+(N_NON_FINITE, N_DUPLICATE, N_OUT_OF_ORDER, N_OVERLAP, N_GATED, N_V_UNKNOWN, N_V_NON_FINITE,
+ N_V_RANGE, N_V_LATE, N_COV_IGNORED, N_VALVE_MESSAGES) = range(11)
+N_SIZE = 11
 # codes of Output.log entries (estimate time, code)
 LOG_FREEZE, LOG_RESUME, LOG_GATED_RUN = 1.0, 2.0, 3.0
 

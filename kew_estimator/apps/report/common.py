@@ -39,7 +39,7 @@ MODE_TEXT = {
 }
 LABELS = {'dtheta1': 'Δθ1', 'dphi1': 'Δφ1', 'dpsi2': 'Δψ2', 'dphi2': 'Δφ2',
           'dtheta3': 'Δθ3', 'dphi3': 'Δφ3', 'dpsi4': 'Δψ4', 'dphi4': 'Δφ4'}
-REJECT_REASONS = ('non_finite', 'duplicate', 'out_of_order', 'gated')
+REJECT_REASONS = ('non_finite', 'duplicate', 'out_of_order', 'overlap', 'gated')
 
 
 class ReportError(RuntimeError):
