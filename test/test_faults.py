@@ -288,7 +288,7 @@ def test_kill_9_during_reduce_keeps_previous_outputs(tmp_path: Path) -> None:
         # kill once it is streaming into its temporary files
         deadline = time.monotonic() + TIMEOUT
         while time.monotonic() < deadline and proc.poll() is None:
-            tmps = list(out.glob('.estimates.csv.*.tmp'))
+            tmps = list(tmp_path.glob('.out.*.partial/.estimates.csv.*.tmp'))
             if tmps and tmps[0].stat().st_size > 200_000:
                 break
             time.sleep(0.05)
@@ -299,5 +299,5 @@ def test_kill_9_during_reduce_keeps_previous_outputs(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    after = {p.name: p.read_bytes() for p in out.iterdir() if not p.name.startswith('.')}
-    assert after == before
+    after = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert after == before          # and no temporary file in the folder

@@ -103,8 +103,10 @@ def test_kill_mid_reduction_leaves_previous_outputs(tmp_path):
         assert proc.returncode == -9, proc.stderr.decode()
         # the folder holds the previous set, untouched, and nothing else
         assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    # beside it, the staging folder of the last killed run (each run removes those of
+    # runs that are gone)
     staged = [p for p in tmp_path.iterdir() if p.name.startswith('.out.')]
-    assert len(staged) == 3 and all(p.name.endswith('.partial') for p in staged)
+    assert len(staged) == 1 and staged[0].name.endswith('.partial')
     # a run that completes removes what the killed ones left, and replaces the set
     write(out, 20)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith('.out.')]
