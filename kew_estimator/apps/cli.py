@@ -28,6 +28,7 @@ COMMANDS = {
     'report': ('kew_estimator.apps.report', 'write the post-flight HTML report of a reduction'),
     'monitor': ('kew_estimator.apps.monitor',
                 'serve the live monitor page for the test conductor'),
+    'campaign': ('kew_estimator.apps.campaign', 'reduce every flight of a manifest on dask'),
 }
 #: sub-commands whose process ends without the interpreter's teardown (:func:`_exit_now`)
 QUICK_EXIT = ('reduce',)
