@@ -24,6 +24,9 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-jinja2</exec_depend>
+  <!-- kew-estimator campaign / monte-carlo (imported only by them) -->
+  <exec_depend>python3-dask</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
   <!-- with pip (requirements.txt), not from rosdep keys: rosbags, mcap, zstandard, lz4,
        numba, orjson, isal -->
 

@@ -18,10 +18,11 @@ setup(
     version='0.1.0',
     packages=([package_name, 'msg_adapters']
               + [f'{package_name}.{sub}' for sub in ('core', 'io', 'ros', 'apps', 'sim')]
-              + [f'{package_name}.apps.{app}' for app in ('monitor', 'report')]),
+              + [f'{package_name}.apps.{app}' for app in ('monitor', 'report', 'campaign')]),
     # read through importlib.resources, so a wheel, an egg or colcon's install all work
     package_data={f'{package_name}.apps.monitor': ['static/*'],
-                  f'{package_name}.apps.report': ['templates/*']},
+                  f'{package_name}.apps.report': ['templates/*'],
+                  f'{package_name}.apps.campaign': ['templates/*']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('lib/' + package_name, ['scripts/node']),

@@ -169,7 +169,7 @@ def _states_of(doc: Any) -> dict[str, float]:
 
 
 def _divert_duty(summary: dict[str, Any], flight: Flight) -> float:
-    """The divert-1 duty of the flight: from its truth file, else nan."""
+    """Return the divert-1 duty of the flight from its truth file (nan without one)."""
     for path in (flight.truth, summary.get('truth_file')):
         if path:
             try:
