@@ -29,6 +29,8 @@ COMMANDS = {
     'monitor': ('kew_estimator.apps.monitor',
                 'serve the live monitor page for the test conductor'),
     'campaign': ('kew_estimator.apps.campaign', 'reduce every flight of a manifest on dask'),
+    'monte-carlo': ('kew_estimator.apps.campaign.montecarlo',
+                    'draw, simulate and reduce N flights on dask'),
 }
 #: sub-commands whose process ends without the interpreter's teardown (:func:`_exit_now`)
 QUICK_EXIT = ('reduce',)
@@ -36,7 +38,7 @@ QUICK_EXIT = ('reduce',)
 
 def _usage() -> str:
     lines = ['usage: kew-estimator COMMAND [ARGS...]', '', 'commands:']
-    lines += [f'  {name:<10}{text}' for name, (_, text) in COMMANDS.items()]
+    lines += [f'  {name:<12}{text}' for name, (_, text) in COMMANDS.items()]
     lines += ['', "run 'kew-estimator COMMAND --help' for a command's options"]
     return '\n'.join(lines)
 

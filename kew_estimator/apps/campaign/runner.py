@@ -38,7 +38,8 @@ JSON_NAME = 'campaign.json'
 SPOOL_NAME = '.campaign-rows.jsonl'
 #: columns before the per-state ones, and after them (campaign statistics)
 LEAD_COLUMNS = ('id', 'status')
-TAIL_COLUMNS = ('nees', 'nees_dof', 'divert_duty', 'processed', 'rejected', 'elapsed_s')
+TAIL_COLUMNS = ('nees', 'nees_dof', 'divert_duty', 'processed', 'rejected', 'elapsed_s',
+                'simulate_s')
 #: batches in flight per worker: enough to keep each busy while a result comes back
 WINDOW_PER_WORKER = 3
 Task = Callable[[Sequence[Any], str], list[dict[str, Any]]]
@@ -375,7 +376,8 @@ def _clear_partial(out: Path) -> None:
     """Remove what killed workers left half-written (never read: flights are renamed whole)."""
     import shutil
 
-    shutil.rmtree(out / FLIGHTS / PARTIAL, ignore_errors=True)
+    for folder in (FLIGHTS, 'bags'):
+        shutil.rmtree(out / folder / PARTIAL, ignore_errors=True)
 
 
 def terminal_progress(prog: str) -> Optional[Progress]:
