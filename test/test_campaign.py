@@ -71,6 +71,7 @@ def _no_leftovers(out: Path) -> None:
     assert sorted(p.name for p in out.iterdir() if p.name.startswith('.')) == []
 
 
+@pytest.mark.slow
 def test_twenty_flights_on_a_local_cluster_equal_twenty_reductions(fleet, tmp_path, capsys):
     manifest, alone = fleet
     out = tmp_path / 'c'
@@ -109,6 +110,7 @@ def test_twenty_flights_on_a_local_cluster_equal_twenty_reductions(fleet, tmp_pa
     assert again['reduced'] == 0 and again['reused'] == N_FLIGHTS and again['ok'] == N_FLIGHTS
 
 
+@pytest.mark.slow
 def test_a_flight_with_outputs_is_kept_the_others_are_reduced(fleet, tmp_path, capsys):
     manifest, alone = fleet
     out = tmp_path / 'c'
@@ -128,6 +130,7 @@ def test_a_flight_with_outputs_is_kept_the_others_are_reduced(fleet, tmp_path, c
     _same_as_alone(out, alone, ['f00', 'f01', 'f02'])
 
 
+@pytest.mark.slow
 def test_a_corrupt_bag_and_a_refused_parameter_file_fail_alone(fleet, tmp_path, capsys):
     manifest, alone = fleet
     base = manifest.parent

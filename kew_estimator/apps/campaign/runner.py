@@ -38,8 +38,8 @@ JSON_NAME = 'campaign.json'
 SPOOL_NAME = '.campaign-rows.jsonl'
 #: columns before the per-state ones, and after them (campaign statistics)
 LEAD_COLUMNS = ('id', 'status')
-TAIL_COLUMNS = ('nees', 'nees_dof', 'divert_duty', 'processed', 'rejected', 'elapsed_s',
-                'simulate_s')
+#: (what a run took is in campaign.json, not here: a rerun writes the same table)
+TAIL_COLUMNS = ('nees', 'nees_dof', 'divert_duty', 'processed', 'rejected')
 #: batches in flight per worker: enough to keep each busy while a result comes back
 WINDOW_PER_WORKER = 3
 Task = Callable[[Sequence[Any], str], list[dict[str, Any]]]
