@@ -300,3 +300,85 @@ def test_a_worker_killed_mid_flight_loses_nothing(fleet, dask_cluster, tmp_path)
     assert _rows(out)[killed]['status'] == 'ok'
     _same_as_alone(out, alone, [f'f{i:02d}' for i in range(N_FLIGHTS)])
     _no_leftovers(out)
+
+
+# ------------------------------------------------------------------- Monte Carlo
+SPEC = f'''
+params: {CONFIG}
+flights: 3
+seed: 11
+duration: 1.0
+case: '3'
+truth:
+  x_cg: {{normal: [0.0, 0.005]}}
+  dtheta1: {{uniform: [-0.02, 0.02]}}
+thrust_error: 0.02
+divert_jitter: {{uniform: [0.0, 0.002]}}
+vibration: {{choice: [0.5, 1.0, 1.5]}}
+iru_lag: {{uniform: [0.0015, 0.0025]}}
+'''
+
+
+def test_the_draw_depends_on_the_seed_and_the_index_only(tmp_path):
+    from kew_estimator.apps.campaign.montecarlo import draw_flights, load_spec
+
+    spec = tmp_path / 'spec.yaml'
+    spec.write_text(SPEC)
+    a = draw_flights(load_spec(spec), tmp_path)
+    b = draw_flights(load_spec(spec), tmp_path)
+    assert [f.extra for f in a] == [f.extra for f in b]
+    spec.write_text(SPEC.replace('flights: 3', 'flights: 5'))
+    c = draw_flights(load_spec(spec), tmp_path)
+    assert [f.extra for f in c[:3]] == [f.extra for f in a] and len(c) == 5
+    spec.write_text(SPEC.replace('seed: 11', 'seed: 12'))
+    d = draw_flights(load_spec(spec), tmp_path)
+    assert d[0].extra['draw']['truth'] != a[0].extra['draw']['truth']
+    assert a[0].extra['draw']['options']['vibration'] in (0.5, 1.0, 1.5)
+    assert len({f.extra['draw']['sim_seed'] for f in a}) == 3
+
+
+@pytest.mark.parametrize('change, words', [
+    (('flights: 3', 'flights: 0'), 'flights'),
+    (('seed: 11', 'seed: -1'), 'seed'),
+    (('x_cg:', 'w_cg:'), "unknown state 'w_cg'"),
+    (('normal: [0.0, 0.005]', 'normal: [0.0, -1.0]'), 'truth.x_cg'),
+    (('thrust_error: 0.02', 'thrust_errors: 0.02'), "unknown key 'thrust_errors'"),
+    (("case: '3'", "case: '9'"), 'case'),
+])
+def test_a_bad_spec_exits_2_with_one_line(tmp_path, capsys, change, words):
+    from kew_estimator.apps.campaign import montecarlo
+
+    spec = tmp_path / 'spec.yaml'
+    spec.write_text(SPEC.replace(*change))
+    assert montecarlo.main([str(spec), '--out', str(tmp_path / 'mc')]) == 2
+    err = capsys.readouterr().err
+    assert err.count('\n') == 1 and err.startswith('kew-estimator monte-carlo: ')
+    assert words in err
+
+
+@pytest.mark.slow
+def test_monte_carlo_is_the_same_on_one_or_two_workers_and_campaign_re_reduces_it(tmp_path):
+    from kew_estimator.apps.campaign import montecarlo
+
+    spec = tmp_path / 'spec.yaml'
+    spec.write_text(SPEC)
+    one, two = tmp_path / 'one', tmp_path / 'two'
+    assert montecarlo.main([str(spec), '--out', str(one), '--workers', '1', '--no-report']) == 0
+    assert montecarlo.main([str(spec), '--out', str(two), '--workers', '2', '--no-report']) == 0
+    assert (one / 'campaign.csv').read_bytes() == (two / 'campaign.csv').read_bytes()
+    doc = json.loads((one / 'manifest.json').read_text())
+    assert [e['id'] for e in doc['flights']] == ['mc00000', 'mc00001', 'mc00002']
+    assert doc['flights'][0]['bag'] == 'bags/mc00000'
+    rows = _rows(one)
+    drawn = doc['flights'][1]['draw']['truth']
+    assert float(rows['mc00001']['truth_x_cg']) == drawn['x_cg']
+    assert float(rows['mc00001']['truth_dtheta1']) == drawn['dtheta1']
+    _no_leftovers(one)
+    # the tuning loop: the drawn manifest reduced again, as reduce would reduce each bag
+    again = tmp_path / 'again'
+    assert campaign.main([str(one / 'manifest.json'), '--out', str(again), '--workers', '1',
+                          '--no-report']) == 0
+    _same_as_alone(again, one / 'flights', ['mc00000', 'mc00001', 'mc00002'])
+    # another spec into the same folder is refused
+    spec.write_text(SPEC.replace('seed: 11', 'seed: 13'))
+    assert montecarlo.main([str(spec), '--out', str(one), '--no-report']) == 2
