@@ -277,7 +277,8 @@ def run_campaign(flights: Sequence[Any], out: str | Path, *, scheduler: Optional
                  workers: Optional[int] = None, batch: Optional[int] = None,
                  task: Task = reduce_flights, progress: Optional[Progress] = None,
                  on_connect: Optional[Callable[[Any], None]] = None,
-                 extra: Optional[dict[str, Any]] = None) -> CampaignResult:
+                 extra: Optional[dict[str, Any]] = None, client: Any = None
+                 ) -> CampaignResult:
     """
     Run every flight without outputs on the cluster; write ``campaign.csv`` and ``.json``.
 
@@ -301,6 +302,8 @@ def run_campaign(flights: Sequence[Any], out: str | Path, *, scheduler: Optional
         Called with the client once connected (to show the dashboard address).
     extra : dict, optional
         More keys for ``campaign.json``.
+    client : distributed.Client, optional
+        Run on this client's cluster (left open) instead of connecting.
 
     Returns
     -------
@@ -330,7 +333,8 @@ def run_campaign(flights: Sequence[Any], out: str | Path, *, scheduler: Optional
                 pending.append(f)
         n_workers = 0
         if pending:
-            client, cluster = open_client(scheduler, workers)
+            own = client is None
+            client, cluster = open_client(scheduler, workers) if own else (client, None)
             try:
                 n_workers = worker_count(client)
                 if on_connect is not None:
@@ -339,7 +343,8 @@ def run_campaign(flights: Sequence[Any], out: str | Path, *, scheduler: Optional
                 _run_pending(client, task, pending, str(out), size, spool, progress,
                              len(flights))
             finally:
-                client.close()
+                if own:
+                    client.close()
                 if cluster is not None:
                     cluster.close()
         wall = time.perf_counter() - t0
