@@ -165,8 +165,9 @@ def _scatter(ax: Any, x: np.ndarray, z: np.ndarray) -> None:
         ax.plot(x, z, '.', ms=3 if x.size > 200 else 5, alpha=0.6, color='#4a6f96')
     else:
         ax.hist2d(x, np.clip(z, -5, 5), bins=(40, 40), cmap='Blues', cmin=1)
+    # bins of equal count; with few flights a bin's RMS is noise, not a trend
     edges = np.unique(np.quantile(x, np.linspace(0, 1, 9)))
-    if edges.size > 2:
+    if edges.size > 2 and x.size >= 40:
         idx = np.clip(np.searchsorted(edges, x, side='right') - 1, 0, edges.size - 2)
         centres = 0.5 * (edges[:-1] + edges[1:])
         rms = [float(np.sqrt(np.mean(z[idx == i] ** 2))) if np.any(idx == i) else np.nan
