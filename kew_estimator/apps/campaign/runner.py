@@ -79,12 +79,10 @@ class CampaignResult:
 
 
 def has_dashboard() -> bool:
-    """Return whether the scheduler can serve its dashboard (it needs bokeh)."""
-    try:
-        import bokeh  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    """Return whether the scheduler can serve its dashboard (it needs bokeh, optional)."""
+    from importlib.util import find_spec
+
+    return find_spec('bokeh') is not None
 
 
 def open_client(scheduler: Optional[str], workers: Optional[int]) -> tuple[Any, Any]:
