@@ -252,7 +252,10 @@ def _run_pending(client: Any, task: Task, pending: Sequence[Any], out: str, batc
         try:
             rows = fut.result()
         except KilledWorker as exc:
-            reason = f'worker died while reducing it ({" ".join(str(exc).split())[:120]})'
+            import dask
+
+            tries = 1 + int(dask.config.get('distributed.scheduler.allowed-failures', 3))
+            reason = f'its worker died {tries} times ({" ".join(str(exc).split())[:120]})'
             rows = [flight_row(it, flight_dir(out, it.id)) if is_done(out, it.id)
                     else failed_row(it, reason) for it in items]
         except Exception as exc:   # the task itself broke: each of its flights fails alone
