@@ -64,6 +64,8 @@ def _timed(flights, task, workers: int, batch: int, base: Path) -> dict:
     return {'workers': workers, 'flights': len(flights), 'wall_s': round(wall, 2),
             'flights_per_minute': round(60 * len(flights) / wall, 1),
             'task_s_per_flight': round(run['task_s_per_flight'], 4),
+            'cpu_s_per_flight': round(run['cpu_s_per_flight'], 4),
+            'load_average': round(os.getloadavg()[0], 2),
             'overhead_s_per_flight': round((wall * workers - run['task_s_per_flight']
                                             * len(flights)) / len(flights), 4)}
 

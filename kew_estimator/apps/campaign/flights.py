@@ -81,24 +81,24 @@ def reduce_flight(flight: Flight, out: str) -> dict[str, Any]:
     Returns
     -------
     dict
-        Its row (:func:`flight_row`), with ``reduced`` (whether this call reduced it)
-        and ``elapsed_s`` (time in the reduction); a failure gives ``status`` = the
-        one-line reason and no outputs.
+        Its row (:func:`flight_row`), with ``reduced`` (whether this call reduced it),
+        ``elapsed_s`` and ``cpu_s`` (wall and CPU time in the reduction); a failure
+        gives ``status`` = the one-line reason and no outputs.
     """
     from kew_estimator import reduce_bag
 
     dest = flight_dir(out, flight.id)
     if (dest / SUMMARY).is_file():
-        return dict(flight_row(flight, dest), reduced=False, elapsed_s=0.0)
+        return dict(flight_row(flight, dest), reduced=False, elapsed_s=0.0, cpu_s=0.0)
     partial = Path(out) / FLIGHTS / PARTIAL / f'{flight.id}.{os.getpid()}.{uuid.uuid4().hex[:8]}'
     partial.parent.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         reduce_bag(flight.bag, flight.params, partial)
     except Exception as exc:   # any failure is this flight's alone
         shutil.rmtree(partial, ignore_errors=True)
         return failed_row(flight, one_line(exc), elapsed_s=time.perf_counter() - t0)
-    elapsed = time.perf_counter() - t0
+    elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
     try:
         os.rename(partial, dest)
     except OSError:
@@ -106,7 +106,7 @@ def reduce_flight(flight: Flight, out: str) -> dict[str, Any]:
         shutil.rmtree(partial, ignore_errors=True)
         if not (dest / SUMMARY).is_file():
             raise
-    return dict(flight_row(flight, dest), reduced=True, elapsed_s=elapsed)
+    return dict(flight_row(flight, dest), reduced=True, elapsed_s=elapsed, cpu_s=cpu)
 
 
 def reduce_flights(flights: Sequence[Flight], out: str) -> list[dict[str, Any]]:

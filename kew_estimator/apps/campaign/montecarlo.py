@@ -244,7 +244,7 @@ def _sim_inputs(d: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
     return params, opts
 
 
-def simulate_bag(flight: Flight, out: str) -> float:
+def simulate_bag(flight: Flight, out: str) -> tuple[float, float]:
     """
     Simulate a drawn flight into ``DIR/bags/<id>`` (whole or absent); return the time taken.
 
@@ -257,25 +257,25 @@ def simulate_bag(flight: Flight, out: str) -> float:
 
     Returns
     -------
-    float
-        Seconds in the simulator (0 when the bag was already there).
+    tuple of float
+        Wall and CPU seconds in the simulator (0 when the bag was already there).
     """
     from kew_estimator import simulate_flight
 
     bag = Path(flight.bag)
     truth = bag.with_name(bag.name + '.truth.json')
     if truth.is_file() and (bag / 'metadata.yaml').is_file():
-        return 0.0
+        return 0.0, 0.0
     d = flight.extra['draw']
     params, opts = _sim_inputs(d)
     tmp = Path(out) / BAGS / PARTIAL / f'{flight.id}.{os.getpid()}.{uuid.uuid4().hex[:8]}'
     tmp.mkdir(parents=True)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         simulate_flight(params, d['case'], duration=opts.pop('duration', 10.0),
                         seed=d['sim_seed'], truth=d['truth'], out=tmp / flight.id,
                         history=False, **opts)
-        elapsed = time.perf_counter() - t0
+        elapsed = (time.perf_counter() - t0, time.process_time() - c0)
         shutil.rmtree(bag, ignore_errors=True)
         os.rename(tmp / flight.id, bag)
         # the truth file last: with it, the bag is known to be whole
@@ -298,8 +298,8 @@ def simulate_and_reduce(flights: Sequence[Flight], out: str) -> list[dict[str, A
     Returns
     -------
     list of dict
-        One ``campaign.csv`` row per flight, with ``simulate_s``; ``elapsed_s`` counts
-        simulation and reduction.
+        One row per flight (:func:`~.flights.flight_row`), with ``simulate_s``;
+        ``elapsed_s`` and ``cpu_s`` count simulation and reduction.
     """
     rows = []
     for f in flights:
@@ -307,13 +307,14 @@ def simulate_and_reduce(flights: Sequence[Flight], out: str) -> list[dict[str, A
             rows.append(dict(flight_row(f, flight_dir(out, f.id)), reduced=False))
             continue
         try:
-            sim_s = simulate_bag(f, out)
+            sim_s, sim_cpu = simulate_bag(f, out)
         except Exception as exc:   # this flight's draw alone
             rows.append(failed_row(f, f'simulation failed: {one_line(exc)}'))
             continue
         row = reduce_flight(f, out)
         row['simulate_s'] = sim_s
         row['elapsed_s'] = row.get('elapsed_s', 0.0) + sim_s
+        row['cpu_s'] = row.get('cpu_s', 0.0) + sim_cpu
         rows.append(row)
     return rows
 

@@ -167,6 +167,7 @@ class _Spool:
         self.columns: dict[str, None] = {}   # ordered union of the per-state columns
         self.counts = {'ok': 0, 'reduced': 0, 'reused': 0}
         self.elapsed: list[float] = []
+        self.cpu = 0.0
 
     def add(self, row: dict[str, Any]) -> None:
         self.offsets[row['id']] = self.fh.tell()
@@ -178,6 +179,7 @@ class _Spool:
         if row.get('reduced'):
             self.counts['reduced'] += 1
             self.elapsed.append(float(row.get('elapsed_s', math.nan)))
+            self.cpu += float(row.get('cpu_s', 0.0))
         elif row['status'] == 'ok' or row['status'].startswith('incomplete'):
             self.counts['reused'] += 1
 
@@ -375,7 +377,8 @@ def _run_figures(spool: _Spool, workers: int, wall: float, scheduler: Optional[s
     overhead = (wall * workers - busy) / n if n and workers else math.nan
     return {'workers': workers, 'scheduler': scheduler or 'local', 'wall_s': wall,
             'run_flights': n, 'flights_per_minute': 60.0 * n / wall if n and wall > 0 else None,
-            'task_s_per_flight': per_flight, 'overhead_s_per_flight': overhead}
+            'task_s_per_flight': per_flight, 'cpu_s_per_flight': spool.cpu / n if n else None,
+            'overhead_s_per_flight': overhead}
 
 
 def _clear_partial(out: Path) -> None:
