@@ -382,3 +382,33 @@ def test_monte_carlo_is_the_same_on_one_or_two_workers_and_campaign_re_reduces_i
     # another spec into the same folder is refused
     spec.write_text(SPEC.replace('seed: 11', 'seed: 13'))
     assert montecarlo.main([str(spec), '--out', str(one), '--no-report']) == 2
+
+
+def test_the_report_of_a_campaign_that_reduced_nothing_lists_the_reasons(tmp_path):
+    from kew_estimator.apps.campaign.report import write_campaign_report
+
+    (tmp_path / 'campaign.csv').write_text('id,status\na,bag: unreadable\nb,bag: unreadable\n'
+                                           'c,"refused parameter file: vehicle.mass_initial"\n')
+    (tmp_path / 'campaign.json').write_text(json.dumps({
+        'flights': 3, 'ok': 0, 'failed': ['a', 'b', 'c'], 'reduced': 0, 'reused': 0,
+        'run': {'workers': 1, 'scheduler': 'local', 'wall_s': 1.0, 'run_flights': 0,
+                'flights_per_minute': None, 'task_s_per_flight': float('nan')},
+        'statistics': {'states': {}, 'nees': None}}))
+    html = write_campaign_report(tmp_path).read_text()
+    assert 'Failed flights (3)' in html and 'refused parameter file' in html
+    assert '<img' not in html and 'http' not in html.split('</style>')[0]
+
+
+@pytest.mark.slow
+def test_params_replaces_every_flights_parameter_file(fleet, tmp_path):
+    manifest, _ = fleet
+    refused = tmp_path / 'refused.yaml'
+    refused.write_text(CONFIG.read_text().replace('mass_initial: 100.0', 'mass_initial: -1.0'))
+    doc = json.loads(manifest.read_text())
+    doc['flights'] = [dict(e, bag=str(manifest.parent / e['bag'])) for e in doc['flights'][:2]]
+    m = tmp_path / 'm.json'
+    m.write_text(json.dumps(doc))
+    out = tmp_path / 'c'
+    assert campaign.main([str(m), '--out', str(out), '--params', str(refused), '--workers', '1',
+                          '--no-report', '--quiet']) == 1
+    assert all('mass_initial' in r['status'] for r in _rows(out).values())
