@@ -244,6 +244,8 @@ class InputHealth:
         self.processing: collections.deque = collections.deque(maxlen=LATENCY_SAMPLES)
         self.queue_age: collections.deque = collections.deque(maxlen=LATENCY_SAMPLES)
         self.published = 0
+        #: the input topics as the node resolved them (namespace, remapping), for texts
+        self.topics = {'iru': TOPIC_IRU, 'valve': TOPIC_VALVE}
         self.pauses = PauseMeter()
         self.last_shed = -math.inf
         self.iru_outages = 0
@@ -299,12 +301,14 @@ class InputHealth:
         self._iru_silent = silent
         if silent:
             level = 2
-            text = (f'no IRU sample on {TOPIC_IRU} for {iru_age:.1f} s'
-                    if math.isfinite(iru_age) else f'no IRU sample on {TOPIC_IRU} yet')
+            iru = self.topics['iru']
+            text = (f'no IRU sample on {iru} for {iru_age:.1f} s'
+                    if math.isfinite(iru_age) else f'no IRU sample on {iru} yet')
         elif valve_age > timeout:
             level = 1
             up = time.monotonic() - self.start
-            text = (f'no valve command on {TOPIC_VALVE} for {min(valve_age, up):.1f} s: '
+            valve = self.topics['valve']
+            text = (f'no valve command on {valve} for {min(valve_age, up):.1f} s: '
                     'body rates are estimated, c.g. and misalignments are not')
         else:
             level, text = 0, 'IRU samples and valve commands arriving'

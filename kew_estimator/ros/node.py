@@ -48,22 +48,26 @@ from typing import Any, Callable, Optional, Sequence
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Imu, JointState
+from std_srvs.srv import SetBool, Trigger
 
 from kew_estimator.core.params import nest, node_key_mismatch, ParamError, params_from_mapping
 from kew_estimator.core.params import read_param_file, ros_declarations
 from kew_estimator.icd import T_DIAG_ARRAY, T_IMU, T_JOINT_STATE, TOPIC_DIAGNOSTICS, \
     TOPIC_IRU, TOPIC_VALVE
 from kew_estimator.io.bagio import decode_imu_cdr, decode_joint_state_cdr
+from kew_estimator.ros.args import split_ros_args
+from kew_estimator.ros.flightlog import FlightLog, stamp_name
 from kew_estimator.ros.health import BacklogMeter, InputHealth, Throttle
 from kew_estimator.ros.recorder import Recorder
+from kew_estimator.ros.services import runtime_change_refusal, serve, ServiceCounts
 from kew_estimator.ros.settings import NodeError, node_settings, NodeSettings
 from kew_estimator.ros.startup import coerce_mixed_lists, init_error, make_executor, \
     params_files
@@ -76,6 +80,21 @@ NODE_NAME = 'kew_estimator'
 INPUT_DEPTH = 1000
 #: s; the diagnostics wait at most this long for the next IRU sample to be published
 DIAG_DEFER = 0.05
+
+USAGE = '''usage: kew-estimator node [--ros-args ...]
+       ros2 run kew_estimator node [--ros-args ...]
+
+Run the live estimator node (a managed ROS 2 node named kew_estimator).
+
+  --ros-args --params-file FILE   the parameter file (config/reference.yaml's form)
+  --ros-args -r __ns:=/veh1       run under a namespace: topics become /veh1/kew/...
+  --ros-args -r /kew/iru:=/imu    remap one topic
+  --ros-args -p node.autostart:=false
+                                  wait unconfigured for a lifecycle manager
+
+Services: ~/reset, ~/save (std_srvs/Trigger), ~/enable_parameter_estimation
+(std_srvs/SetBool); lifecycle: ~/get_state, ~/change_state. Exit status 0 after a
+clean shutdown, 2 when the parameter file is refused, 1 when start-up failed otherwise.'''
 
 __all__ = ['KewEstimatorNode', 'main', 'NODE_NAME', 'NodeError', 'NodeSettings',
            'node_settings']
@@ -123,43 +142,129 @@ def _sha256(path: str) -> str:
         return ''
 
 
-class KewEstimatorNode(Node):
+class KewEstimatorNode(LifecycleNode):
     """
     The live estimator node: inputs to ordered events to the core to published records.
 
-    Construct it, then call :meth:`start` (:meth:`configure`, then :meth:`activate`, the
-    two steps a lifecycle node would take); :meth:`close` before destroying it.
+    A managed (lifecycle) node. *configure* validates the parameters and loads the
+    filter kernels; *activate* starts the filter at its prior, opens a record bag
+    segment and subscribes; *deactivate* stops taking inputs (the last estimates and
+    the diagnostics stay); *cleanup* and *shutdown* close the record bag.
+    :meth:`start` takes the first two steps at once (``node.autostart``).
 
-    Raises
-    ------
-    kew_estimator.core.params.ParamError
-        From :meth:`start` when the parameters are refused.
-    NodeError
-        From :meth:`start` when the record bag cannot be created.
+    Parameters
+    ----------
+    argv : sequence of str
+        The ROS command line (for the provenance of ``--params-file``).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, argv: Sequence[str] = ()) -> None:
         super().__init__(NODE_NAME)
+        self._argv = list(argv)
         self._recorder: Optional[Recorder] = None
         self.buffer: Any = None
+        self.core: Any = None
+        self.params: Any = None
+        self.settings = NodeSettings()
         self.health = InputHealth()
         self.backlog = BacklogMeter()
+        self.flight = FlightLog()
+        self.service_counts = ServiceCounts()
+        self.last_error = ''
+        self.state = 'unconfigured'
+        self._nested: dict[str, Any] = {}
+        self._declared: dict[str, bool] = {}   # name -> read-only
+        self._dirty = False
+        self._estimate_parameters = True
+        self._subs: list[Any] = []
+        self._release_timer: Any = None
+        self._diag_due: Optional[float] = None
+        self._pubs: dict[str, Any] = {}
+        self._types = import_types()
+        self._diag_pub = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._diag_timer = self.create_timer(1.0, self._on_diagnostics, clock=self._steady)
+        self._make_services()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
 
-    def start(self, argv: Sequence[str] = ()) -> None:
+    def _make_services(self) -> None:
+        """Create ``~/reset``, ``~/save`` and ``~/enable_parameter_estimation``."""
+        log = self.get_logger()
+        for name, srv, action in (('reset', Trigger, self._reset),
+                                  ('save', Trigger, self._save),
+                                  ('enable_parameter_estimation', SetBool,
+                                   self._enable_parameter_estimation)):
+            self.create_service(srv, f'~/{name}',
+                                serve(name, lambda: self.state, self.service_counts, action, log))
+
+    def autostart_wanted(self) -> bool:
+        """Return ``node.autostart`` as the parameter file gives it (true by default)."""
+        override = getattr(self, '_parameter_overrides', {}).get('node.autostart')
+        return override is None or override.value is not False
+
+    def start(self) -> None:
         """
-        Validate the parameters, create the core and outputs, then subscribe.
+        Configure, then activate: what ``node.autostart`` does.
 
-        Parameters
-        ----------
-        argv : sequence of str
-            The ROS command line (for the provenance of ``--params-file``).
+        Raises
+        ------
+        kew_estimator.core.params.ParamError
+            When the parameters are refused.
+        NodeError
+            When the node cannot start otherwise (e.g. the record bag).
         """
-        self.configure(argv)
-        self.activate()
+        self._autostarting = True   # main() reports a refusal: one line, not two
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise self._start_error or NodeError(self.last_error or 'configure failed')
+        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            raise self._start_error or NodeError(self.last_error or 'activate failed')
 
-    def configure(self, argv: Sequence[str] = ()) -> None:
+    # --- lifecycle transitions -----------------------------------------------------
+
+    def _transition(self, step: Callable[[], None], goal: str) -> TransitionCallbackReturn:
+        """Run one transition; a refusal is logged on one line and leaves the state."""
+        self._start_error: Optional[Exception] = None
+        try:
+            step()
+        except (ParamError, NodeError) as exc:
+            self.last_error, self._start_error = str(exc), exc
+            if not getattr(self, '_autostarting', False):
+                self.get_logger().error(f'configure refused: {exc}' if goal == 'inactive'
+                                        and self.state == 'unconfigured'
+                                        else f'transition refused: {exc}')
+            return TransitionCallbackReturn.FAILURE
+        except Exception as exc:  # rclpy would turn it into ERROR silently
+            self.last_error = f'{exc!r}'
+            self._start_error = NodeError(f'{goal} failed ({exc!r})')
+            self.get_logger().error(f'{goal} failed ({exc!r})')
+            return TransitionCallbackReturn.FAILURE
+        self.state, self.last_error = goal, ''
+        self._autostarting = False
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Validate the parameters; load the kernels; create the outputs."""
+        return self._transition(self.configure, 'inactive')
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start the filter at its prior, open a record segment, subscribe."""
+        return self._transition(self.activate, 'active')
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop taking inputs; keep the estimates and diagnostics."""
+        return self._transition(self.deactivate, 'inactive')
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Close the record bag and drop the filter."""
+        return self._transition(self.cleanup, 'unconfigured')
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Flush what is held and close the record bag."""
+        return self._transition(self.close, 'finalized')
+
+    def configure(self) -> None:
         """Validate the parameters; load the kernels; create the core and the outputs."""
-        self.params, self.settings = self._load_parameters(argv)
+        self.params, self.settings = self._load_parameters(self._argv)
         self._throttle = Throttle(self.get_logger(), self.settings.warn_period)
         log = self.get_logger()
         # the first start after an install compiles the kernels for a minute or more:
@@ -167,20 +272,89 @@ class KewEstimatorNode(Node):
         log.info('loading the filter kernels (compiled on the first start after an '
                  'install, which takes a minute or more)')
         t0 = time.perf_counter()
+        self._load_kernels()
         self._make_core()
         self._make_outputs()
         self._warm_outputs()
         log.info(f'filter kernels ready in {time.perf_counter() - t0:.1f} s')
-        self._open_recorder()
+        self.destroy_timer(self._diag_timer)
+        self._diag_timer = self.create_timer(self.settings.diagnostics_period,
+                                             self._on_diagnostics, clock=self._steady)
 
     def activate(self) -> None:
-        """Subscribe to the inputs and start the timers: data flows from here on."""
+        """Start the filter at its prior, open a record segment, subscribe, start timers."""
+        if self._dirty:
+            self.params = self._rebuild_params()
+            self._dirty = False
+        self._new_flight()
         self._subscribe()
         self._make_timers()
-        path = self.settings.record_bag
+        path = self._recorder.path if self._recorder is not None else ''
         self.get_logger().info(
-            f'estimating {", ".join(self.params.state_names)}; reorder window '
-            f'{self.window:g} s' + (f'; recording to {path}' if path else ''))
+            f'estimating {", ".join(self.params.state_names)} from {self.health.topics["iru"]}'
+            f' and {self.health.topics["valve"]}; reorder window {self.window:g} s'
+            + (f'; recording to {path}' if path else ''))
+
+    def deactivate(self) -> None:
+        """Unsubscribe and release what the reorder buffer holds; close the segment."""
+        for sub in self._subs:
+            self.destroy_subscription(sub)
+        self._subs = []
+        if self._release_timer is not None:
+            self.destroy_timer(self._release_timer)
+            self._release_timer = None
+        self.flush()
+        self._close_recorder()
+        self.get_logger().info(f'inactive: {self.summary()}')
+
+    def cleanup(self) -> None:
+        """Close the record bag; back to unconfigured (parameters can be reloaded)."""
+        self._close_recorder()
+        self.core = self.buffer = None
+
+    def _new_flight(self) -> None:
+        """Start a new flight: the filter at its prior, counters at zero, a new segment."""
+        self._close_recorder()
+        self._make_core()
+        self.health = InputHealth()
+        self.health.topics = {'iru': self.resolve_topic_name(TOPIC_IRU.lstrip('/')),
+                              'valve': self.resolve_topic_name(TOPIC_VALVE.lstrip('/'))}
+        self.nis_monitor = type(self.nis_monitor)()
+        self.flight = FlightLog()
+        self._open_recorder()
+
+    # --- services ------------------------------------------------------------------
+
+    def _reset(self, request: Any) -> tuple[bool, str]:
+        """``~/reset``: the tail of this flight is processed, then a new flight starts."""
+        self.flush()
+        done = self.summary()
+        self._new_flight()
+        seg = f'; recording to {self._recorder.path}' if self._recorder is not None else ''
+        return True, f'filter restarted at its prior (previous flight: {done}){seg}'
+
+    def _save(self, request: Any) -> tuple[bool, str]:
+        """``~/save``: the reduction of the flight so far, into a new folder."""
+        if not self.settings.save_dir:
+            return False, '~/save refused: node.save_dir is not set in the parameter file'
+        return True, self.flight.save(self.params, self.settings.save_dir)
+
+    def _enable_parameter_estimation(self, request: Any) -> tuple[bool, str]:
+        """``~/enable_parameter_estimation``: hold or resume c.g. and misalignments."""
+        self._estimate_parameters = bool(request.data)
+        if self.core is not None:
+            self.estimator.set_parameter_estimation(self._estimate_parameters)
+        if self._estimate_parameters:
+            return True, 'estimating c.g. and misalignments'
+        return True, 'c.g. and misalignments held; the rates go on being estimated'
+
+    def summary(self) -> str:
+        """One line: samples processed and rejected, the record bag."""
+        stats = getattr(self.estimator, 'stats', None) if self.core is not None else None
+        processed = getattr(stats, 'processed', 0) if stats is not None else 0
+        rejected = sum(dict(getattr(stats, 'rejected', {}) or {}).values()) if stats else 0
+        return (f'{processed} samples processed, {rejected} rejected, '
+                f'{self.health.shed["iru"]} shed')
 
     # --- parameters ----------------------------------------------------------------
 
@@ -188,6 +362,7 @@ class KewEstimatorNode(Node):
         """Validate the parameters rcl read as the reducer does; declare them."""
         overrides = getattr(self, '_parameter_overrides', {})
         flat = {name: _ros_param_value(p.value) for name, p in overrides.items()}
+        flat.update(self._current_values())   # a retry keeps accepted runtime changes
         nested = nest(flat)
         files = params_files(argv)
         one = files[0] if len(files) == 1 else ''
@@ -199,13 +374,26 @@ class KewEstimatorNode(Node):
             hint = node_key_mismatch(files, self.get_fully_qualified_name())
             raise ParamError(f'{exc}; {hint}' if hint else str(exc)) from None
         settings = node_settings(nested.get('node'))
+        self._nested, self._source = nested, (one, _sha256(one) if one else '')
         self._declare_parameters(params, settings)
         return params, settings
+
+    def _current_values(self) -> dict[str, Any]:
+        """Return the declared estimator parameters' current values, flat."""
+        return {name: _ros_param_value(self.get_parameter(name).value)
+                for name in self._declared if not name.startswith('node.')}
+
+    def _rebuild_params(self) -> Any:
+        """Validate the file's values with the accepted runtime changes."""
+        flat = _flatten(self._nested)
+        flat.update(self._current_values())
+        one, sha = self._source
+        return params_from_mapping(nest(flat), source_sha256=sha, source_path=one)
 
     def _declare_parameters(self, params: Any, settings: NodeSettings) -> None:
         """Declare every parameter with its validated value (vehicle keys read-only)."""
         for decl in ros_declarations(params):
-            if isinstance(decl.value, list) and not decl.value:
+            if (isinstance(decl.value, list) and not decl.value) or decl.name in self._declared:
                 continue   # rclpy cannot hold an empty array of unknown type
             desc = ParameterDescriptor(
                 name=decl.name, read_only=decl.read_only, dynamic_typing=True,
@@ -214,25 +402,66 @@ class KewEstimatorNode(Node):
                 desc.floating_point_range = [FloatingPointRange(
                     from_value=decl.low, to_value=decl.high, step=0.0)]
             self.declare_parameter(decl.name, decl.value, desc, ignore_override=True)
+            # added after: the set callback leaves a parameter being declared alone
+            self._declared[decl.name] = decl.read_only
         for name, value in _flatten({'node': dataclasses.asdict(settings)}).items():
+            if name in self._declared:
+                continue
             desc = ParameterDescriptor(
                 name=name, read_only=True, dynamic_typing=True,
                 description='validated at start-up; restart the node to change it')
             self.declare_parameter(name, value, desc, ignore_override=True)
+            self._declared[name] = True
+
+    def _on_set_parameters(self, changes: list) -> SetParametersResult:
+        """Refuse filter changes while active; validate the rest as the file is."""
+        flat: dict[str, Any] = {}
+        for p in changes:
+            if p.name not in self._declared:
+                continue   # being declared, or rclpy's own (use_sim_time)
+            why = runtime_change_refusal(p.name, self.state, self._declared[p.name])
+            if why:
+                return SetParametersResult(successful=False, reason=why)
+            flat[p.name] = _ros_param_value(p.value)
+        if not flat:
+            return SetParametersResult(successful=True)
+        merged = _flatten(self._nested)
+        merged.update(self._current_values())
+        merged.update(flat)
+        try:
+            params_from_mapping(nest(merged))
+        except ParamError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._dirty = True
+        self.get_logger().info('accepted for the next activate: '
+                               + ', '.join(f'{k}={v!r}' for k, v in flat.items()))
+        return SetParametersResult(successful=True)
 
     # --- set-up --------------------------------------------------------------------
 
+    def _load_kernels(self) -> None:
+        """Load (or compile) the filter kernels before anything flows."""
+        from kew_estimator.core.estimator import warm_up
+
+        # compile/load before subscribing, so the first samples of a flight are not
+        # held up (and counted late or shed) by a first-run compilation
+        warm_up(self.params)
+
     def _make_core(self) -> None:
-        """Load the filter kernels, then create the guarded estimator and the buffer."""
-        from kew_estimator.core.estimator import Estimator, warm_up
+        """Create the guarded estimator at its prior, and the reorder buffer."""
+        from kew_estimator.core.estimator import Estimator
         from kew_estimator.core.ordering import clock_jump_threshold, CoreGuard, \
             ReorderBuffer
 
         params = self.params
-        # compile/load before subscribing, so the first samples of a flight are not
-        # held up (and counted late or shed) by a first-run compilation
-        warm_up(params)
-        self.core = CoreGuard(lambda: Estimator(params), sample_period=params.iru.sample_period)
+
+        def fresh() -> Any:
+            est = Estimator(params)
+            if not self._estimate_parameters:   # a held estimation survives a restart
+                est.set_parameter_estimation(False)
+            return est
+
+        self.core = CoreGuard(fresh, sample_period=params.iru.sample_period)
         self.window = float(params.filter.reorder_window)
         self.buffer = ReorderBuffer(self.window, clock_jump_threshold(params))
 
@@ -268,9 +497,12 @@ class KewEstimatorNode(Node):
         self._framer = self._make_framer()
         out_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                              reliability=ReliabilityPolicy.RELIABLE)
-        self._pubs = {topic: self.create_publisher(self._types[tname], topic, out_qos)
-                      for topic, tname in self._builder.topics()}
-        self._diag_pub = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
+        # relative names: under a namespace they resolve to /<ns>/kew/...; a publisher
+        # made by an earlier configure is kept (the estimate section is read-only)
+        for topic, tname in self._builder.topics():
+            if topic not in self._pubs:
+                self._pubs[topic] = self.create_publisher(self._types[tname],
+                                                          topic.lstrip('/'), out_qos)
 
     def _make_framer(self) -> Any:
         """
@@ -292,17 +524,32 @@ class KewEstimatorNode(Node):
             return None
 
     def _open_recorder(self) -> None:
-        """Create the record bag when ``node.record_bag`` names one."""
-        path = self.settings.record_bag
-        if not path:
+        """Start a record bag segment when ``node.record_bag`` names a folder."""
+        folder = self.settings.record_bag
+        if not folder:
             return
-        self._recorder = rec = Recorder(path)
+        try:
+            os.makedirs(folder, exist_ok=True)
+        except OSError as exc:
+            raise NodeError(f'node.record_bag: cannot create {folder} ({exc})') from None
+        self._recorder = rec = Recorder(os.path.join(folder, stamp_name()))
         rec.add(TOPIC_IRU, T_IMU)
         rec.add(TOPIC_VALVE, T_JOINT_STATE)
         for topic, tname in self._builder.topics():
             rec.add(topic, tname)
         rec.add(TOPIC_DIAGNOSTICS, T_DIAG_ARRAY)
         self._rec_builder = EstimateMessages(self.params, rec.types)
+
+    def _close_recorder(self) -> None:
+        """Finish the current record bag segment, if any."""
+        if self._recorder is None:
+            return
+        try:
+            self._recorder.close()
+            self.get_logger().info(f'record bag closed: {self._recorder.path}')
+        except Exception as exc:
+            self.get_logger().error(f'node.record_bag: cannot close ({exc})')
+        self._recorder = None
 
     def _subscribe(self) -> None:
         """Subscribe to the inputs as raw CDR (the bytes the reducer reads)."""
@@ -314,22 +561,26 @@ class KewEstimatorNode(Node):
 
         reliable = qos(ReliabilityPolicy.RELIABLE)
         iru_qos = reliable if self.settings.iru_reliable else qos(ReliabilityPolicy.BEST_EFFORT)
-        self.create_subscription(Imu, TOPIC_IRU, self._on_iru, iru_qos, raw=True)
-        self.create_subscription(JointState, TOPIC_VALVE, self._on_valve, reliable, raw=True)
+        # relative names resolve under the node's namespace, then remapping applies
+        self._subs = [
+            self.create_subscription(Imu, TOPIC_IRU.lstrip('/'), self._on_iru, iru_qos,
+                                     raw=True),
+            self.create_subscription(JointState, TOPIC_VALVE.lstrip('/'), self._on_valve,
+                                     reliable, raw=True)]
+        self.health.topics = {'iru': self._subs[0].topic_name,
+                              'valve': self._subs[1].topic_name}
 
     def _make_timers(self) -> None:
-        """Create the tail-release and diagnostics timers on the steady clock."""
+        """Create the tail-release timer on the steady clock (diagnostics run always)."""
         self._arrivals = 0
         self._arrivals_at_tick = -1
-        self._diag_due: Optional[float] = None
+        self._diag_due = None
         self._last_arrival = time.monotonic()
         # steady clock: with use_sim_time the ROS clock stops with /clock, but the tail
         # must still be released and the diagnostics still say that input stopped
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
         tick = min(max(self.window / 2.0, 0.01), 0.1)
-        self._release_timer = self.create_timer(tick, self._on_release_timer, clock=steady)
-        self._diag_timer = self.create_timer(self.settings.diagnostics_period,
-                                             self._on_diagnostics, clock=steady)
+        self._release_timer = self.create_timer(tick, self._on_release_timer,
+                                                clock=self._steady)
 
     # --- input ---------------------------------------------------------------------
 
@@ -372,7 +623,8 @@ class KewEstimatorNode(Node):
             except AdapterError as exc:
                 health.adapter_rejected[f'{kind}_{exc.reason}'] += 1
                 what = 'sample' if kind == 'iru' else 'command'
-                self._throttle.warn(f'{kind}_adapter', f'{topic}: {what} rejected ({exc})')
+                self._throttle.warn(f'{kind}_adapter',
+                                    f'{health.topics[kind]}: {what} rejected ({exc})')
                 return
             if kind == 'iru':
                 event = self._unless_shed(event, start)
@@ -383,7 +635,8 @@ class KewEstimatorNode(Node):
                 self._publish_diagnostics()
         except Exception as exc:  # never die on one message
             health.errors[kind] += 1
-            self._throttle.warn(f'{kind}_error', f'{topic}: message dropped ({exc!r})')
+            self._throttle.warn(f'{kind}_error',
+                                f'{health.topics[kind]}: message dropped ({exc!r})')
 
     def _unless_shed(self, event: Any, start: float) -> Any:
         """Return the IRU event with its receipt moved back by its queue wait, or None."""
@@ -391,19 +644,21 @@ class KewEstimatorNode(Node):
         self.health.queue_age.append(age)
         if age > self.settings.max_queue_age:
             self.health.note_shed('iru', start)
-            self._throttle.warn('shed', f'{TOPIC_IRU}: sample shed after about '
-                                f'{age * 1e3:.0f} ms in the input queue (the node is '
+            self._throttle.warn('shed', f'{self.health.topics["iru"]}: sample shed after '
+                                f'about {age * 1e3:.0f} ms in the input queue (the node is '
                                 'behind its input)')
             return None
         # so that the latency counts from the arrival, not from the callback
         return dataclasses.replace(event, receipt=start - age)
 
     def _record(self, topic: str, data: bytes) -> None:
-        """Write an input message to the record bag, when recording."""
+        """Keep an input message for ``~/save``; write it to the record bag, if any."""
+        now = self.get_clock().now().nanoseconds
+        self.flight.add(topic, data, now)
         if self._recorder is None:
             return
         try:
-            self._recorder.write(topic, data, self.get_clock().now().nanoseconds)
+            self._recorder.write(topic, data, now)
         except Exception as exc:  # a full disk must not stop the estimator
             self._recorder.errors += 1
             self._throttle.warn('record', f'node.record_bag: write failed ({exc})')
@@ -416,7 +671,7 @@ class KewEstimatorNode(Node):
         for ev in late:
             kind = 'iru' if hasattr(ev, 'rate') else 'valve'
             self.health.late[kind] += 1
-            topic = TOPIC_IRU if kind == 'iru' else TOPIC_VALVE
+            topic = self.health.topics[kind]
             self._throttle.warn(f'late_{kind}', f'{topic}: message stamped {ev.t:.6f} '
                                 'arrived after later ones were processed (reorder '
                                 f'window {self.window:g} s); dropped')
@@ -579,18 +834,34 @@ class KewEstimatorNode(Node):
                      ('record_errors', str(self._recorder.errors))]
         return vals
 
+    def node_status(self) -> Any:
+        """Return the ``kew_estimator: node`` status: lifecycle state, services, topics."""
+        from kew_estimator.core.diagnostics import Status
+
+        level = {'active': 0, 'inactive': 1}.get(self.state, 2)
+        text = f'{self.state}' + (f': {self.last_error}' if self.last_error else '')
+        vals = [('lifecycle_state', self.state), ('last_error', self.last_error),
+                ('parameter_estimation', str(self._estimate_parameters).lower()),
+                ('iru_topic', self.health.topics['iru']),
+                ('valve_topic', self.health.topics['valve'])]
+        vals += self.service_counts.values()
+        return Status(level=level, name='kew_estimator: node', message=text, values=vals)
+
     def statuses(self) -> list:
-        """Return the filter status and the inputs status."""
+        """Return the filter, inputs and node statuses (only the last unconfigured)."""
         from kew_estimator.core.diagnostics import filter_status
 
-        values = self.input_values()
+        node = self.node_status()
+        if self.core is None:
+            return [node]
+        values = self.input_values() + [('lifecycle_state', self.state)]
         inputs = self.health.inputs_status(self.settings.input_timeout, values)
         record = getattr(self.estimator, 'last_record', None)
         filt = filter_status(self.estimator, record, extra=dict(values),
                              nis_monitor=self.nis_monitor,
                              valve_seen=self.health.valve_rate.count > 0,
                              warnings=[inputs.message] if inputs.level else [])
-        return [filt, inputs]
+        return [filt, inputs, node]
 
     @_callback
     def _on_diagnostics(self) -> None:
@@ -630,16 +901,17 @@ class KewEstimatorNode(Node):
     # --- shutdown ------------------------------------------------------------------
 
     def close(self) -> None:
-        """Flush the reorder buffer and close the record bag (idempotent)."""
+        """Flush the reorder buffer, close the record bag, log a summary (idempotent)."""
+        if self.state == 'closed':
+            return
         self.health.pauses.close()
         if self.buffer is not None:
             self.flush()
-        if self._recorder is not None:
-            try:
-                self._recorder.close()
-            except Exception as exc:
-                self.get_logger().error(f'node.record_bag: cannot close ({exc})')
-            self._recorder = None
+        bag = self._recorder.path if self._recorder is not None else ''
+        self._close_recorder()
+        self.get_logger().info(f'shutting down: {self.summary()}'
+                               + (f'; record bag closed ({bag})' if bag else ''))
+        self.state = 'closed'
 
 
 def _init(args: list[str]) -> bool:
@@ -696,6 +968,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         failed otherwise (one error line).
     """
     args = list(sys.argv[1:] if argv is None else argv)
+    if {'-h', '--help'} & set(split_ros_args(args)[0]):
+        print(USAGE)
+        return 0
     try:
         # before rcl reads them: a file that is too large, too deep or an alias bomb
         # must be one line, not a hang
@@ -713,8 +988,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     executor = None
     status = 0
     try:
-        node = KewEstimatorNode()
-        node.start(args)
+        node = KewEstimatorNode(args)
+        if node.autostart_wanted():
+            node.start()
+        else:
+            node.get_logger().info('unconfigured, waiting for a lifecycle manager '
+                                   '(node.autostart: false)')
         executor = make_executor(node.settings.executor)
         _spin(node, executor, stop)
     except (ParamError, NodeError) as exc:

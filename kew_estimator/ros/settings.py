@@ -21,8 +21,14 @@ class NodeSettings:
     Attributes
     ----------
     record_bag : str
-        When not empty, a rosbag2 (mcap) directory to create, holding every input
-        message as received (log time = receipt time) and every output.
+        When not empty, a folder (created when missing) that gets one rosbag2 (mcap)
+        bag per activation and per ``~/reset``, named by its UTC start time, holding
+        every input message as received (log time = receipt time) and every output.
+    autostart : bool
+        Configure and activate at start (the node estimates as soon as it runs); with
+        false it waits, unconfigured, for a lifecycle manager.
+    save_dir : str
+        Folder under which ``~/save`` creates one folder per call.
     diagnostics_period : float
         s between ``/diagnostics`` messages (ICD: at most 1 s).
     input_timeout : float
@@ -34,7 +40,7 @@ class NodeSettings:
         s between repeated warnings of one kind (throttling).
     executor : str
         ``events`` (rclpy's C++ events executor) or ``single``
-        (``SingleThreadedExecutor``); see :func:`kew_estimator.ros.launch.make_executor`.
+        (``SingleThreadedExecutor``); see :func:`kew_estimator.ros.startup.make_executor`.
     max_queue_age : float
         s an IRU sample may wait in the node's input queue (arrival to the start of its
         processing, as estimated by :class:`kew_estimator.ros.health.BacklogMeter`).
@@ -45,6 +51,8 @@ class NodeSettings:
     """
 
     record_bag: str = ''
+    autostart: bool = True
+    save_dir: str = ''
     diagnostics_period: float = 1.0
     input_timeout: float = 2.0
     iru_reliable: bool = False
@@ -60,7 +68,7 @@ _POSITIVE = ('diagnostics_period', 'input_timeout', 'warn_period', 'max_queue_ag
 def _checked(key: str, value: Any) -> Any:
     """Return the validated value of ``node.<key>``; raise ParamError naming it."""
     full = f'node.{key}'
-    if key == 'record_bag':
+    if key in ('record_bag', 'save_dir'):
         if not isinstance(value, str):
             raise ParamError(f'{full}: expected a path string, got {value!r}')
     elif key in _POSITIVE:
@@ -74,7 +82,7 @@ def _checked(key: str, value: Any) -> Any:
     elif key == 'executor':
         if value not in ('events', 'single'):
             raise ParamError(f"{full}: expected 'events' or 'single', got {value!r}")
-    elif key == 'iru_reliable':
+    elif key in ('iru_reliable', 'autostart'):
         if not isinstance(value, bool):
             raise ParamError(f'{full}: expected true or false, got {value!r}')
     else:
