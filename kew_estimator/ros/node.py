@@ -172,6 +172,7 @@ class KewEstimatorNode(LifecycleNode):
         self.service_counts = ServiceCounts()
         self.last_error = ''
         self.state = 'unconfigured'
+        self._throttle = Throttle(self.get_logger(), self.settings.warn_period)
         self._nested: dict[str, Any] = {}
         self._declared: dict[str, bool] = {}   # name -> read-only
         self._dirty = False

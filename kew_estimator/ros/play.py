@@ -118,8 +118,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--loop', action='store_true', help='play the bag again and again')
     p.add_argument('--iru-qos', choices=('reliable', 'sensor_data'), default='reliable',
                    help='QoS of /kew/iru (default reliable; the node accepts both)')
-    p.add_argument('--wait-subscribers', type=int, default=0, metavar='N',
-                   help='wait until every input topic has N subscribers before playing')
+    p.add_argument('--wait-subscribers', type=int, default=1, metavar='N',
+                   help='wait until every input topic has N subscribers before playing '
+                        '(default 1, so that the start of a flight is not lost to '
+                        'discovery; 0 plays at once)')
     p.add_argument('--wait-timeout', type=float, default=30.0, metavar='S',
                    help='give up waiting for subscribers after S seconds (default 30)')
     p.add_argument('--settle', type=float, default=0.5, metavar='S',
@@ -209,7 +211,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             qos = reliable
             if topic == '/kew/iru' and args.iru_qos == 'sensor_data':
                 qos = qos_profile_sensor_data
-            pubs[topic] = node.create_publisher(msg_class(msgtype), topic, qos)
+            # relative: `--ros-args -r __ns:=/veh1` plays into /veh1/kew/iru
+            pubs[topic] = node.create_publisher(msg_class(msgtype), topic.lstrip('/'), qos)
         clock_pub = None
         if args.clock:
             from rosgraph_msgs.msg import Clock
@@ -228,13 +231,24 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         for pub in pubs.values():
             pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5.0))
         if not args.quiet:
-            print(f'kew-estimator play: published {n} messages from {args.bag}')
+            print(f'kew-estimator play: {_report(pubs, messages, n, args.bag)}')
     except (KeyboardInterrupt, ExternalShutdownException):
         status = 130
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+def _report(pubs: dict, messages: list, n: int, bag: Any) -> str:
+    """Return what was published, per topic, and to how many subscribers."""
+    counts: dict[str, int] = {}
+    for _, topic, _ in messages:
+        counts[topic] = counts.get(topic, 0) + 1
+    per = ', '.join(f'{counts.get(t, 0)} on {p.topic_name} to {p.get_subscription_count()} '
+                    f'subscriber{"s" if p.get_subscription_count() != 1 else ""}'
+                    for t, p in pubs.items())
+    return f'published {n} messages from {bag}: {per}'
 
 
 def _wait_subscribers(node: Any, pubs: dict, n: int, timeout: float) -> int:
