@@ -182,6 +182,13 @@ def read_topics(bag: Path, topics: list[str]) -> dict[str, list[tuple[int, Any]]
     return out
 
 
+def segment(folder: Path) -> Path:
+    """Return the one record bag the node wrote under ``node.record_bag``."""
+    bags = [p for p in folder.iterdir() if (p / 'metadata.yaml').exists()]
+    assert len(bags) == 1, bags
+    return bags[0]
+
+
 class NodeProcess:
     """``kew-estimator node`` as a subprocess; its output goes to a log file."""
 
@@ -372,8 +379,7 @@ def test_signals_exit_cleanly(tmp_path: Path, domain: int, probe: Probe, sig: in
         rc = node.stop(sig)
     assert rc == 0, node.output()
     assert 'Traceback' not in node.output()
-    assert (rec / 'metadata.yaml').exists()
-    assert read_topics(rec, ['/diagnostics'])['/diagnostics']
+    assert read_topics(segment(rec), ['/diagnostics'])['/diagnostics']
 
 
 @pytest.mark.parametrize('key,value,named', [
@@ -555,6 +561,7 @@ def test_live_equals_offline_reduction(tmp_path: Path, domain: int, case: str) -
     finally:
         rc = node.stop(signal.SIGINT)
     assert rc == 0, node.output()
+    rec = segment(rec)
     live = _estimates(rec)
     diff = _compare(live, offline)
     print(f'live vs offline: {len(live)} samples, max abs difference {diff:.3g}')
@@ -629,7 +636,7 @@ def test_use_sim_time_with_played_clock(tmp_path: Path, domain: int, probe: Prob
     # the record bag's log times are on the bag clock too
     from rosbags.highlevel import AnyReader
 
-    with AnyReader([rec]) as reader:
+    with AnyReader([segment(rec)]) as reader:
         conns = [c for c in reader.connections if c.topic == '/kew/estimate/cg']
         logs = [ns * 1e-9 for _, ns, _ in reader.messages(connections=conns)]
     assert logs and first - 1.0 <= min(logs) and max(logs) <= last + 1.0
