@@ -26,7 +26,9 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('lib/' + package_name, ['scripts/node']),
         ('share/' + package_name, ['package.xml', 'README.md']),
-        ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))
+         + ['config/foxglove_layout.json']),
+        ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),
         ('share/' + package_name + '/bags', sorted(glob('bags/*.json') + glob('bags/*.npz')
                                                    + glob('bags/*.md'))),
     ] + [('share/' + package_name + '/' + d, sorted(glob(d + '/*')))

@@ -2,6 +2,11 @@
 """
 The package as colcon installs it, and what ``ros2 run kew_estimator node`` looks up.
 
+The launch file and the Foxglove layout are checked as far as this machine allows (the
+launch packages are not installable here): the launch file parses and names the
+installed executable and an existing parameter file, the layout's topics are the ICD's,
+and the colcon install has both under ``share/``.
+
 A copy of the source tree is built with ``colcon build`` in a temporary workspace.
 ``ros2 run`` finds the package prefix through the ament index
 (``AMENT_PREFIX_PATH``) and runs ``<prefix>/lib/kew_estimator/node``; the test does the
@@ -14,6 +19,8 @@ node's first start is not what a DDS timeout has to cover.
 """
 from __future__ import annotations
 
+import ast
+import json
 import os
 import random
 import shutil
@@ -27,7 +34,8 @@ import pytest
 
 from test_node import Probe, REPO, ros_env, TIMEOUT
 
-pytestmark = [pytest.mark.colcon, pytest.mark.slow]
+LAUNCH = REPO / 'launch' / 'kew_estimator.launch.py'
+LAYOUT = REPO / 'config' / 'foxglove_layout.json'
 
 COLCON = Path(sys.executable).parent / 'colcon'
 IGNORE = shutil.ignore_patterns('.venv', '.git', '*.egg-info', 'build', 'install', 'log',
@@ -86,6 +94,8 @@ def _install_env(ws: Path, domain: int) -> dict[str, str]:
     return env
 
 
+@pytest.mark.colcon
+@pytest.mark.slow
 def test_install_layout(workspace: Path) -> None:
     """Manifest, parameter files and the ros2-run executable where ament expects them."""
     prefix = workspace / 'install' / 'kew_estimator'
@@ -102,6 +112,9 @@ def test_install_layout(workspace: Path) -> None:
     assert (Path(share) / 'package.xml').is_file()
     assert sorted(p.name for p in (Path(share) / 'config').glob('*.yaml'))
     assert (Path(share) / 'config' / 'reference.yaml').is_file()
+    # the launch file and the layout, where `ros2 launch` and a test conductor find them
+    assert (Path(share) / 'launch' / LAUNCH.name).read_bytes() == LAUNCH.read_bytes()
+    assert json.loads((Path(share) / 'config' / LAYOUT.name).read_text())['configById']
     # the installed package is the one imported, not the source tree
     assert Path(module).is_relative_to(prefix)
     node = prefix / 'lib' / 'kew_estimator' / 'node'
@@ -112,6 +125,8 @@ def test_install_layout(workspace: Path) -> None:
     assert not (venv_node.exists() and 'kew_estimator' in venv_node.read_text(errors='ignore'))
 
 
+@pytest.mark.colcon
+@pytest.mark.slow
 @pytest.mark.dds
 def test_ros2_run_executable_answers(workspace: Path) -> None:
     """``<prefix>/lib/kew_estimator/node`` starts, publishes /diagnostics, exits 0 on SIGINT."""
@@ -142,3 +157,57 @@ def test_ros2_run_executable_answers(workspace: Path) -> None:
     assert ok, text
     assert any(s.name == 'kew_estimator: filter' for s in diags[0].status)
     assert rc == 0, text
+
+
+def _constants(tree: ast.Module) -> dict[str, object]:
+    """Return the module-level constant assignments of a parsed file."""
+    out = {}
+    for stmt in tree.body:
+        if isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 \
+                and isinstance(stmt.targets[0], ast.Name):
+            try:
+                out[stmt.targets[0].id] = ast.literal_eval(stmt.value)
+            except ValueError:
+                pass
+    return out
+
+
+def test_launch_file_names_what_is_installed() -> None:
+    """The launch file parses, runs the installed executable with a shipped parameter file."""
+    tree = ast.parse(LAUNCH.read_text(), str(LAUNCH))
+    compile(tree, str(LAUNCH), 'exec')
+    names = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
+    assert 'generate_launch_description' in names
+    const = _constants(tree)
+    assert const['PACKAGE'] == 'kew_estimator'
+    setup = (REPO / 'setup.py').read_text()
+    # setup.py installs scripts/<EXECUTABLE> into lib/kew_estimator, and the launch file
+    assert (REPO / 'scripts' / str(const['EXECUTABLE'])).is_file()
+    assert f"['scripts/{const['EXECUTABLE']}']" in setup
+    assert "glob('launch/*.launch.py')" in setup
+    assert (REPO / Path(*const['DEFAULT_PARAMS'])).is_file()   # type: ignore[misc]
+    args = {c.args[0].value for c in ast.walk(tree) if isinstance(c, ast.Call)
+            and getattr(c.func, 'id', '') == 'DeclareLaunchArgument'}
+    assert args == {'params_file', 'namespace', 'autostart', 'use_sim_time'}
+
+
+def test_foxglove_layout_topics() -> None:
+    """The layout is JSON whose panels read the ICD topics and the diagnostics statuses."""
+    from kew_estimator.icd import TOPIC_DIAGNOSTICS, TOPIC_RATES, TOPIC_STATE
+
+    layout = json.loads(LAYOUT.read_text())
+    text = json.dumps(layout)
+    panels = layout['configById']
+    assert {k.split('!')[0] for k in panels} >= {'Plot', 'StateTransitions',
+                                                  'DiagnosticSummary', 'DiagnosticStatusPanel'}
+    for topic in (TOPIC_DIAGNOSTICS, TOPIC_RATES, TOPIC_STATE):
+        assert topic in text, topic
+    for name in ('kew_estimator: filter', 'kew_estimator: node', 'lifecycle_state', 'mode'):
+        assert name in text, name
+    # every panel the layout tree places is configured
+    def leaves(node: object) -> list[str]:
+        if isinstance(node, str):
+            return [node]
+        assert isinstance(node, dict)
+        return leaves(node['first']) + leaves(node['second'])
+    assert set(leaves(layout['layout'])) == set(panels)
