@@ -86,11 +86,13 @@ class RosBridge:
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                          reliability=ReliabilityPolicy.RELIABLE)
         st = self.state
+        # relative, as the node's: `--ros-args -r __ns:=/veh1` follows /veh1/kew/...;
+        # /diagnostics is global as ROS has it
         self.node.create_subscription(
-            JointState, TOPIC_STATE,
+            JointState, TOPIC_STATE.lstrip('/'),
             lambda m: st.on_state(_stamp(m.header), m.name, m.position, m.velocity), qos)
         self.node.create_subscription(
-            PointStamped, TOPIC_CG,
+            PointStamped, TOPIC_CG.lstrip('/'),
             lambda m: st.on_cg(_stamp(m.header), m.point.x, m.point.y, m.point.z), qos)
         self.node.create_subscription(
             DiagnosticArray, TOPIC_DIAGNOSTICS,

@@ -172,6 +172,7 @@ class KewEstimatorNode(LifecycleNode):
         self.service_counts = ServiceCounts()
         self.last_error = ''
         self.state = 'unconfigured'
+        self._closed = False
         self._throttle = Throttle(self.get_logger(), self.settings.warn_period)
         self._nested: dict[str, Any] = {}
         self._declared: dict[str, bool] = {}   # name -> read-only
@@ -903,7 +904,7 @@ class KewEstimatorNode(LifecycleNode):
 
     def close(self) -> None:
         """Flush the reorder buffer, close the record bag, log a summary (idempotent)."""
-        if self.state == 'closed':
+        if self._closed:
             return
         self.health.pauses.close()
         if self.buffer is not None:
@@ -912,7 +913,7 @@ class KewEstimatorNode(LifecycleNode):
         self._close_recorder()
         self.get_logger().info(f'shutting down: {self.summary()}'
                                + (f'; record bag closed ({bag})' if bag else ''))
-        self.state = 'closed'
+        self._closed = True
 
 
 def _init(args: list[str]) -> bool:
@@ -940,7 +941,8 @@ def _spin(node: KewEstimatorNode, executor: Any, stop: list[int]) -> None:
     gc.freeze()
     node.health.pauses.reset()   # that full collection took 70-90 ms of CPU: not a pause
     # the node's timers wake the wait at least every 0.1 s, so a signal is seen soon
-    while not stop and rclpy.ok():
+    # a shutdown transition (lifecycle manager) ends the process too
+    while not stop and rclpy.ok() and node.state != 'finalized':
         executor.spin_once(timeout_sec=0.1)
 
 
