@@ -223,10 +223,14 @@ def test_runtime_parameters(tmp_path: Path, domain: int, probe: Probe) -> None:
         assert _get(probe, 'filter.gyro_model_error') == 0.003
         assert transition(probe, 'activate'), node.output()
         assert state(probe) == 'active'
+        # a lifecycle manager's shutdown ends the process, cleanly
+        assert transition(probe, 'shutdown'), node.output()
+        assert node.proc.wait(timeout=TIMEOUT) == 0, node.output()
     finally:
         rc = node.stop()
     assert rc == 0, node.output()
     assert 'accepted for the next activate' in node.output()
+    assert 'shutting down:' in node.output()
 
 
 def test_namespaced_renamed_remapped(tmp_path: Path, domain: int, probe: Probe) -> None:

@@ -164,6 +164,7 @@ class KewEstimatorNode(LifecycleNode):
         self._recorder: Optional[Recorder] = None
         self.buffer: Any = None
         self.core: Any = None
+        self.nis_monitor: Any = None
         self.params: Any = None
         self.settings = NodeSettings()
         self.health = InputHealth()
@@ -316,12 +317,14 @@ class KewEstimatorNode(LifecycleNode):
 
     def _new_flight(self) -> None:
         """Start a new flight: the filter at its prior, counters at zero, a new segment."""
+        from kew_estimator.core.diagnostics import NisMonitor
+
         self._close_recorder()
         self._make_core()
         self.health = InputHealth()
         self.health.topics = {'iru': self.resolve_topic_name(TOPIC_IRU.lstrip('/')),
                               'valve': self.resolve_topic_name(TOPIC_VALVE.lstrip('/'))}
-        self.nis_monitor = type(self.nis_monitor)()
+        self.nis_monitor = NisMonitor()
         self.flight = FlightLog()
         self._open_recorder()
 
