@@ -721,3 +721,54 @@ def test_backlog_meter() -> None:
     # a stamp far ahead (a clock jump) gives no negative wait; the busy time bounds it
     assert handle(1.2, 500.0, 0.02) == 0.0
     assert handle(1.22, 0.0, 0.02) == pytest.approx(0.22)
+
+
+def test_node_settings_lifecycle_keys() -> None:
+    """``node.autostart`` is a bool, true by default; ``node.save_dir`` a path string."""
+    from kew_estimator.core.params import ParamError
+    from kew_estimator.ros.settings import node_settings
+
+    assert node_settings(None).autostart is True
+    assert node_settings({'autostart': False}).autostart is False
+    assert node_settings({'save_dir': '/data/saves'}).save_dir == '/data/saves'
+    for key, bad in (('autostart', 'no'), ('autostart', 1), ('save_dir', 3)):
+        with pytest.raises(ParamError, match=f'node.{key}'):
+            node_settings({key: bad})
+
+
+def test_node_help_prints_usage() -> None:
+    """``kew-estimator node --help`` prints the usage and exits 0, without ROS."""
+    proc = subprocess.run(kew_cmd() + ['node', '--help'], capture_output=True, text=True,
+                          timeout=TIMEOUT, cwd=str(REPO))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith('usage: kew-estimator node')
+    assert 'refusing' not in proc.stdout + proc.stderr
+
+
+def test_flight_log_is_bounded(tmp_path: Path) -> None:
+    """The inputs kept for ``~/save`` stop at the limit, and ``~/save`` then says why."""
+    from kew_estimator.ros.flightlog import FlightLog
+    from kew_estimator.ros.settings import NodeError
+
+    log = FlightLog(limit=3)
+    with pytest.raises(NodeError, match='no IRU sample'):
+        log.save(None, str(tmp_path))
+    for k in range(4):
+        log.add('/kew/iru', b'x', k)
+    assert log.overflow and not log.messages
+    with pytest.raises(NodeError, match='record bag'):
+        log.save(None, str(tmp_path))
+    off = FlightLog(keep=False)
+    off.add('/kew/iru', b'x', 0)
+    assert not off.messages
+
+
+def test_play_waits_for_a_subscriber_by_default(tmp_path: Path, domain: int) -> None:
+    """Without subscribers ``play`` publishes nothing and says so, rather than lose a start."""
+    bag = write_bag(tmp_path / 'b', flight_messages(duration=0.2))
+    proc = subprocess.run(kew_cmd() + ['play', str(bag), '--wait-timeout', '2'],
+                          env=ros_env(domain), capture_output=True, text=True,
+                          timeout=TIMEOUT, cwd=str(REPO))
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert 'fewer than 1 subscribers' in proc.stderr
+    assert 'published' not in proc.stdout

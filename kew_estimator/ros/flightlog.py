@@ -20,6 +20,9 @@ from kew_estimator.ros.settings import NodeError
 
 #: the bag of the flight's inputs inside a saved folder
 INPUTS = 'inputs'
+#: messages kept at most (some 75 min of a 100 Hz IRU with 120 Hz of valve commands,
+#: about 250 MB): a node left active all day without a reset must not grow without end
+LIMIT = 1_000_000
 
 
 def stamp_name(now: float | None = None) -> str:
@@ -29,14 +32,32 @@ def stamp_name(now: float | None = None) -> str:
 
 
 class FlightLog:
-    """The input messages of one flight, in arrival order."""
+    """
+    The input messages of one flight, in arrival order.
 
-    def __init__(self) -> None:
+    Parameters
+    ----------
+    keep : bool
+        Keep messages at all (false when ``node.save_dir`` is not set).
+    limit : int
+        Messages kept at most; past it the log stops and :meth:`save` refuses.
+    """
+
+    def __init__(self, keep: bool = True, limit: int = LIMIT) -> None:
         self.messages: list[tuple[str, bytes, int]] = []
         self.iru = 0
+        self.keep = keep
+        self.limit = limit
+        self.overflow = False
 
     def add(self, topic: str, data: bytes | memoryview, log_ns: int) -> None:
         """Keep one input message (ICD topic name, CDR bytes, receipt time in ns)."""
+        if not self.keep or self.overflow:
+            return
+        if len(self.messages) >= self.limit:
+            self.overflow = True
+            self.messages = []
+            return
         self.messages.append((topic, bytes(data), int(log_ns)))
         if topic == TOPIC_IRU:
             self.iru += 1
@@ -80,6 +101,9 @@ class FlightLog:
         """
         from kew_estimator.apps.reduce import reduce_bag
 
+        if self.overflow:
+            raise NodeError(f'the flight is longer than the {self.limit} messages kept for '
+                            '~/save: reduce its record bag instead (node.record_bag)')
         if not self.iru:
             raise NodeError('nothing to save: no IRU sample since the start or the last reset')
         try:

@@ -325,7 +325,7 @@ class KewEstimatorNode(LifecycleNode):
         self.health.topics = {'iru': self.resolve_topic_name(TOPIC_IRU.lstrip('/')),
                               'valve': self.resolve_topic_name(TOPIC_VALVE.lstrip('/'))}
         self.nis_monitor = NisMonitor()
-        self.flight = FlightLog()
+        self.flight = FlightLog(keep=bool(self.settings.save_dir))
         self._open_recorder()
 
     # --- services ------------------------------------------------------------------
@@ -658,6 +658,8 @@ class KewEstimatorNode(LifecycleNode):
 
     def _record(self, topic: str, data: bytes) -> None:
         """Keep an input message for ``~/save``; write it to the record bag, if any."""
+        if self._recorder is None and not self.flight.keep:
+            return
         now = self.get_clock().now().nanoseconds
         self.flight.add(topic, data, now)
         if self._recorder is None:
