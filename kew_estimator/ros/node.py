@@ -321,6 +321,7 @@ class KewEstimatorNode(LifecycleNode):
 
         self._close_recorder()
         self._make_core()
+        self.health.pauses.close()   # its gc callback goes with it
         self.health = InputHealth()
         self.health.topics = {'iru': self.resolve_topic_name(TOPIC_IRU.lstrip('/')),
                               'valve': self.resolve_topic_name(TOPIC_VALVE.lstrip('/'))}
