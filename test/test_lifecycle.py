@@ -21,7 +21,7 @@ import pytest
 
 from test_node import (_compare, _estimates, _reduce, flight_messages, kew_cmd,
                        latest_status, NodeProcess, Probe, REFERENCE, REPO, ros_env, TIMEOUT,
-                       write_params)
+                       write_bag, write_params)
 
 pytestmark = pytest.mark.dds
 
@@ -263,6 +263,20 @@ def test_namespaced_renamed_remapped(tmp_path: Path, domain: int, probe: Probe) 
         assert vals['iru_topic'] == '/veh1/imu' and vals['valve_topic'] == '/veh1/kew/valve_cmd'
         assert int(latest_status(diags, 'kew_estimator: filter')[1]['samples_processed']) > 50
         assert trigger(probe, 'reset', '/veh1/kew2').success
+        # play follows a namespace and a remapping the same way
+        bag = write_bag(tmp_path / 'b', flight_messages(duration=1.0, seed=3))
+        proc = subprocess.run(kew_cmd() + ['play', str(bag), '--wait-timeout', str(TIMEOUT),
+                                           '--ros-args', '-r', '__ns:=/veh1', '-r',
+                                           'kew/iru:=imu'],
+                              env=ros_env(domain), capture_output=True, text=True,
+                              timeout=600, cwd=str(REPO))
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        assert 'on /veh1/imu to 1 subscriber' in proc.stdout, proc.stdout
+        assert 'on /veh1/kew/valve_cmd to 1 subscriber' in proc.stdout, proc.stdout
+        n = len(diags)
+        assert probe.spin_until(lambda: len(diags) >= n + 2
+                                and int(latest_status(diags, 'kew_estimator: filter')[1]
+                                        ['samples_processed']) > 50), node.output()
     finally:
         rc = node.stop()
     assert rc == 0, node.output()
