@@ -18,7 +18,10 @@ PACKAGES = ('kew_estimator', 'msg_adapters')
 #: import name -> distribution name, where the two differ
 DISTRIBUTION = {'yaml': 'pyyaml'}
 #: requirements a module of the package does not import by name
-INDIRECT = {'ros-jazzy-rclpy'}   # rclpy[fastrtps]: the import is `rclpy`, the extra the RMW
+INDIRECT = {'ros-jazzy-rclpy',   # rclpy[fastrtps]: the import is `rclpy`, the extra the RMW
+            'ros-jazzy-lifecycle-msgs'}   # imported by rclpy.lifecycle for the managed node
+#: ROS packages used through another one's import (rclpy.lifecycle: lifecycle_msgs)
+INDIRECT_ROS = {'lifecycle_msgs'}
 
 
 def _imports() -> set[str]:
@@ -51,7 +54,7 @@ def _distribution(module: str) -> str:
     if module in DISTRIBUTION:
         return DISTRIBUTION[module]
     name = module.lower().replace('_', '-')
-    if module.endswith(('_msgs', '_interfaces')) or module == 'rclpy':
+    if module.endswith(('_msgs', '_srvs', '_interfaces')) or module == 'rclpy':
         return f'ros-jazzy-{name}'
     return name
 
@@ -76,5 +79,6 @@ def test_package_xml_declares_every_import() -> None:
                if not {m, f'python3-{m}', _distribution(m)} & (depends | pip)]
     assert missing == []
     ros = {m for m in _imports() if _distribution(m).startswith('ros-jazzy-')}
-    assert sorted(d for d in depends if not d.startswith('python3-')) == sorted(ros), \
+    assert sorted(d for d in depends if not d.startswith('python3-')) \
+        == sorted(ros | INDIRECT_ROS), \
         'ROS exec_depends that nothing imports'
