@@ -772,3 +772,11 @@ def test_play_waits_for_a_subscriber_by_default(tmp_path: Path, domain: int) -> 
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert 'fewer than 1 subscribers' in proc.stderr
     assert 'published' not in proc.stdout
+
+
+def test_monitor_shows_the_lifecycle_state() -> None:
+    """The node's lifecycle state in the filter status is a row of the monitor's table."""
+    from kew_estimator.apps.monitor.state import filter_rows
+
+    rows = filter_rows({'lifecycle_state': 'inactive', 'mass': '100.0'})
+    assert rows[0] == {'label': 'node state', 'value': 'inactive'}

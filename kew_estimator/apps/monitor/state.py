@@ -507,6 +507,8 @@ def health_rows(values: Mapping[str, str], inputs: Optional[_Status],
 def filter_rows(values: Mapping[str, str]) -> list[dict[str, str]]:
     """Return the filter table (``label``, ``value``): switches, NIS, time per mode, mass."""
     rows = []
+    if 'lifecycle_state' in values:   # the managed node's state (active, inactive)
+        rows.append({'label': 'node state', 'value': values['lifecycle_state']})
     if 'switches' in values:
         rows.append({'label': 'freeze/resume switches', 'value': values['switches']})
     nis = _num(values.get('nis_mean_per_dof'))
