@@ -323,7 +323,7 @@ class KewEstimatorNode(LifecycleNode):
         self._make_core()
         # a new flight takes its time epoch from its own first message, as its reduction
         # does (the input decoders on main read it from here)
-        self._epoch_ns: Optional[int] = None
+        self._epoch_ns = None
         self.health.pauses.close()   # its gc callback goes with it
         self.health = InputHealth()
         self.health.topics = {'iru': self.resolve_topic_name(TOPIC_IRU.lstrip('/')),
