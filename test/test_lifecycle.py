@@ -280,3 +280,20 @@ def test_namespaced_renamed_remapped(tmp_path: Path, domain: int, probe: Probe) 
     finally:
         rc = node.stop()
     assert rc == 0, node.output()
+
+
+def test_file_keyed_for_another_name_says_so(tmp_path: Path, domain: int) -> None:
+    """A file keyed ``kew_estimator:`` under ``__ns:=/veh1`` is refused naming the mismatch."""
+    import yaml
+
+    doc = yaml.safe_load(REFERENCE.read_text())
+    path = tmp_path / 'old.yaml'
+    path.write_text(yaml.safe_dump({'kew_estimator': doc['/**']}))
+    proc = subprocess.run(kew_cmd() + ['node', '--ros-args', '--params-file', str(path),
+                                       '-r', '__ns:=/veh1'],
+                          env=ros_env(domain), capture_output=True, text=True,
+                          timeout=TIMEOUT, cwd=str(REPO))
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 2, text
+    assert 'do not match node /veh1/kew_estimator' in text and '/**:' in text, text
+    assert 'Traceback' not in text
