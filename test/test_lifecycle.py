@@ -249,6 +249,11 @@ def test_namespaced_renamed_remapped(tmp_path: Path, domain: int, probe: Probe) 
         iru = probe.publisher('/veh1/imu', Imu)
         valve = probe.publisher('/veh1/kew/valve_cmd', JointState)
         assert state(probe, '/veh1/kew2') == 'active', node.output()
+        # before any input, the inputs status names the topic as resolved
+        assert probe.spin_until(lambda: any(
+            s.name == 'kew_estimator: inputs' for a in diags for s in a.status)), node.output()
+        texts = [s.message for a in diags for s in a.status if s.name == 'kew_estimator: inputs']
+        assert 'no IRU sample on /veh1/imu yet' in texts[0], texts
         assert probe.spin_until(lambda: iru.get_subscription_count() > 0
                                 and valve.get_subscription_count() > 0
                                 and probe.node.count_publishers('/veh1/kew/estimate/cg') > 0
