@@ -180,6 +180,10 @@ def test_bad_file_without_autostart_stays_unconfigured(tmp_path: Path, domain: i
         assert 'vehicle.mass_initial' in node.output()
         assert not transition(probe, 'configure')   # a retry says the same, still alive
         assert node.proc.poll() is None
+        refused = trigger(probe, 'save')
+        assert not refused.success and 'configure it first' in refused.message
+        assert probe.spin_until(lambda: latest_status(diags, 'kew_estimator: node')[1]
+                                .get('service_save_refused') == '1'), node.output()
     finally:
         rc = node.stop()
     assert rc == 0, node.output()
@@ -282,6 +286,8 @@ def test_namespaced_renamed_remapped(tmp_path: Path, domain: int, probe: Probe) 
         assert probe.spin_until(lambda: len(diags) >= n + 2
                                 and int(latest_status(diags, 'kew_estimator: filter')[1]
                                         ['samples_processed']) > 50), node.output()
+        _, vals = latest_status(diags, 'kew_estimator: node')
+        assert (vals['service_reset_calls'], vals['service_reset_refused']) == ('1', '0'), vals
     finally:
         rc = node.stop()
     assert rc == 0, node.output()
