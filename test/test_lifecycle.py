@@ -272,22 +272,35 @@ def test_namespaced_renamed_remapped(tmp_path: Path, domain: int, probe: Probe) 
         assert vals['iru_topic'] == '/veh1/imu' and vals['valve_topic'] == '/veh1/kew/valve_cmd'
         assert int(latest_status(diags, 'kew_estimator: filter')[1]['samples_processed']) > 50
         assert trigger(probe, 'reset', '/veh1/kew2').success
+        # held: the second flight leaves the c.g. at its prior (the rates go on)
+        from std_srvs.srv import SetBool
+
+        held = call(probe, SetBool, '/veh1/kew2/enable_parameter_estimation',
+                    SetBool.Request(data=False))
+        assert held.success and 'held' in held.message, held
+        n_cg = len(cg)
         # play follows a namespace and a remapping the same way
         bag = write_bag(tmp_path / 'b', flight_messages(duration=1.0, seed=3))
-        proc = subprocess.run(kew_cmd() + ['play', str(bag), '--wait-timeout', str(TIMEOUT),
-                                           '--ros-args', '-r', '__ns:=/veh1', '-r',
-                                           'kew/iru:=imu'],
-                              env=ros_env(domain), capture_output=True, text=True,
-                              timeout=600, cwd=str(REPO))
-        assert proc.returncode == 0, proc.stdout + proc.stderr
-        assert 'on /veh1/imu to 1 subscriber' in proc.stdout, proc.stdout
-        assert 'on /veh1/kew/valve_cmd to 1 subscriber' in proc.stdout, proc.stdout
+        proc = subprocess.Popen(kew_cmd() + ['play', str(bag), '--wait-timeout', str(TIMEOUT),
+                                             '--ros-args', '-r', '__ns:=/veh1', '-r',
+                                             'kew/iru:=imu'],
+                                env=ros_env(domain), stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True, cwd=str(REPO))
+        probe.spin_until(lambda: proc.poll() is not None, timeout=600)   # take the estimates
+        out = proc.communicate(timeout=TIMEOUT)[0]
+        assert proc.returncode == 0, out
+        assert 'on /veh1/imu to 1 subscriber' in out, out
+        assert 'on /veh1/kew/valve_cmd to 1 subscriber' in out, out
         n = len(diags)
         assert probe.spin_until(lambda: len(diags) >= n + 2
                                 and int(latest_status(diags, 'kew_estimator: filter')[1]
                                         ['samples_processed']) > 50), node.output()
         _, vals = latest_status(diags, 'kew_estimator: node')
         assert (vals['service_reset_calls'], vals['service_reset_refused']) == ('1', '0'), vals
+        assert vals['parameter_estimation'] == 'false'
+        second = [(m.point.x, m.point.y) for m in cg[n_cg:]]
+        assert len(second) > 50 and len(set(second)) == 1, second[:3]
+        assert len({(m.point.x, m.point.y) for m in cg[:n_cg]}) > 1   # unheld, it moved
     finally:
         rc = node.stop()
     assert rc == 0, node.output()
