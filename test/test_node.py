@@ -182,6 +182,13 @@ def read_topics(bag: Path, topics: list[str]) -> dict[str, list[tuple[int, Any]]
     return out
 
 
+def segment(folder: Path) -> Path:
+    """Return the one record bag the node wrote under ``node.record_bag``."""
+    bags = [p for p in folder.iterdir() if (p / 'metadata.yaml').exists()]
+    assert len(bags) == 1, bags
+    return bags[0]
+
+
 class NodeProcess:
     """``kew-estimator node`` as a subprocess; its output goes to a log file."""
 
@@ -372,8 +379,7 @@ def test_signals_exit_cleanly(tmp_path: Path, domain: int, probe: Probe, sig: in
         rc = node.stop(sig)
     assert rc == 0, node.output()
     assert 'Traceback' not in node.output()
-    assert (rec / 'metadata.yaml').exists()
-    assert read_topics(rec, ['/diagnostics'])['/diagnostics']
+    assert read_topics(segment(rec), ['/diagnostics'])['/diagnostics']
 
 
 @pytest.mark.parametrize('key,value,named', [
@@ -555,6 +561,7 @@ def test_live_equals_offline_reduction(tmp_path: Path, domain: int, case: str) -
     finally:
         rc = node.stop(signal.SIGINT)
     assert rc == 0, node.output()
+    rec = segment(rec)
     live = _estimates(rec)
     diff = _compare(live, offline)
     print(f'live vs offline: {len(live)} samples, max abs difference {diff:.3g}')
@@ -629,7 +636,7 @@ def test_use_sim_time_with_played_clock(tmp_path: Path, domain: int, probe: Prob
     # the record bag's log times are on the bag clock too
     from rosbags.highlevel import AnyReader
 
-    with AnyReader([rec]) as reader:
+    with AnyReader([segment(rec)]) as reader:
         conns = [c for c in reader.connections if c.topic == '/kew/estimate/cg']
         logs = [ns * 1e-9 for _, ns, _ in reader.messages(connections=conns)]
     assert logs and first - 1.0 <= min(logs) and max(logs) <= last + 1.0
@@ -714,3 +721,62 @@ def test_backlog_meter() -> None:
     # a stamp far ahead (a clock jump) gives no negative wait; the busy time bounds it
     assert handle(1.2, 500.0, 0.02) == 0.0
     assert handle(1.22, 0.0, 0.02) == pytest.approx(0.22)
+
+
+def test_node_settings_lifecycle_keys() -> None:
+    """``node.autostart`` is a bool, true by default; ``node.save_dir`` a path string."""
+    from kew_estimator.core.params import ParamError
+    from kew_estimator.ros.settings import node_settings
+
+    assert node_settings(None).autostart is True
+    assert node_settings({'autostart': False}).autostart is False
+    assert node_settings({'save_dir': '/data/saves'}).save_dir == '/data/saves'
+    for key, bad in (('autostart', 'no'), ('autostart', 1), ('save_dir', 3)):
+        with pytest.raises(ParamError, match=f'node.{key}'):
+            node_settings({key: bad})
+
+
+def test_node_help_prints_usage() -> None:
+    """``kew-estimator node --help`` prints the usage and exits 0, without ROS."""
+    proc = subprocess.run(kew_cmd() + ['node', '--help'], capture_output=True, text=True,
+                          timeout=TIMEOUT, cwd=str(REPO))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith('usage: kew-estimator node')
+    assert 'refusing' not in proc.stdout + proc.stderr
+
+
+def test_flight_log_is_bounded(tmp_path: Path) -> None:
+    """The inputs kept for ``~/save`` stop at the limit, and ``~/save`` then says why."""
+    from kew_estimator.ros.flightlog import FlightLog
+    from kew_estimator.ros.settings import NodeError
+
+    log = FlightLog(limit=3)
+    with pytest.raises(NodeError, match='no IRU sample'):
+        log.save(None, str(tmp_path))
+    for k in range(4):
+        log.add('/kew/iru', b'x', k)
+    assert log.overflow and not log.messages
+    with pytest.raises(NodeError, match='record bag'):
+        log.save(None, str(tmp_path))
+    off = FlightLog(keep=False)
+    off.add('/kew/iru', b'x', 0)
+    assert not off.messages
+
+
+def test_play_waits_for_a_subscriber_by_default(tmp_path: Path, domain: int) -> None:
+    """Without subscribers ``play`` publishes nothing and says so, rather than lose a start."""
+    bag = write_bag(tmp_path / 'b', flight_messages(duration=0.2))
+    proc = subprocess.run(kew_cmd() + ['play', str(bag), '--wait-timeout', '2'],
+                          env=ros_env(domain), capture_output=True, text=True,
+                          timeout=TIMEOUT, cwd=str(REPO))
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert 'fewer than 1 subscribers' in proc.stderr
+    assert 'published' not in proc.stdout
+
+
+def test_monitor_shows_the_lifecycle_state() -> None:
+    """The node's lifecycle state in the filter status is a row of the monitor's table."""
+    from kew_estimator.apps.monitor.state import filter_rows
+
+    rows = filter_rows({'lifecycle_state': 'inactive', 'mass': '100.0'})
+    assert rows[0] == {'label': 'node state', 'value': 'inactive'}

@@ -607,6 +607,8 @@ def filter_rows(values: Mapping[str, str], t0: Optional[float] = None
     list of dict
     """
     rows = []
+    if 'lifecycle_state' in values:   # the managed node's state (active, inactive)
+        rows.append({'label': 'node state', 'value': values['lifecycle_state']})
     if 'switches' in values:
         rows.append({'label': 'freeze/resume switches', 'value': values['switches']})
     nis = _num(values.get('nis_mean_per_dof'))
