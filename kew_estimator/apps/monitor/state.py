@@ -21,6 +21,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
+from pathlib import PurePath
 from typing import Any, Callable, Mapping, Optional, Sequence
 
 from kew_estimator.apps.monitor.config import MonitorConfig, assess
@@ -301,6 +302,8 @@ class MonitorState:
             latest estimate's ``elapsed_s`` from it), ``estimate``, ``cg``, ``filter``,
             ``inputs``, ``banner``, ``staleness``, ``verdict``, ``health``,
             ``filter_rows``, ``counts``, ``node_restarts``.
+            ``config.source`` is the parameter file's name only: where it lies on
+            the server is none of a client's business.
         """
         with self._lock:
             now = self._clock()
@@ -338,7 +341,7 @@ class MonitorState:
             'server': {'instance': self.instance, 'uptime_s': now - self._started,
                        'wall_time': time.time()},
             'config': {'tolerance': cfg.tolerance, 'nominal': cfg.nominal,
-                       'sigma_factor': cfg.sigma_factor, 'source': cfg.source,
+                       'sigma_factor': cfg.sigma_factor, 'source': PurePath(cfg.source).name,
                        'stale_after_s': self.stale_after,
                        'diag_stale_after_s': self.diag_stale_after},
             'flight': out_flight,
