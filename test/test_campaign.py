@@ -283,6 +283,8 @@ def test_a_worker_killed_mid_flight_loses_nothing(fleet, dask_cluster, tmp_path)
         while killed is None and time.monotonic() < deadline and proc.poll() is None:
             partial = out / 'flights' / '.partial'
             for entry in (partial.iterdir() if partial.is_dir() else ()):
+                if entry.name.startswith('.'):
+                    continue        # the reduction's own staging folder beside it
                 pid = int(entry.name.split('.')[1])
                 if pid in pids:
                     os.kill(pid, signal.SIGKILL)
