@@ -156,11 +156,15 @@ def test_faulted_flight_live_with_publisher_killed(tmp_path: Path, domain: int  
         first.kill()   # SIGKILL: no goodbye to DDS, messages in flight may be lost
         first.wait(timeout=TIMEOUT)
         last = max(map(stamp_ns, seen))
-        # the player is gone longer than the node's input timeout: an outage
+        # the player is gone longer than the node's input timeout: an outage, which with
+        # both topics quiet together reads as the end of the inputs (OK, issue 21)
         n = len(diags)
-        assert probe.spin_until(lambda: len(diags) >= n + 2
-                                and latest_status(diags, 'kew_estimator: inputs')[0]
-                                == b'\x02'), node.output()
+
+        def ended() -> bool:
+            lvl, vals = latest_status(diags, 'kew_estimator: inputs')
+            return lvl == b'\x00' and float(vals['iru_age_s']) > 1.0
+
+        assert probe.spin_until(lambda: len(diags) >= n + 2 and ended()), node.output()
         # restarted on the rest of the flight, 100 ms before what the node last had
         rest = [m for m in msgs if m[3] > last - NS // 10]
         second = play(write_raw_bag(tmp_path / 'rest', rest))

@@ -299,24 +299,34 @@ class InputHealth:
         if silent and not self._iru_silent and math.isfinite(iru_age):
             self.iru_outages += 1   # the IRU stream stopped after it had started
         self._iru_silent = silent
-        if silent:
-            level = 2
-            iru = self.topics['iru']
-            text = (f'no IRU sample on {iru} for {iru_age:.1f} s'
-                    if math.isfinite(iru_age) else f'no IRU sample on {iru} yet')
-        elif valve_age > timeout:
-            level = 1
-            up = time.monotonic() - self.start
-            valve = self.topics['valve']
-            text = (f'no valve command on {valve} for {min(valve_age, up):.1f} s: '
-                    'body rates are estimated, c.g. and misalignments are not')
-        else:
-            level, text = 0, 'IRU samples and valve commands arriving'
+        level, text = self._silence(timeout, iru_age, valve_age)
         level, text = self._degraded(level, text, now - self.last_shed <= timeout)
         vals = [('iru_age_s', f'{iru_age:.3f}'), ('valve_age_s', f'{valve_age:.3f}')]
         vals += [(k, v) for k, v in values
                  if k in _INPUT_KEYS or k.startswith(('rejected_adapter_', 'error_'))]
         return Status(level=level, name='kew_estimator: inputs', message=text, values=vals)
+
+    def _silence(self, timeout: float, iru_age: float, valve_age: float) -> tuple[int, str]:
+        """
+        Return the level and text of the inputs' ages.
+
+        Both topics falling quiet within one timeout of each other, after both had
+        flowed, is the end of a flight (or of a player): nothing the crew must act on,
+        so it is OK. One topic quiet while the other flows, or the valve commands gone
+        well before the IRU, is a fault.
+        """
+        iru, valve = self.topics['iru'], self.topics['valve']
+        if iru_age > timeout:
+            if math.isfinite(iru_age) and timeout < valve_age <= iru_age + timeout:
+                return 0, (f'inputs ended: no IRU sample on {iru} nor valve command on '
+                           f'{valve} for {iru_age:.1f} s')
+            return 2, (f'no IRU sample on {iru} for {iru_age:.1f} s'
+                       if math.isfinite(iru_age) else f'no IRU sample on {iru} yet')
+        if valve_age > timeout:
+            up = time.monotonic() - self.start
+            return 1, (f'no valve command on {valve} for {min(valve_age, up):.1f} s: '
+                       'body rates are estimated, c.g. and misalignments are not')
+        return 0, 'IRU samples and valve commands arriving'
 
     def _degraded(self, level: int, text: str, shedding: bool) -> tuple[int, str]:
         """Add late, shed and malformed counts to an OK text; shedding now is a WARN."""
