@@ -641,30 +641,25 @@ def _fail(reason: str, code: int) -> int:
 
 
 class _Progress:
-    """Cheap one-line progress on stderr: percent of the bag's span and samples/s."""
+    """The progress line of ``reduce``: percent of the bag's span read and samples/s."""
 
     def __init__(self, enabled: bool) -> None:
-        self.enabled = enabled
-        self.t0 = time.monotonic()
-        self.next = self.t0 + 0.5
-        self.shown = False
+        from kew_estimator.apps.progress import ProgressLine
+
+        self.line = ProgressLine(PROG, enabled=enabled)
+        self.enabled = self.line.enabled
 
     def update(self, frac: float, samples: int) -> None:
-        now = time.monotonic()
-        if now < self.next:
-            return
-        self.next = now + 0.5
-        pct = f'{100 * frac:5.1f}%' if math.isfinite(frac) else '  ?  '
-        rate = samples / max(now - self.t0, 1e-9)
-        sys.stderr.write(f'\r{PROG}: {pct}  {samples} samples  {rate:,.0f} samples/s ')
-        sys.stderr.flush()
-        self.shown = True
+        """Show ``samples`` filtered with ``frac`` of the bag read."""
+        rate = samples / max(time.monotonic() - self.line.t0, 1e-9)
+        # the reader runs ahead of the filter: once the whole bag is read every update
+        # is drawn, so that the line never stays at a count short of the last
+        self.line.update('filtering', frac, f'{samples} samples  {rate:,.0f} samples/s',
+                         force=math.isfinite(frac) and frac >= 0.9995)
 
     def close(self) -> None:
-        if self.shown:
-            sys.stderr.write('\r' + ' ' * 72 + '\r')
-            sys.stderr.flush()
-            self.shown = False
+        """Clear the line."""
+        self.line.close()
 
 
 def _rejection_warnings(processed: int, rejected: dict[str, int]) -> list[str]:

@@ -137,6 +137,8 @@ def _messages(bag: Path, topics: Sequence[str]) -> tuple[list, dict]:
     """Read the bag's input messages as (log time ns, topic, CDR bytes), log-time order."""
     from rosbags.highlevel import AnyReader
 
+    if not bag.exists():
+        raise PlayError(f'{bag}: no such bag')
     try:
         reader_cm = AnyReader([bag])
         reader = reader_cm.__enter__()
@@ -200,7 +202,18 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy,
                            qos_profile_sensor_data)
 
-    rclpy.init(args=['kew_estimator_play'] + ros_args)
+    from kew_estimator.ros.startup import unreadable_params_file
+
+    bad = unreadable_params_file(ros_args)
+    if bad:
+        print(f'kew-estimator play: {bad}', file=sys.stderr)
+        return 1
+    try:
+        rclpy.init(args=['kew_estimator_play'] + ros_args)
+    except Exception as exc:  # rclpy raises RCLError and others for a bad command line
+        print(f'kew-estimator play: cannot start ROS 2: {" ".join(str(exc).split())}',
+              file=sys.stderr)
+        return 1
     node = rclpy.create_node('kew_estimator_play')
     status = 0
     try:
@@ -223,11 +236,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             if status:
                 return status
             time.sleep(max(args.settle, 0.0))
+        from kew_estimator.apps.progress import ProgressLine
+
         n = 0
-        while True:
-            n += _play_once(node, pubs, clock_pub, messages, args)
-            if not args.loop or not rclpy.ok():
-                break
+        with ProgressLine('kew-estimator play', enabled=None if not args.quiet else False,
+                          ticker=True) as line:
+            while True:
+                n += _play_once(node, pubs, clock_pub, messages, args, line)
+                if not args.loop or not rclpy.ok():
+                    break
         for pub in pubs.values():
             pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5.0))
         if not args.quiet:
@@ -268,7 +285,8 @@ def _wait_subscribers(node: Any, pubs: dict, n: int, timeout: float) -> int:
     return 130
 
 
-def _play_once(node: Any, pubs: dict, clock_pub: Any, messages: list, args: Any) -> int:
+def _play_once(node: Any, pubs: dict, clock_pub: Any, messages: list, args: Any,
+               line: Any) -> int:
     """Publish ``messages`` once with their log timing; return how many were sent."""
     import rclpy
 
@@ -293,6 +311,7 @@ def _play_once(node: Any, pubs: dict, clock_pub: Any, messages: list, args: Any)
             last_clock = stamp_ns
         pubs[topic].publish(data)
         sent += 1
+        line.update('playing', sent / len(messages), f'{sent} of {len(messages)} messages')
     return sent
 
 

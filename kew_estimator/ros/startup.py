@@ -76,6 +76,22 @@ def coerce_mixed_lists(args: Sequence[str]) -> tuple[list[str], list[str]]:
     return out, temps
 
 
+def unreadable_params_file(args: Sequence[str]) -> Optional[str]:
+    """
+    Return one line naming a ``--params-file`` that cannot be read, else None.
+
+    rcl logs its own error and raises on such a file; checked first, the command can say
+    it once, in its own words.
+    """
+    for path in params_files(args):
+        try:
+            with open(path, 'rb'):
+                pass
+        except OSError as exc:
+            return f'{path}: cannot read parameter file ({exc.strerror or exc})'
+    return None
+
+
 def init_error(exc: Exception, args: Sequence[str], node_name: str) -> str:
     """
     Return one line for an ``rclpy.init`` failure, naming the key when the loader can.

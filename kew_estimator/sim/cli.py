@@ -17,6 +17,7 @@ import sys
 import time
 from typing import Optional, Sequence
 
+from kew_estimator.apps.progress import ProgressLine
 from kew_estimator.sim.api import simulate_flight
 from kew_estimator.sim.flight import CASES, SimError, Truth
 
@@ -127,11 +128,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     control=ControlOptions(divert_mode=args.divert_mode))
         if args.iru_lag:
             over['iru_lag'] = args.iru_lag
-        t0 = time.perf_counter()
-        result = simulate_flight(params, args.case, truth=truth, **over)
-        elapsed = time.perf_counter() - t0
-        bag = write_bag(result, args.out)
-        js, _ = write_truth(result, bag, history=not args.no_history)
+        with ProgressLine('kew-estimator simulate', ticker=True) as line:
+            line.update(f'simulating a {args.duration:g}-s flight')
+            t0 = time.perf_counter()
+            result = simulate_flight(params, args.case, truth=truth, **over)
+            elapsed = time.perf_counter() - t0
+            line.update('writing the bag')
+            bag = write_bag(result, args.out)
+            line.update('writing the truth')
+            js, _ = write_truth(result, bag, history=not args.no_history)
     except (ParamError, SimError, ValueError) as exc:
         print(f'kew-estimator simulate: {exc}', file=sys.stderr)
         return 2

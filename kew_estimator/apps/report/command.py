@@ -10,6 +10,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
+from kew_estimator.apps.progress import ProgressLine
 from kew_estimator.apps.report.common import AXES6, FIG_DIR, HTML_NAME, PROG, ReportError
 from kew_estimator.apps.report.figures import draw_figures
 from kew_estimator.apps.report.inputs import (Flight, ParamInfo, param_info, truth_history,
@@ -79,7 +80,14 @@ def write_report(out_dir: str | Path, bag: Optional[str | Path] = None,
     ReportError
         When ``out_dir`` is not a reduction or the report cannot be written.
     """
-    out_dir = Path(out_dir)
+    with ProgressLine(PROG, ticker=True) as line:
+        return _write_report(Path(out_dir), bag, params, line)
+
+
+def _write_report(out_dir: Path, bag: Optional[str | Path], params: Any,
+                  line: ProgressLine) -> Path:
+    """Do :func:`write_report`, showing each stage on ``line``."""
+    line.update('reading the estimates', 0.0)
     summary = load_summary(out_dir)
     names = [n for n in (summary.get('states') or list(summary['final'])) if isinstance(n, str)]
     fl = read_estimates(out_dir / 'estimates.csv', _wanted_columns(names))
@@ -89,9 +97,13 @@ def write_report(out_dir: str | Path, bag: Optional[str | Path] = None,
     info = param_info(summary, params)
     period = _sample_period(info, fl)
     hist, hist_t0 = truth_history(summary, out_dir, Path(bag) if bag is not None else None)
+    line.update('innovation statistics', 0.2)
     st = innovation_stats(fl)
+    line.update('drawing the figures', 0.3)
     figs = draw_figures(fl, summary, period, names, info.params, hist, hist_t0)
+    line.update('rendering the page', 0.9)
     page = render(summary, info, out_dir, fl, period, st, figs).encode('utf-8')
+    line.update('writing', 0.95)
     fig_dir = out_dir / FIG_DIR
     try:
         fig_dir.mkdir(exist_ok=True)
