@@ -16,14 +16,22 @@ from typing import Any
 
 import pytest
 
-from test_node import (kew_cmd, NodeProcess, probe, Probe, REPO, ros_env,  # noqa: F401
-                       TIMEOUT, write_params)
+from test_node import (kew_cmd, NodeProcess, Probe, REPO, ros_env, TIMEOUT,  # noqa: F401
+                       write_params)
 
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 CASE3 = REPO / 'bags' / 'case3'
 #: s, the node's input timeout in these tests (the default 2 s would only lengthen them)
 INPUT_TIMEOUT = 1.0
+
+
+@pytest.fixture
+def probe(domain: int):
+    """A test-side participant on the test's domain."""
+    p = Probe(domain)
+    yield p
+    p.close()
 
 
 def _cut_valve_bag(path: Path, after: float) -> Path:

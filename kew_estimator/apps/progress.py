@@ -1,8 +1,8 @@
 # Copyright 2026 kew_estimator developers. Apache License 2.0.
-"""
+r"""
 One progress line on stderr for long commands: stage, fraction and elapsed time.
 
-Shown only when stderr is a terminal: a ``\\r`` line redrawn at most every ``period`` s
+Shown only when stderr is a terminal: a ``\r`` line redrawn at most every ``period`` s
 (and by a background ticker, so that a long single step still shows its elapsed time),
 cleared when the work ends. When stderr is not a terminal nothing is written at all, so
 logs and pipes get only the commands' final lines.

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from typing import Optional, Sequence
+from typing import NoReturn, Optional, Sequence
 
 from kew_estimator.apps.progress import ProgressLine
 from kew_estimator.sim.api import simulate_flight
@@ -25,7 +25,7 @@ from kew_estimator.sim.flight import CASES, SimError, Truth
 class _Parser(argparse.ArgumentParser):
     """Argument parser whose errors are one line on stderr and exit status 2."""
 
-    def error(self, message: str) -> None:  # noqa: D102 - argparse hook
+    def error(self, message: str) -> NoReturn:  # noqa: D102 - argparse hook
         print(f'kew-estimator simulate: {message}', file=sys.stderr)
         raise SystemExit(2)
 
