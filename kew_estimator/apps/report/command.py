@@ -55,7 +55,7 @@ def _write(path: Path, data: bytes) -> None:
 
 
 def write_report(out_dir: str | Path, bag: Optional[str | Path] = None,
-                 params: Any = None) -> Path:
+                 params: Any = None, progress: Optional[ProgressLine] = None) -> Path:
     """
     Write ``report.html`` and ``report/*.png`` of a reduction.
 
@@ -69,6 +69,9 @@ def write_report(out_dir: str | Path, bag: Optional[str | Path] = None,
     params : Params or str or Path, optional
         The run's parameters (the object ``reduce`` loaded, or a file); by default the
         file named in ``summary.json``. It is shown only when its sha256 matches.
+    progress : ProgressLine, optional
+        Where to show each stage (the command's terminal line); by default nothing is
+        shown.
 
     Returns
     -------
@@ -80,8 +83,8 @@ def write_report(out_dir: str | Path, bag: Optional[str | Path] = None,
     ReportError
         When ``out_dir`` is not a reduction or the report cannot be written.
     """
-    with ProgressLine(PROG, ticker=True) as line:
-        return _write_report(Path(out_dir), bag, params, line)
+    line = ProgressLine(PROG, enabled=False) if progress is None else progress
+    return _write_report(Path(out_dir), bag, params, line)
 
 
 def _write_report(out_dir: Path, bag: Optional[str | Path], params: Any,
@@ -146,7 +149,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
     t0 = time.monotonic()
     try:
-        path = write_report(args.dir, bag=args.bag, params=args.params)
+        with ProgressLine(PROG, ticker=True) as line:
+            path = write_report(args.dir, bag=args.bag, params=args.params, progress=line)
     except ReportError as exc:
         print(f'{PROG}: {exc}', file=sys.stderr)
         return EXIT_FAIL
