@@ -9,6 +9,7 @@ flight and after it.
 """
 from __future__ import annotations
 
+import math
 import signal
 import subprocess
 from pathlib import Path
@@ -18,8 +19,6 @@ import pytest
 
 from test_node import (kew_cmd, NodeProcess, Probe, REPO, ros_env, TIMEOUT,  # noqa: F401
                        write_params)
-
-pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 CASE3 = REPO / 'bags' / 'case3'
 #: s, the node's input timeout in these tests (the default 2 s would only lengthen them)
@@ -96,6 +95,8 @@ def _play_flight(tmp_path: Path, domain: int, probe: Probe, bag: Path) -> tuple[
     return during, after
 
 
+@pytest.mark.dds
+@pytest.mark.slow
 def test_nominal_flight_ends_without_warn(tmp_path: Path, domain: int, probe: Probe) -> None:
     """Case 3 played into the node: once the inputs end, every status is OK."""
     from diagnostic_msgs.msg import DiagnosticStatus
@@ -108,6 +109,8 @@ def test_nominal_flight_ends_without_warn(tmp_path: Path, domain: int, probe: Pr
     assert inputs.startswith('inputs ended'), inputs
 
 
+@pytest.mark.dds
+@pytest.mark.slow
 def test_valve_stopping_mid_flight_still_warns(tmp_path: Path, domain: int,
                                                probe: Probe) -> None:
     """Valve commands gone after 4 s of 10: WARN while the IRU flows, and after the end."""
@@ -120,3 +123,26 @@ def test_valve_stopping_mid_flight_still_warns(tmp_path: Path, domain: int,
     last = _levels(after[-1])
     assert last['kew_estimator: inputs'] >= DiagnosticStatus.WARN, last
     assert last['kew_estimator: filter'] >= DiagnosticStatus.WARN, last
+
+
+@pytest.mark.parametrize('iru_age, valve_age, level, start', [
+    (0.1, 0.1, 0, 'IRU samples and valve commands arriving'),
+    (0.1, 3.0, 1, 'no valve command'),
+    (3.0, 3.01, 0, 'inputs ended'),        # both quiet together: the end of a flight
+    (3.0, 2.99, 0, 'inputs ended'),        # the last valve message just after the IRU's
+    (3.0, 0.1, 2, 'no IRU sample'),        # valve commands still flowing
+    (3.0, 9.0, 2, 'no IRU sample'),        # valve commands gone long before the IRU
+    (3.0, math.inf, 2, 'no IRU sample'),   # no valve command ever
+    (math.inf, math.inf, 2, 'no IRU sample'),
+])
+def test_inputs_silence_levels(iru_age: float, valve_age: float, level: int,
+                               start: str) -> None:
+    """The levels of the input ages, the end of a flight told from a fault."""
+    from kew_estimator.ros.health import InputHealth
+
+    health = InputHealth()
+    try:
+        got, text = health._silence(INPUT_TIMEOUT, iru_age, valve_age)
+    finally:
+        health.pauses.close()
+    assert (got, text[:len(start)]) == (level, start), text
