@@ -13,7 +13,8 @@ Attitude is a unit quaternion ``q = [w, x, y, z]`` rotating body vectors into th
 inertial frame (``R(q) = T^T`` of ICD section 1), ``q' = q (x) [0, w_body] / 2``.
 Rates follow Euler's equations with the gyroscopic terms; like the ICD (and the
 estimator) the variable-mass term ``I' w`` is neglected. The rotational state is
-integrated with classical RK4 in scalar Python: the only nonlinearity (gyroscopic
+integrated with classical RK4 in a scalar loop, compiled with numba when available
+(``KEW_NO_JIT=1`` runs the same code as plain Python): the only nonlinearity (gyroscopic
 coupling) is cheap and the moments and inertias at the stage times are precomputed,
 vectorised, from the exact thrust histories.
 """
@@ -24,6 +25,7 @@ from typing import Sequence
 
 import numpy as np
 
+from kew_estimator.core._jit import jit
 from kew_estimator.core.params import Params
 
 
@@ -152,6 +154,106 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     return R
 
 
+@jit
+def body_rates_dot(p: float, q: float, r: float, Mx: float, My: float, Mz: float,
+                   Ix: float, Iy: float, Iz: float) -> tuple[float, float, float]:
+    """
+    Euler's equations: angular accelerations of principal axes, rad/s^2.
+
+    Parameters
+    ----------
+    p, q, r : float
+        Body rates, rad/s.
+    Mx, My, Mz : float
+        Body moments about the c.g., N m.
+    Ix, Iy, Iz : float
+        Principal inertias, kg m^2.
+
+    Returns
+    -------
+    tuple of 3 float
+    """
+    return ((Mx + (Iy - Iz) * q * r) / Ix,
+            (My + (Iz - Ix) * r * p) / Iy,
+            (Mz + (Ix - Iy) * p * q) / Iz)
+
+
+@jit
+def quat_dot(a: float, b: float, c: float, d: float, p: float, q: float, r: float
+             ) -> tuple[float, float, float, float]:
+    """
+    Quaternion derivative ``q (x) [0, w] / 2`` of ``[a, b, c, d]`` at body rates ``w``.
+
+    Parameters
+    ----------
+    a, b, c, d : float
+        Quaternion [w, x, y, z].
+    p, q, r : float
+        Body rates, rad/s.
+
+    Returns
+    -------
+    tuple of 4 float
+    """
+    return (0.5 * (-b * p - c * q - d * r),
+            0.5 * (a * p + c * r - d * q),
+            0.5 * (a * q - b * r + d * p),
+            0.5 * (a * r + b * q - c * p))
+
+
+@jit
+def _rk4_nodes(t: np.ndarray, Mn: np.ndarray, Mm: np.ndarray, In: np.ndarray,
+               Im: np.ndarray, w0: np.ndarray, q0: np.ndarray,
+               W: np.ndarray, WD: np.ndarray, Q: np.ndarray) -> None:
+    """RK4 of :func:`integrate_rotation`, writing into ``W``, ``WD`` and ``Q``."""
+    p, qr, r = w0[0], w0[1], w0[2]
+    a, b, c, d = q0[0], q0[1], q0[2], q0[3]
+    n = t.size - 1
+    W[0, 0], W[0, 1], W[0, 2] = p, qr, r
+    Q[0, 0], Q[0, 1], Q[0, 2], Q[0, 3] = a, b, c, d
+    for j in range(n):
+        h = t[j + 1] - t[j]
+        h2 = 0.5 * h
+        # stage 1
+        k1p, k1q, k1r = body_rates_dot(p, qr, r, Mn[j, 0], Mn[j, 1], Mn[j, 2],
+                                       In[j, 0], In[j, 1], In[j, 2])
+        WD[j, 0], WD[j, 1], WD[j, 2] = k1p, k1q, k1r
+        l1a, l1b, l1c, l1d = quat_dot(a, b, c, d, p, qr, r)
+        # stage 2
+        p2, q2, r2 = p + h2 * k1p, qr + h2 * k1q, r + h2 * k1r
+        a2, b2, c2, d2 = a + h2 * l1a, b + h2 * l1b, c + h2 * l1c, d + h2 * l1d
+        k2p, k2q, k2r = body_rates_dot(p2, q2, r2, Mm[j, 0], Mm[j, 1], Mm[j, 2],
+                                       Im[j, 0], Im[j, 1], Im[j, 2])
+        l2a, l2b, l2c, l2d = quat_dot(a2, b2, c2, d2, p2, q2, r2)
+        # stage 3
+        p3, q3, r3 = p + h2 * k2p, qr + h2 * k2q, r + h2 * k2r
+        a3, b3, c3, d3 = a + h2 * l2a, b + h2 * l2b, c + h2 * l2c, d + h2 * l2d
+        k3p, k3q, k3r = body_rates_dot(p3, q3, r3, Mm[j, 0], Mm[j, 1], Mm[j, 2],
+                                       Im[j, 0], Im[j, 1], Im[j, 2])
+        l3a, l3b, l3c, l3d = quat_dot(a3, b3, c3, d3, p3, q3, r3)
+        # stage 4
+        p4, q4, r4 = p + h * k3p, qr + h * k3q, r + h * k3r
+        a4, b4, c4, d4 = a + h * l3a, b + h * l3b, c + h * l3c, d + h * l3d
+        k4p, k4q, k4r = body_rates_dot(p4, q4, r4, Mn[j + 1, 0], Mn[j + 1, 1], Mn[j + 1, 2],
+                                       In[j + 1, 0], In[j + 1, 1], In[j + 1, 2])
+        l4a, l4b, l4c, l4d = quat_dot(a4, b4, c4, d4, p4, q4, r4)
+        h6 = h / 6.0
+        p += h6 * (k1p + 2 * (k2p + k3p) + k4p)
+        qr += h6 * (k1q + 2 * (k2q + k3q) + k4q)
+        r += h6 * (k1r + 2 * (k2r + k3r) + k4r)
+        a += h6 * (l1a + 2 * (l2a + l3a) + l4a)
+        b += h6 * (l1b + 2 * (l2b + l3b) + l4b)
+        c += h6 * (l1c + 2 * (l2c + l3c) + l4c)
+        d += h6 * (l1d + 2 * (l2d + l3d) + l4d)
+        # RK4 does not preserve the norm; renormalising each step keeps it exact
+        nrm = 1.0 / math.sqrt(a * a + b * b + c * c + d * d)
+        a, b, c, d = a * nrm, b * nrm, c * nrm, d * nrm
+        W[j + 1, 0], W[j + 1, 1], W[j + 1, 2] = p, qr, r
+        Q[j + 1, 0], Q[j + 1, 1], Q[j + 1, 2], Q[j + 1, 3] = a, b, c, d
+    WD[n, 0], WD[n, 1], WD[n, 2] = body_rates_dot(p, qr, r, Mn[n, 0], Mn[n, 1], Mn[n, 2],
+                                                  In[n, 0], In[n, 1], In[n, 2])
+
+
 def integrate_rotation(t: np.ndarray, M_node: np.ndarray, M_mid: np.ndarray,
                        I_node: np.ndarray, I_mid: np.ndarray, w0: np.ndarray | Sequence[float],
                        q0: np.ndarray | Sequence[float]
@@ -181,70 +283,14 @@ def integrate_rotation(t: np.ndarray, M_node: np.ndarray, M_mid: np.ndarray,
     q : ndarray, shape (n + 1, 4)
         Unit quaternions at the nodes.
     """
-    hs = np.diff(t).tolist()
-    Mn = M_node.tolist()
-    Mm = M_mid.tolist()
-    In = I_node.tolist()
-    Im = I_mid.tolist()
-    p, qr, r = (float(x) for x in w0)
-    a, b, c, d = (float(x) for x in q0)
-    n = len(hs)
-    W = [(p, qr, r)] * (n + 1)
-    WD = [None] * (n + 1)
-    Q = [(a, b, c, d)] * (n + 1)
+    t = np.ascontiguousarray(t, dtype=float)
+    n = t.size - 1
+    W = np.empty((n + 1, 3))
+    WD = np.empty((n + 1, 3))
+    Q = np.empty((n + 1, 4))
 
-    def rates(p: float, q: float, r: float, M: list, Iv: list) -> tuple[float, float, float]:
-        Ix, Iy, Iz = Iv
-        return ((M[0] + (Iy - Iz) * q * r) / Ix,
-                (M[1] + (Iz - Ix) * r * p) / Iy,
-                (M[2] + (Ix - Iy) * p * q) / Iz)
-
-    for j in range(n):
-        h = hs[j]
-        h2 = 0.5 * h
-        # stage 1
-        k1p, k1q, k1r = rates(p, qr, r, Mn[j], In[j])
-        WD[j] = (k1p, k1q, k1r)
-        l1a = 0.5 * (-b * p - c * qr - d * r)
-        l1b = 0.5 * (a * p + c * r - d * qr)
-        l1c = 0.5 * (a * qr - b * r + d * p)
-        l1d = 0.5 * (a * r + b * qr - c * p)
-        # stage 2
-        p2, q2, r2 = p + h2 * k1p, qr + h2 * k1q, r + h2 * k1r
-        a2, b2, c2, d2 = a + h2 * l1a, b + h2 * l1b, c + h2 * l1c, d + h2 * l1d
-        k2p, k2q, k2r = rates(p2, q2, r2, Mm[j], Im[j])
-        l2a = 0.5 * (-b2 * p2 - c2 * q2 - d2 * r2)
-        l2b = 0.5 * (a2 * p2 + c2 * r2 - d2 * q2)
-        l2c = 0.5 * (a2 * q2 - b2 * r2 + d2 * p2)
-        l2d = 0.5 * (a2 * r2 + b2 * q2 - c2 * p2)
-        # stage 3
-        p3, q3, r3 = p + h2 * k2p, qr + h2 * k2q, r + h2 * k2r
-        a3, b3, c3, d3 = a + h2 * l2a, b + h2 * l2b, c + h2 * l2c, d + h2 * l2d
-        k3p, k3q, k3r = rates(p3, q3, r3, Mm[j], Im[j])
-        l3a = 0.5 * (-b3 * p3 - c3 * q3 - d3 * r3)
-        l3b = 0.5 * (a3 * p3 + c3 * r3 - d3 * q3)
-        l3c = 0.5 * (a3 * q3 - b3 * r3 + d3 * p3)
-        l3d = 0.5 * (a3 * r3 + b3 * q3 - c3 * p3)
-        # stage 4
-        p4, q4, r4 = p + h * k3p, qr + h * k3q, r + h * k3r
-        a4, b4, c4, d4 = a + h * l3a, b + h * l3b, c + h * l3c, d + h * l3d
-        k4p, k4q, k4r = rates(p4, q4, r4, Mn[j + 1], In[j + 1])
-        l4a = 0.5 * (-b4 * p4 - c4 * q4 - d4 * r4)
-        l4b = 0.5 * (a4 * p4 + c4 * r4 - d4 * q4)
-        l4c = 0.5 * (a4 * q4 - b4 * r4 + d4 * p4)
-        l4d = 0.5 * (a4 * r4 + b4 * q4 - c4 * p4)
-        h6 = h / 6.0
-        p += h6 * (k1p + 2 * (k2p + k3p) + k4p)
-        qr += h6 * (k1q + 2 * (k2q + k3q) + k4q)
-        r += h6 * (k1r + 2 * (k2r + k3r) + k4r)
-        a += h6 * (l1a + 2 * (l2a + l3a) + l4a)
-        b += h6 * (l1b + 2 * (l2b + l3b) + l4b)
-        c += h6 * (l1c + 2 * (l2c + l3c) + l4c)
-        d += h6 * (l1d + 2 * (l2d + l3d) + l4d)
-        # RK4 does not preserve the norm; renormalising each step keeps it exact
-        nrm = 1.0 / math.sqrt(a * a + b * b + c * c + d * d)
-        a, b, c, d = a * nrm, b * nrm, c * nrm, d * nrm
-        W[j + 1] = (p, qr, r)
-        Q[j + 1] = (a, b, c, d)
-    WD[n] = rates(p, qr, r, Mn[n], In[n])
-    return np.array(W), np.array(WD), np.array(Q)
+    def arr(x: np.ndarray | Sequence[float], shape: tuple[int, ...]) -> np.ndarray:
+        return np.ascontiguousarray(np.asarray(x, dtype=float).reshape(shape))
+    _rk4_nodes(t, arr(M_node, (n + 1, 3)), arr(M_mid, (n, 3)), arr(I_node, (n + 1, 3)),
+               arr(I_mid, (n, 3)), arr(w0, (3,)), arr(q0, (4,)), W, WD, Q)
+    return W, WD, Q
