@@ -75,19 +75,7 @@ class StepResponse:
         ndarray
             s(tau), same shape as ``tau``.
         """
-        tau = np.asarray(tau, dtype=float)
-        x = np.clip(tau, 0.0, self.settle_time)
-        if self._kind == 'under':
-            a = self.zeta * self.wn
-            wdx = self.wd * x
-            s = 1.0 - np.exp(-a * x) * (np.cos(wdx) + (a / self.wd) * np.sin(wdx))
-        elif self._kind == 'critical':
-            s = 1.0 - np.exp(-self.wn * x) * (1.0 + self.wn * x)
-        else:
-            p1, p2 = self.p1, self.p2
-            s = 1.0 + (p2 * np.exp(p1 * x) - p1 * np.exp(p2 * x)) / (p1 - p2)
-        s = np.where(tau >= self.settle_time, 1.0, s)
-        return np.where(tau > 0.0, s, 0.0)
+        return self.value_and_rate(tau, rate=False)[0]
 
     def rate(self, tau: np.ndarray) -> np.ndarray:
         """
@@ -103,16 +91,57 @@ class StepResponse:
         ndarray
             Same shape as ``tau``; 0 before the step and after settling.
         """
+        return self.value_and_rate(tau)[1]
+
+    def value_and_rate(self, tau: np.ndarray, rate: bool = True
+                       ) -> tuple[np.ndarray, np.ndarray | None]:
+        """
+        Evaluate s(tau) and, sharing its exponentials, ds/dtau.
+
+        Parameters
+        ----------
+        tau : ndarray
+            Time since the step, s.
+        rate : bool
+            Whether to evaluate ds/dtau too.
+
+        Returns
+        -------
+        s : ndarray
+            As :meth:`__call__`.
+        ds : ndarray or None
+            As :meth:`rate`; None unless ``rate``.
+        """
         tau = np.asarray(tau, dtype=float)
-        x = np.clip(tau, 0.0, self.settle_time)
+        # minimum/maximum rather than np.clip: the same values without clip's overhead,
+        # which dominated on the small arrays of one frame
+        x = np.minimum(np.maximum(tau, 0.0), self.settle_time)
+        g = None
         if self._kind == 'under':
-            g = (self.wn ** 2 / self.wd) * np.exp(-self.zeta * self.wn * x) * np.sin(self.wd * x)
+            a = self.zeta * self.wn
+            decay = np.exp(-a * x)
+            wdx = self.wd * x
+            sin = np.sin(wdx)
+            s = 1.0 - decay * (np.cos(wdx) + (a / self.wd) * sin)
+            if rate:
+                g = (self.wn ** 2 / self.wd) * decay * sin
         elif self._kind == 'critical':
-            g = self.wn ** 2 * x * np.exp(-self.wn * x)
+            decay = np.exp(-self.wn * x)
+            s = 1.0 - decay * (1.0 + self.wn * x)
+            if rate:
+                g = self.wn ** 2 * x * decay
         else:
             p1, p2 = self.p1, self.p2
-            g = p1 * p2 * (np.exp(p1 * x) - np.exp(p2 * x)) / (p1 - p2)
-        return np.where((tau > 0.0) & (tau < self.settle_time), g, 0.0)
+            e1, e2 = np.exp(p1 * x), np.exp(p2 * x)
+            s = 1.0 + (p2 * e1 - p1 * e2) / (p1 - p2)
+            if rate:
+                g = p1 * p2 * (e1 - e2) / (p1 - p2)
+        settled = tau >= self.settle_time
+        started = tau > 0.0
+        s = np.where(started, np.where(settled, 1.0, s), 0.0)
+        if g is not None:
+            g = np.where(started & ~settled, g, 0.0)
+        return s, g
 
     @property
     def peak(self) -> tuple[float, float]:
@@ -315,18 +344,6 @@ class ValveBank:
                 y += resp(t[:, None] - e[None, :]) @ W
         return y
 
-    def _at(self, valve: np.ndarray, t: np.ndarray, deriv: bool) -> np.ndarray:
-        out = np.zeros(t.size)
-        for resp, idx, e, sg, own, _ in self._cache:
-            sel = np.array([int(x) in idx for x in valve])
-            if e.size == 0 or not sel.any():
-                continue
-            mask = (own[None, :] == valve[sel][:, None]) * sg[None, :]
-            tau = t[sel][:, None] - e[None, :]
-            f = resp.rate(tau) if deriv else resp(tau)
-            out[sel] = np.sum(f * mask, axis=1)
-        return out
-
     def crossings(self, t: np.ndarray, y: np.ndarray, min_slope: float = 0.01) -> np.ndarray:
         """
         Zero crossings of the clamped thrusts between consecutive sample times.
@@ -360,9 +377,19 @@ class ValveBank:
         lo, hi, ylo, yhi, v = lo[keep], hi[keep], ylo[keep], yhi[keep], v[keep]
         # secant start, then safeguarded Newton (y is analytic between edges)
         x = lo - ylo * (hi - lo) / (yhi - ylo)
+        # each crossing's valve picks its own edges of its family (zero weight elsewhere)
+        picks = []
+        for resp, idx, e, sg, own, _ in self._cache:
+            sel = np.isin(v, list(idx))
+            if e.size and sel.any():
+                picks.append((resp, sel, e, (own[None, :] == v[sel][:, None]) * sg[None, :]))
         for _ in range(4):
-            fx = self._at(v, x, False)
-            dfx = self._at(v, x, True)
+            fx = np.zeros(x.size)
+            dfx = np.zeros(x.size)
+            for resp, sel, e, mask in picks:
+                f, df = resp.value_and_rate(x[sel][:, None] - e[None, :])
+                fx[sel] = np.sum(f * mask, axis=1)
+                dfx[sel] = np.sum(df * mask, axis=1)
             step = np.where(dfx != 0.0, fx / np.where(dfx != 0.0, dfx, 1.0), 0.0)
             x = np.clip(x - step, lo, hi)
         return x
