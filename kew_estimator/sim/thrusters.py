@@ -24,8 +24,47 @@ import math
 
 import numpy as np
 
+from kew_estimator.core._jit import jit
+
 #: s(t) is taken as exactly 1 once the slowest mode has decayed by this many e-folds.
 _SETTLE_EFOLDS = 36.0
+
+
+@jit
+def _underdamped(tau: np.ndarray, decay: np.ndarray, wd: float, ratio: float, gain: float,
+                 settle: float) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Under-damped step response and its rate, element by element.
+
+    Parameters
+    ----------
+    tau : ndarray, shape (n,)
+        Time since the step, s.
+    decay : ndarray, shape (n,)
+        ``exp(-zeta wn x)`` with ``x = tau`` clipped to ``[0, settle]``.
+    wd : float
+        Damped frequency, rad/s.
+    ratio, gain : float
+        ``zeta wn / wd`` and ``wn^2 / wd``.
+    settle : float
+        Settling time, s.
+
+    Returns
+    -------
+    s, ds : ndarray
+        As :meth:`StepResponse.__call__` and :meth:`StepResponse.rate`.
+    """
+    s = np.zeros(tau.size)
+    g = np.zeros(tau.size)
+    for i in range(tau.size):
+        x = tau[i]
+        if x >= settle:
+            s[i] = 1.0
+        elif x > 0.0:
+            sin = math.sin(wd * x)
+            s[i] = 1.0 - decay[i] * (math.cos(wd * x) + ratio * sin)
+            g[i] = gain * decay[i] * sin
+    return s, g
 
 
 class StepResponse:
@@ -119,12 +158,12 @@ class StepResponse:
         g = None
         if self._kind == 'under':
             a = self.zeta * self.wn
-            decay = np.exp(-a * x)
-            wdx = self.wd * x
-            sin = np.sin(wdx)
-            s = 1.0 - decay * (np.cos(wdx) + (a / self.wd) * sin)
-            if rate:
-                g = (self.wn ** 2 / self.wd) * decay * sin
+            # numpy's exp (vectorised, its own rounding) for the decay, so the compiled
+            # loop gives the values of the plain numpy expression to the bit
+            flat = np.ascontiguousarray(tau).reshape(-1)
+            s, g = _underdamped(flat, np.exp(-a * x).reshape(-1), self.wd, a / self.wd,
+                                self.wn ** 2 / self.wd, self.settle_time)
+            return s.reshape(tau.shape), (g.reshape(tau.shape) if rate else None)
         elif self._kind == 'critical':
             decay = np.exp(-self.wn * x)
             s = 1.0 - decay * (1.0 + self.wn * x)
