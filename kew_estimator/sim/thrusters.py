@@ -217,6 +217,8 @@ class ValveTrack:
         self.intervals: list[list[float]] = []
         #: commanded edges as (t, value) for the record
         self.edges: list[tuple[float, int]] = []
+        # union() is asked for several times per frame, the intervals change less often
+        self._union: list[tuple[float, float]] | None = None
 
     def command(self, t: float, value: float, jitter: float = 0.0) -> None:
         """
@@ -236,6 +238,7 @@ class ValveTrack:
             return
         self.state = new
         self.edges.append((t, new))
+        self._union = None
         if new:
             self._start = t + max(self.on_delay + jitter, 0.0)
             self.intervals.append([self._start, math.inf])
@@ -249,18 +252,24 @@ class ValveTrack:
 
     def union(self) -> list[tuple[float, float]]:
         """Return the merged delayed intervals [S, E) of u(t), sorted."""
+        if self._union is not None:
+            return self._union
         out: list[list[float]] = []
         for s, e in sorted(self.intervals):
             if out and s <= out[-1][1]:
                 out[-1][1] = max(out[-1][1], e)
             else:
                 out.append([s, e])
-        return [(s, e) for s, e in out]
+        self._union = [(s, e) for s, e in out]
+        return self._union
 
     def forget_before(self, t: float) -> None:
         """Drop intervals that ended long enough before ``t`` to no longer matter."""
         horizon = t - self.response.settle_time
-        self.intervals = [iv for iv in self.intervals if iv[1] > horizon]
+        kept = [iv for iv in self.intervals if iv[1] > horizon]
+        if len(kept) != len(self.intervals):
+            self.intervals = kept
+            self._union = None
 
     def switches(self, t0: float, t1: float) -> list[float]:
         """Return the switching instants of u(t) within the open interval (t0, t1), s."""
@@ -338,6 +347,10 @@ class ValveBank:
                     break
             else:
                 self.families.append((tr.response, [i]))
+        #: family number of each track
+        self._family = np.empty(len(tracks), dtype=int)
+        for k, (_, idx) in enumerate(self.families):
+            self._family[idx] = k
         self._cache: list = []
         self.refresh()
 
@@ -418,8 +431,8 @@ class ValveBank:
         x = lo - ylo * (hi - lo) / (yhi - ylo)
         # each crossing's valve picks its own edges of its family (zero weight elsewhere)
         picks = []
-        for resp, idx, e, sg, own, _ in self._cache:
-            sel = np.isin(v, list(idx))
+        for k, (resp, idx, e, sg, own, _) in enumerate(self._cache):
+            sel = self._family[v] == k
             if e.size and sel.any():
                 picks.append((resp, sel, e, (own[None, :] == v[sel][:, None]) * sg[None, :]))
         for _ in range(4):
@@ -427,8 +440,8 @@ class ValveBank:
             dfx = np.zeros(x.size)
             for resp, sel, e, mask in picks:
                 f, df = resp.value_and_rate(x[sel][:, None] - e[None, :])
-                fx[sel] = np.sum(f * mask, axis=1)
-                dfx[sel] = np.sum(df * mask, axis=1)
+                fx[sel] = (f * mask).sum(axis=1)
+                dfx[sel] = (df * mask).sum(axis=1)
             step = np.where(dfx != 0.0, fx / np.where(dfx != 0.0, dfx, 1.0), 0.0)
-            x = np.clip(x - step, lo, hi)
+            x = np.minimum(np.maximum(x - step, lo), hi)
         return x
