@@ -124,6 +124,26 @@ def quat_to_euler(q: np.ndarray) -> np.ndarray:
     return np.stack([phi, theta, psi], axis=-1)
 
 
+@jit
+def _rotation_matrices(q: np.ndarray) -> np.ndarray:
+    """:func:`quat_to_matrix` of an (n, 4) array, row by row."""
+    R = np.empty((q.shape[0], 3, 3))
+    for k in range(q.shape[0]):
+        nrm = math.sqrt(q[k, 0] * q[k, 0] + q[k, 1] * q[k, 1] + q[k, 2] * q[k, 2]
+                        + q[k, 3] * q[k, 3])
+        w, x, y, z = q[k, 0] / nrm, q[k, 1] / nrm, q[k, 2] / nrm, q[k, 3] / nrm
+        R[k, 0, 0] = 1 - 2 * (y * y + z * z)
+        R[k, 0, 1] = 2 * (x * y - w * z)
+        R[k, 0, 2] = 2 * (x * z + w * y)
+        R[k, 1, 0] = 2 * (x * y + w * z)
+        R[k, 1, 1] = 1 - 2 * (x * x + z * z)
+        R[k, 1, 2] = 2 * (y * z - w * x)
+        R[k, 2, 0] = 2 * (x * z - w * y)
+        R[k, 2, 1] = 2 * (y * z + w * x)
+        R[k, 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """
     Body-to-inertial rotation matrices ``R = T^T``.
@@ -139,19 +159,8 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
         R with ``v_inertial = R @ v_body``.
     """
     q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    R = np.empty(q.shape[:-1] + (3, 3))
-    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    R[..., 0, 1] = 2 * (x * y - w * z)
-    R[..., 0, 2] = 2 * (x * z + w * y)
-    R[..., 1, 0] = 2 * (x * y + w * z)
-    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    R[..., 1, 2] = 2 * (y * z - w * x)
-    R[..., 2, 0] = 2 * (x * z - w * y)
-    R[..., 2, 1] = 2 * (y * z + w * x)
-    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
+    flat = np.ascontiguousarray(q.reshape(-1, 4))
+    return _rotation_matrices(flat).reshape(q.shape[:-1] + (3, 3))
 
 
 @jit
