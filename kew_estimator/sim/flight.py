@@ -716,9 +716,37 @@ def _frame_nodes(start: int, stop: int, plant: _Plant, tracks: list[ValveTrack],
     if roots.size:
         nodes = _merge_nodes(np.concatenate([nodes, roots]))
         nodes[0], nodes[-1] = t0, t1
-        dense = _with_midpoints(nodes)
-        y_d = bank.levels(dense)
+        y_d = _levels_reusing(_with_midpoints(nodes), dense, y_d, bank)
     return nodes, y_d[0::2], y_d[1::2]
+
+
+def _levels_reusing(dense: np.ndarray, known: np.ndarray, y_known: np.ndarray,
+                    bank: ValveBank) -> np.ndarray:
+    """
+    Valve levels at ``dense``, evaluating only the times not among ``known``.
+
+    A root splits a step, so most of the new dense times were evaluated already; each
+    row of ``levels`` depends on its own time only, so reused rows are the same values.
+
+    Parameters
+    ----------
+    dense, known : ndarray
+        Increasing times, s.
+    y_known : ndarray, shape (known.size, 8)
+        ``bank.levels(known)``.
+    bank : ValveBank
+
+    Returns
+    -------
+    ndarray, shape (dense.size, 8)
+    """
+    at = np.minimum(np.searchsorted(known, dense), known.size - 1)
+    same = known[at] == dense
+    y = np.empty((dense.size, y_known.shape[1]))
+    y[same] = y_known[at[same]]
+    if not same.all():
+        y[~same] = bank.levels(dense[~same])
+    return y
 
 
 def _integrate_frame(nodes: np.ndarray, y_n: np.ndarray, y_m: np.ndarray, state: _State,
