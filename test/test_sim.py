@@ -430,3 +430,48 @@ def test_cli(tmp_path, capsys):
     assert exc.value.code == 2
     assert cli_main(['--params', str(tmp_path / 'missing.yaml'), '--out',
                      str(tmp_path / 'x')]) == 2
+
+
+def _numpy_step_response(resp, tau):
+    """The step response and its rate as plain numpy expressions (the unfused formula)."""
+    x = np.clip(tau, 0.0, resp.settle_time)
+    a = resp.zeta * resp.wn
+    s = 1.0 - np.exp(-a * x) * (np.cos(resp.wd * x) + (a / resp.wd) * np.sin(resp.wd * x))
+    s = np.where(tau > 0.0, np.where(tau >= resp.settle_time, 1.0, s), 0.0)
+    g = (resp.wn ** 2 / resp.wd) * np.exp(-resp.zeta * resp.wn * x) * np.sin(resp.wd * x)
+    g = np.where((tau > 0.0) & (tau < resp.settle_time), g, 0.0)
+    return s, g
+
+
+def test_compiled_sim_kernels_equal_numpy_and_plain_python_to_the_bit():
+    """The compiled loops give exactly what the numpy formulas and plain Python give."""
+    from kew_estimator.core._jit import py
+    from kew_estimator.sim import thrusters, vehicle
+
+    rng = np.random.default_rng(5)
+    resp = StepResponse(300.0, 0.4)
+    tau = np.concatenate([rng.uniform(-0.01, 1.2 * resp.settle_time, 4000),
+                          [0.0, resp.settle_time, -math.inf, math.inf]]).reshape(4, -1)
+    s_ref, g_ref = _numpy_step_response(resp, tau)
+    s, g = resp.value_and_rate(tau)
+    assert np.array_equal(s, s_ref) and np.array_equal(g, g_ref)
+    assert np.array_equal(resp(tau), s_ref) and np.array_equal(resp.rate(tau), g_ref)
+    assert resp(0.01).shape == ()
+    flat = tau.ravel()
+    decay = np.exp(-resp.zeta * resp.wn * np.clip(flat, 0.0, resp.settle_time))
+    args = (flat, decay, resp.wd, resp.zeta * resp.wn / resp.wd, resp.wn ** 2 / resp.wd,
+            resp.settle_time)
+    for a, b in zip(thrusters._underdamped(*args), py(thrusters._underdamped)(*args)):
+        assert np.array_equal(a, b)
+    q = rng.normal(size=(50, 4))
+    assert np.array_equal(quat_to_matrix(q), py(vehicle._rotation_matrices)(q))
+    n = 40
+    t = np.cumsum(rng.uniform(1e-4, 3e-4, n + 1))
+    ins = (t, rng.normal(size=(n + 1, 3)), rng.normal(size=(n, 3)),
+           rng.uniform(1.0, 2.0, (n + 1, 3)), rng.uniform(1.0, 2.0, (n, 3)),
+           np.array([0.1, -0.2, 0.3]), np.array([1.0, 0.0, 0.0, 0.0]))
+    compiled = integrate_rotation(*ins)
+    plain = [np.empty((n + 1, 3)), np.empty((n + 1, 3)), np.empty((n + 1, 4))]
+    py(vehicle._rk4_nodes)(*ins, *plain)
+    for a, b in zip(compiled, plain):
+        assert np.array_equal(a, b)
