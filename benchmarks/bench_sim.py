@@ -13,6 +13,10 @@ difference of each array when they did.
 Usage: python benchmarks/bench_sim.py [--duration 10] [--seeds 1 2 3] [--cases 2 3]
        [--save FILE | --check FILE] [--target 0.7]
 
+Before and after a change: run it with ``PYTHONPATH`` at the old tree and ``--save``,
+then at the new one with ``--check``; on a shared machine alternate the two a few times,
+since the CPU time of one flight moves by a factor of two with the load.
+
 Exit status 1 when a ``--check`` found a difference or the median CPU per 10-s flight
 of a case exceeds ``--target`` seconds (scaled to ``--duration``).
 """
@@ -28,12 +32,12 @@ from pathlib import Path
 import numpy as np
 
 from kew_estimator.core.params import load_params
-from kew_estimator.sim.flight import SimOptions, simulate
+from kew_estimator.sim.flight import SimOptions, SimResult, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def outputs(result) -> dict[str, np.ndarray]:
+def outputs(result: SimResult) -> dict[str, np.ndarray]:
     """Every output of a flight as named float arrays."""
     out = {name: np.asarray(getattr(result, name), dtype=float)
            for name in ('t', 'rates', 'quat', 'position', 'velocity', 'mass', 'inertia',
@@ -98,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         if per10 > args.target:
             status = 1
     if args.save:
-        np.savez_compressed(args.save, **stored)
+        np.savez_compressed(args.save, **stored)  # type: ignore[arg-type]
         print(f'saved {len(stored)} arrays to {args.save}')
     if args.check:
         print('outputs identical' if status == 0 or not any(

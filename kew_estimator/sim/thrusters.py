@@ -130,7 +130,9 @@ class StepResponse:
         ndarray
             Same shape as ``tau``; 0 before the step and after settling.
         """
-        return self.value_and_rate(tau)[1]
+        g = self.value_and_rate(tau)[1]
+        assert g is not None
+        return g
 
     def value_and_rate(self, tau: np.ndarray, rate: bool = True
                        ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -431,8 +433,8 @@ class ValveBank:
         x = lo - ylo * (hi - lo) / (yhi - ylo)
         # each crossing's valve picks its own edges of its family (zero weight elsewhere)
         picks = []
-        for k, (resp, idx, e, sg, own, _) in enumerate(self._cache):
-            sel = self._family[v] == k
+        for fam, (resp, _, e, sg, own, _) in enumerate(self._cache):
+            sel = self._family[v] == fam
             if e.size and sel.any():
                 picks.append((resp, sel, e, (own[None, :] == v[sel][:, None]) * sg[None, :]))
         for _ in range(4):
