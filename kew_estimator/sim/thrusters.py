@@ -24,8 +24,47 @@ import math
 
 import numpy as np
 
+from kew_estimator.core._jit import jit
+
 #: s(t) is taken as exactly 1 once the slowest mode has decayed by this many e-folds.
 _SETTLE_EFOLDS = 36.0
+
+
+@jit
+def _underdamped(tau: np.ndarray, decay: np.ndarray, wd: float, ratio: float, gain: float,
+                 settle: float) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Under-damped step response and its rate, element by element.
+
+    Parameters
+    ----------
+    tau : ndarray, shape (n,)
+        Time since the step, s.
+    decay : ndarray, shape (n,)
+        ``exp(-zeta wn x)`` with ``x = tau`` clipped to ``[0, settle]``.
+    wd : float
+        Damped frequency, rad/s.
+    ratio, gain : float
+        ``zeta wn / wd`` and ``wn^2 / wd``.
+    settle : float
+        Settling time, s.
+
+    Returns
+    -------
+    s, ds : ndarray
+        As :meth:`StepResponse.__call__` and :meth:`StepResponse.rate`.
+    """
+    s = np.zeros(tau.size)
+    g = np.zeros(tau.size)
+    for i in range(tau.size):
+        x = tau[i]
+        if x >= settle:
+            s[i] = 1.0
+        elif x > 0.0:
+            sin = math.sin(wd * x)
+            s[i] = 1.0 - decay[i] * (math.cos(wd * x) + ratio * sin)
+            g[i] = gain * decay[i] * sin
+    return s, g
 
 
 class StepResponse:
@@ -75,19 +114,7 @@ class StepResponse:
         ndarray
             s(tau), same shape as ``tau``.
         """
-        tau = np.asarray(tau, dtype=float)
-        x = np.clip(tau, 0.0, self.settle_time)
-        if self._kind == 'under':
-            a = self.zeta * self.wn
-            wdx = self.wd * x
-            s = 1.0 - np.exp(-a * x) * (np.cos(wdx) + (a / self.wd) * np.sin(wdx))
-        elif self._kind == 'critical':
-            s = 1.0 - np.exp(-self.wn * x) * (1.0 + self.wn * x)
-        else:
-            p1, p2 = self.p1, self.p2
-            s = 1.0 + (p2 * np.exp(p1 * x) - p1 * np.exp(p2 * x)) / (p1 - p2)
-        s = np.where(tau >= self.settle_time, 1.0, s)
-        return np.where(tau > 0.0, s, 0.0)
+        return self.value_and_rate(tau, rate=False)[0]
 
     def rate(self, tau: np.ndarray) -> np.ndarray:
         """
@@ -103,16 +130,59 @@ class StepResponse:
         ndarray
             Same shape as ``tau``; 0 before the step and after settling.
         """
+        g = self.value_and_rate(tau)[1]
+        assert g is not None
+        return g
+
+    def value_and_rate(self, tau: np.ndarray, rate: bool = True
+                       ) -> tuple[np.ndarray, np.ndarray | None]:
+        """
+        Evaluate s(tau) and, sharing its exponentials, ds/dtau.
+
+        Parameters
+        ----------
+        tau : ndarray
+            Time since the step, s.
+        rate : bool
+            Whether to evaluate ds/dtau too.
+
+        Returns
+        -------
+        s : ndarray
+            As :meth:`__call__`.
+        ds : ndarray or None
+            As :meth:`rate`; None unless ``rate``.
+        """
         tau = np.asarray(tau, dtype=float)
-        x = np.clip(tau, 0.0, self.settle_time)
+        # minimum/maximum rather than np.clip: the same values without clip's overhead,
+        # which dominated on the small arrays of one frame
+        x = np.minimum(np.maximum(tau, 0.0), self.settle_time)
+        g = None
         if self._kind == 'under':
-            g = (self.wn ** 2 / self.wd) * np.exp(-self.zeta * self.wn * x) * np.sin(self.wd * x)
+            a = self.zeta * self.wn
+            # numpy's exp (vectorised, its own rounding) for the decay, so the compiled
+            # loop gives the values of the plain numpy expression to the bit
+            flat = np.ascontiguousarray(tau).reshape(-1)
+            s, g = _underdamped(flat, np.exp(-a * x).reshape(-1), self.wd, a / self.wd,
+                                self.wn ** 2 / self.wd, self.settle_time)
+            return s.reshape(tau.shape), (g.reshape(tau.shape) if rate else None)
         elif self._kind == 'critical':
-            g = self.wn ** 2 * x * np.exp(-self.wn * x)
+            decay = np.exp(-self.wn * x)
+            s = 1.0 - decay * (1.0 + self.wn * x)
+            if rate:
+                g = self.wn ** 2 * x * decay
         else:
             p1, p2 = self.p1, self.p2
-            g = p1 * p2 * (np.exp(p1 * x) - np.exp(p2 * x)) / (p1 - p2)
-        return np.where((tau > 0.0) & (tau < self.settle_time), g, 0.0)
+            e1, e2 = np.exp(p1 * x), np.exp(p2 * x)
+            s = 1.0 + (p2 * e1 - p1 * e2) / (p1 - p2)
+            if rate:
+                g = p1 * p2 * (e1 - e2) / (p1 - p2)
+        settled = tau >= self.settle_time
+        started = tau > 0.0
+        s = np.where(started, np.where(settled, 1.0, s), 0.0)
+        if g is not None:
+            g = np.where(started & ~settled, g, 0.0)
+        return s, g
 
     @property
     def peak(self) -> tuple[float, float]:
@@ -149,6 +219,8 @@ class ValveTrack:
         self.intervals: list[list[float]] = []
         #: commanded edges as (t, value) for the record
         self.edges: list[tuple[float, int]] = []
+        # union() is asked for several times per frame, the intervals change less often
+        self._union: list[tuple[float, float]] | None = None
 
     def command(self, t: float, value: float, jitter: float = 0.0) -> None:
         """
@@ -168,6 +240,7 @@ class ValveTrack:
             return
         self.state = new
         self.edges.append((t, new))
+        self._union = None
         if new:
             self._start = t + max(self.on_delay + jitter, 0.0)
             self.intervals.append([self._start, math.inf])
@@ -181,18 +254,24 @@ class ValveTrack:
 
     def union(self) -> list[tuple[float, float]]:
         """Return the merged delayed intervals [S, E) of u(t), sorted."""
+        if self._union is not None:
+            return self._union
         out: list[list[float]] = []
         for s, e in sorted(self.intervals):
             if out and s <= out[-1][1]:
                 out[-1][1] = max(out[-1][1], e)
             else:
                 out.append([s, e])
-        return [(s, e) for s, e in out]
+        self._union = [(s, e) for s, e in out]
+        return self._union
 
     def forget_before(self, t: float) -> None:
         """Drop intervals that ended long enough before ``t`` to no longer matter."""
         horizon = t - self.response.settle_time
-        self.intervals = [iv for iv in self.intervals if iv[1] > horizon]
+        kept = [iv for iv in self.intervals if iv[1] > horizon]
+        if len(kept) != len(self.intervals):
+            self.intervals = kept
+            self._union = None
 
     def switches(self, t0: float, t1: float) -> list[float]:
         """Return the switching instants of u(t) within the open interval (t0, t1), s."""
@@ -270,6 +349,10 @@ class ValveBank:
                     break
             else:
                 self.families.append((tr.response, [i]))
+        #: family number of each track
+        self._family = np.empty(len(tracks), dtype=int)
+        for k, (_, idx) in enumerate(self.families):
+            self._family[idx] = k
         self._cache: list = []
         self.refresh()
 
@@ -315,18 +398,6 @@ class ValveBank:
                 y += resp(t[:, None] - e[None, :]) @ W
         return y
 
-    def _at(self, valve: np.ndarray, t: np.ndarray, deriv: bool) -> np.ndarray:
-        out = np.zeros(t.size)
-        for resp, idx, e, sg, own, _ in self._cache:
-            sel = np.array([int(x) in idx for x in valve])
-            if e.size == 0 or not sel.any():
-                continue
-            mask = (own[None, :] == valve[sel][:, None]) * sg[None, :]
-            tau = t[sel][:, None] - e[None, :]
-            f = resp.rate(tau) if deriv else resp(tau)
-            out[sel] = np.sum(f * mask, axis=1)
-        return out
-
     def crossings(self, t: np.ndarray, y: np.ndarray, min_slope: float = 0.01) -> np.ndarray:
         """
         Zero crossings of the clamped thrusts between consecutive sample times.
@@ -360,9 +431,19 @@ class ValveBank:
         lo, hi, ylo, yhi, v = lo[keep], hi[keep], ylo[keep], yhi[keep], v[keep]
         # secant start, then safeguarded Newton (y is analytic between edges)
         x = lo - ylo * (hi - lo) / (yhi - ylo)
+        # each crossing's valve picks its own edges of its family (zero weight elsewhere)
+        picks = []
+        for fam, (resp, _, e, sg, own, _) in enumerate(self._cache):
+            sel = self._family[v] == fam
+            if e.size and sel.any():
+                picks.append((resp, sel, e, (own[None, :] == v[sel][:, None]) * sg[None, :]))
         for _ in range(4):
-            fx = self._at(v, x, False)
-            dfx = self._at(v, x, True)
+            fx = np.zeros(x.size)
+            dfx = np.zeros(x.size)
+            for resp, sel, e, mask in picks:
+                f, df = resp.value_and_rate(x[sel][:, None] - e[None, :])
+                fx[sel] = (f * mask).sum(axis=1)
+                dfx[sel] = (df * mask).sum(axis=1)
             step = np.where(dfx != 0.0, fx / np.where(dfx != 0.0, dfx, 1.0), 0.0)
-            x = np.clip(x - step, lo, hi)
+            x = np.minimum(np.maximum(x - step, lo), hi)
         return x
