@@ -20,7 +20,7 @@ from typing import Optional
 
 import pytest
 
-from kew_estimator.apps.progress import ProgressLine
+from kew_estimator.progress import ProgressLine
 
 REPO = Path(__file__).resolve().parents[1]
 REFERENCE = REPO / 'config' / 'reference.yaml'

@@ -644,7 +644,7 @@ class _Progress:
     """The progress line of ``reduce``: percent of the bag's span read and samples/s."""
 
     def __init__(self, enabled: bool) -> None:
-        from kew_estimator.apps.progress import ProgressLine
+        from kew_estimator.progress import ProgressLine
 
         self.line = ProgressLine(PROG, enabled=enabled)
         self.enabled = self.line.enabled

@@ -236,7 +236,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             if status:
                 return status
             time.sleep(max(args.settle, 0.0))
-        from kew_estimator.apps.progress import ProgressLine
+        from kew_estimator.progress import ProgressLine
 
         n = 0
         with ProgressLine('kew-estimator play', enabled=None if not args.quiet else False,

@@ -17,7 +17,7 @@ import sys
 import time
 from typing import NoReturn, Optional, Sequence
 
-from kew_estimator.apps.progress import ProgressLine
+from kew_estimator.progress import ProgressLine
 from kew_estimator.sim.api import simulate_flight
 from kew_estimator.sim.flight import CASES, SimError, Truth
 

@@ -10,7 +10,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from kew_estimator.apps.progress import ProgressLine
+from kew_estimator.progress import ProgressLine
 from kew_estimator.apps.report.common import AXES6, FIG_DIR, HTML_NAME, PROG, ReportError
 from kew_estimator.apps.report.figures import draw_figures
 from kew_estimator.apps.report.inputs import (Flight, ParamInfo, param_info, truth_history,
