@@ -166,3 +166,48 @@ def final(params: Params, events: list) -> tuple:
     for e in events:
         rec = est.process(e) or rec
     return rec, est
+
+
+#: ``python -c`` program: inject a core fault (``KEW_FAULT``), then run ``kew-estimator``
+#: with the given arguments. ``raise``: every IRU step from the ``KEW_FAULT_AFTER``-th on
+#: raises ``LinAlgError``; ``nan``: after that step, the real step runs and ``P[0, 0]`` is
+#: set to NaN. The compiled batch loop is turned off so that every step goes through
+#: ``Estimator._step``, the method patched.
+FAULT_WRAPPER = '''
+import os, sys
+import numpy as np
+from kew_estimator.core.estimator import Estimator
+mode, after = os.environ['KEW_FAULT'], int(os.environ.get('KEW_FAULT_AFTER', '0'))
+real, calls = Estimator._step, [0]
+def faulty(self, *args):
+    calls[0] += 1
+    if calls[0] <= after:
+        return real(self, *args)
+    if mode == 'raise':
+        raise np.linalg.LinAlgError('injected fault')
+    rec = real(self, *args)
+    self.fs.P[0, 0] = np.nan
+    return rec
+Estimator._step = faulty
+Estimator.run_events = None
+from kew_estimator.apps.cli import main
+sys.argv[0] = 'kew-estimator'
+sys.exit(main(sys.argv[1:]))
+'''
+
+
+def fault_cmd() -> list[str]:
+    """Return the command that runs ``kew-estimator`` under :data:`FAULT_WRAPPER`."""
+    import sys
+    return [sys.executable, '-c', FAULT_WRAPPER]
+
+
+def rss_mb(pid: int) -> float:
+    """Return the resident set size of process ``pid`` (``VmRSS``), MB; NaN once it is gone."""
+    try:
+        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float('nan')

@@ -236,6 +236,10 @@ def _finite_state(est: Any) -> bool:
     flag = getattr(est, 'state_finite', None)
     if flag is not None:
         return bool(flag)        # the core's own check of its last step
+    return _finite_arrays(est)
+
+
+def _finite_arrays(est: Any) -> bool:
     x = getattr(est, 'x', None)
     P = getattr(est, 'P', None)
     if x is None or P is None:
@@ -324,7 +328,8 @@ class CoreGuard:
         self.last_error = f'{type(exc).__name__}: {exc}'.splitlines()[0]
         if is_iru:
             self._errors_in_row += 1
-        if not _finite_state(est):
+        # a step that raised never set the core's flag: look at the arrays themselves
+        if not (_finite_state(est) and _finite_arrays(est)):
             self.restart(float(event.t), 'non_finite_state')
         elif self._errors_in_row >= MAX_ERRORS_IN_ROW:
             self.restart(float(event.t), 'repeated_errors')
