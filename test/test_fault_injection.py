@@ -123,3 +123,209 @@ def test_core_fault_offline(tmp_path: Path, fault: str, reason: str) -> None:
     # the faulted run holds no more than the clean one (each error, restart and reset
     # is a counter or a short record, not a growing store)
     assert peak - clean_peak < 60.0, (peak, clean_peak)
+
+
+# --- over DDS -----------------------------------------------------------------------------
+
+RATE = 2000.0       # Hz, the flood's publish rate (stamps still 10 ms apart)
+FLOOD = 10.0        # s of it
+
+
+class FaultyNode:
+    """The node in its own process, run directly or under ``helpers.FAULT_WRAPPER``."""
+
+    def __init__(self, tmp_path: Path, domain: int, fault: str = '') -> None:
+        from test_node import ros_env, write_params
+
+        self.saves = tmp_path / 'saves'
+        params = write_params(tmp_path / 'p.yaml', node={
+            'iru_reliable': True, 'input_timeout': 30.0, 'save_dir': str(self.saves)})
+        env = python_env(**ros_env(domain), KEW_FAULT=fault, KEW_FAULT_AFTER=str(AFTER))
+        self.log = tmp_path / 'node.log'
+        self._fh = open(self.log, 'wb')
+        cmd = (fault_cmd() if fault else kew_cmd()) + ['node', '--ros-args', '--params-file',
+                                                       str(params)]
+        self.proc = subprocess.Popen(cmd, env=env, stdout=self._fh, stderr=subprocess.STDOUT)
+
+    def output(self) -> str:
+        self._fh.flush()
+        return self.log.read_text(errors='replace')
+
+    def stop(self) -> int:
+        import signal
+
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            return self.proc.wait(timeout=60.0)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            return -9
+        finally:
+            self._fh.close()
+
+
+def _filter(diags: list) -> dict[str, str]:
+    from test_node import latest_status
+
+    found = latest_status(diags, FILTER)
+    return {} if found is None else dict(found[1], level=str(int.from_bytes(found[0], 'little')
+                                                                if isinstance(found[0], bytes)
+                                                                else int(found[0])))
+
+
+def _save(probe: Any, node: FaultyNode) -> dict:
+    """Call ``~/save``; return the summary it wrote."""
+    from std_srvs.srv import Trigger
+
+    cli = probe.node.create_client(Trigger, '/kew_estimator/save')
+    assert probe.spin_until(cli.service_is_ready), node.output()
+    fut = cli.call_async(Trigger.Request())
+    assert probe.spin_until(fut.done), node.output()
+    res = fut.result()
+    assert res.success, res.message
+    return json.loads((Path(res.message) / 'summary.json').read_text())
+
+
+def _setup(probe: Any, node: FaultyNode) -> tuple[list, Any, Any]:
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import Imu, JointState
+
+    diags = probe.subscribe('/diagnostics', DiagnosticArray)
+    iru = probe.publisher('/kew/iru', Imu)
+    valve = probe.publisher('/kew/valve_cmd', JointState)
+    assert probe.spin_until(lambda: iru.get_subscription_count() > 0
+                            and valve.get_subscription_count() > 0 and len(diags) > 0,
+                            timeout=60.0), node.output()
+    return diags, iru, valve
+
+
+def _settled(probe: Any, diags: list, timeout: float = 60.0) -> int:
+    """Wait until the node's IRU receipt count has stopped growing; return it."""
+    seen: list[int] = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        c = len(diags)
+        probe.spin_until(lambda: len(diags) > c, timeout=5.0)
+        seen.append(int(_filter(diags).get('iru_received', -1)))
+        if len(seen) >= 3 and seen[-1] == seen[-2] == seen[-3]:
+            break
+    c = len(diags)
+    probe.spin_until(lambda: len(diags) >= c + 1, timeout=5.0)
+    return seen[-1]
+
+
+def _counted(diags: list, sent: int) -> dict[str, str]:
+    """The filter's values once it has received ``sent`` IRU samples."""
+    vals = _filter(diags)
+    if int(vals.get('iru_received', -1)) != sent:
+        return {}
+    return vals
+
+
+@pytest.mark.dds
+@pytest.mark.slow
+def test_stuck_filter_over_dds(tmp_path: Path, domain: int) -> None:
+    """The live node across the same 10-s silence with acs1 open: no error, estimates resume."""
+    from geometry_msgs.msg import PointStamped
+    from test_node import Probe
+
+    node = FaultyNode(tmp_path, domain)
+    probe = Probe(domain)
+    try:
+        diags, iru, valve = _setup(probe, node)
+        cg = probe.subscribe('/kew/estimate/cg', PointStamped)
+        msgs = stuck_messages()
+        resume = T0 + 2.0 + SILENCE
+        waited = False
+        for _, topic, msg in msgs:
+            t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            if t > resume and not waited:
+                end = time.monotonic() + SILENCE          # the silence in wall time too
+                while time.monotonic() < end:
+                    probe.executor.spin_once(timeout_sec=0.05)
+                waited = True
+            (iru if topic == '/kew/iru' else valve).publish(msg)
+            probe.executor.spin_once(timeout_sec=0.002)
+        sent = sent_iru(msgs)
+        assert probe.spin_until(lambda: bool(_counted(diags, sent)), timeout=60.0), \
+            (_filter(diags), node.output())
+        n = len(diags)
+        assert probe.spin_until(lambda: len(diags) >= n + 2, timeout=30.0)
+        vals = _filter(diags)
+        assert 'rejected_estimator_error' not in vals, vals
+        shed = int(vals.get('shed_iru', 0))
+        assert int(vals['samples_processed']) + int(vals['samples_rejected']) + shed == sent
+        assert int(vals['samples_processed']) >= 0.9 * sent, vals
+        after = [m for m in cg if m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 > resume]
+        assert len(after) >= 150, len(after)                # estimates resumed
+        assert int(vals['level']) < 2, vals
+        summary = _save(probe, node)
+        assert 'gap' in summary['resets']['by_reason']
+        assert node.proc.poll() is None, node.output()
+    finally:
+        probe.close()
+        rc = node.stop()
+    assert rc == 0, node.output()
+
+
+@pytest.mark.dds
+@pytest.mark.slow
+@pytest.mark.parametrize('fault, reason', [('nan', 'non_finite_state'),
+                                           ('raise', 'repeated_errors')])
+def test_core_fault_flood_over_dds(tmp_path: Path, domain: int, fault: str, reason: str
+                                   ) -> None:
+    """A 2-kHz, 10-s stream into a node whose core fails: restarts, all counted, RSS flat."""
+    from sensor_msgs.msg import Imu
+    from test_node import Probe
+
+    node = FaultyNode(tmp_path, domain, fault)
+    probe = Probe(domain)
+    try:
+        diags, iru, valve = _setup(probe, node)
+        base = [m for _, t, m in flight_messages(1.0) if t == '/kew/iru'][:10]
+        n = int(RATE * FLOOD)
+        rss: list[tuple[float, float]] = []
+        start = time.perf_counter()
+        next_rss = start
+        for k in range(n):
+            m = Imu()
+            m.header.frame_id = 'kew_iru'
+            m.orientation_covariance[0] = -1.0
+            m.angular_velocity = base[k % 10].angular_velocity
+            m.linear_acceleration = base[k % 10].linear_acceleration
+            ns = int(round((T0 + 0.01 * (k + 1)) * 1e9))
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            iru.publish(m)
+            now = time.perf_counter()
+            if now >= next_rss:
+                rss.append((now - start, rss_mb(node.proc.pid)))
+                next_rss = now + 0.25
+                probe.executor.spin_once(timeout_sec=0.0)
+            lag = start + (k + 1) / RATE - time.perf_counter()
+            if lag > 0:
+                time.sleep(lag)
+        received = _settled(probe, diags)
+        rss.append((time.perf_counter() - start, rss_mb(node.proc.pid)))
+        print(f'{n} samples sent in {rss[-1][0]:.1f} s, {received} received; '
+              f'node RSS (s, MB): {rss}')
+        vals = _filter(diags)
+        shed = int(vals.get('shed_iru', 0))
+        # nothing lost in the node: every sample it took was processed, rejected or shed,
+        # and counted (a node slower than the flood leaves the rest to DDS, which drops
+        # them before the node sees them: the flood is faster than a loaded core)
+        assert int(vals['samples_processed']) + int(vals['samples_rejected']) + shed \
+            == received, vals
+        assert 0.1 * n <= received <= n, vals
+        assert int(vals['restarts_by_guard']) >= 10, vals
+        assert int(vals.get('rejected_estimator_error', 0)) >= int(vals['restarts_by_guard'])
+        assert f'({reason})' in node.output()
+        assert node.proc.poll() is None, node.output()
+        # memory stays flat: growth from the first second of the flood to its end
+        settled = [r for t, r in rss if t >= 1.0 and r == r]
+        assert settled and max(settled) - settled[0] < 60.0, rss
+    finally:
+        probe.close()
+        rc = node.stop()
+    assert rc == 0, node.output()
