@@ -171,12 +171,15 @@ def final(params: Params, events: list) -> tuple:
 #: ``python -c`` program: inject a core fault (``KEW_FAULT``), then run ``kew-estimator``
 #: with the given arguments. ``raise``: every IRU step from the ``KEW_FAULT_AFTER``-th on
 #: raises ``LinAlgError``; ``nan``: after that step, the real step runs and ``P[0, 0]`` is
-#: set to NaN. The compiled batch loop is turned off so that every step goes through
+#: set to NaN, flagged as the core flags a step that left a non-finite covariance (its
+#: compiled steps raise on a NaN covariance and do not free their arrays when they do:
+#: a stale flag would measure that leak, not the guard). The compiled batch loop is turned off so that every step goes through
 #: ``Estimator._step``, the method patched.
 FAULT_WRAPPER = '''
 import os, sys
 import numpy as np
 from kew_estimator.core.estimator import Estimator
+from kew_estimator.core.step import ST_FINITE
 mode, after = os.environ['KEW_FAULT'], int(os.environ.get('KEW_FAULT_AFTER', '0'))
 real, calls = Estimator._step, [0]
 def faulty(self, *args):
@@ -187,6 +190,7 @@ def faulty(self, *args):
         raise np.linalg.LinAlgError('injected fault')
     rec = real(self, *args)
     self.fs.P[0, 0] = np.nan
+    self.fs.st[ST_FINITE] = 0.0
     return rec
 Estimator._step = faulty
 Estimator.run_events = None

@@ -115,8 +115,12 @@ def test_core_fault_offline(tmp_path: Path, fault: str, reason: str) -> None:
     assert resets.get(reason, 0) >= 10, resets
     assert summary['diagnostics']['values']['restarts_by_guard'] == str(
         summary['resets']['count'])
-    assert summary['rejected_by_reason'].get('estimator_error', 0) >= resets[reason]
+    if fault == 'nan':
+        # restarted after the step that left it: the sample itself was used
+        assert 'estimator_error' not in summary['rejected_by_reason']
+        assert samples['processed'] == sent_iru(msgs)
     if fault == 'raise':
+        assert summary['rejected_by_reason']['estimator_error'] >= resets[reason]
         # nothing after the fault was used: the summary and stderr must say so
         assert samples['processed'] == AFTER
         assert summary['warnings'] and 'rejected' in text
@@ -319,7 +323,10 @@ def test_core_fault_flood_over_dds(tmp_path: Path, domain: int, fault: str, reas
             == received, vals
         assert 0.1 * n <= received <= n, vals
         assert int(vals['restarts_by_guard']) >= 10, vals
-        assert int(vals.get('rejected_estimator_error', 0)) >= int(vals['restarts_by_guard'])
+        if fault == 'raise':
+            assert int(vals['rejected_estimator_error']) >= int(vals['restarts_by_guard'])
+        else:
+            assert 'rejected_estimator_error' not in vals, vals
         assert f'({reason})' in node.output()
         assert node.proc.poll() is None, node.output()
         # memory stays flat: growth from the first second of the flood to its end
