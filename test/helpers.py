@@ -173,8 +173,8 @@ def final(params: Params, events: list) -> tuple:
 #: raises ``LinAlgError``; ``nan``: after that step, the real step runs and ``P[0, 0]`` is
 #: set to NaN, flagged as the core flags a step that left a non-finite covariance (its
 #: compiled steps raise on a NaN covariance and do not free their arrays when they do:
-#: a stale flag would measure that leak, not the guard). The compiled batch loop is turned off so that every step goes through
-#: ``Estimator._step``, the method patched.
+#: a stale flag would measure that leak, not the guard). The compiled batch loop is
+#: turned off so that every step goes through ``Estimator._step``, the method patched.
 FAULT_WRAPPER = '''
 import os, sys
 import numpy as np

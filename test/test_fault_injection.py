@@ -21,8 +21,7 @@ from typing import Any
 import pytest
 
 from helpers import fault_cmd, python_env, rss_mb
-from test_node import (diag_values, flight_messages, kew_cmd, REFERENCE, T0,  # noqa: F401
-                       write_bag)
+from test_node import flight_messages, kew_cmd, REFERENCE, T0, write_bag
 
 FILTER = 'kew_estimator: filter'
 SILENCE = 10.0      # s without an IRU sample, acs1 held open
@@ -174,9 +173,10 @@ def _filter(diags: list) -> dict[str, str]:
     from test_node import latest_status
 
     found = latest_status(diags, FILTER)
-    return {} if found is None else dict(found[1], level=str(int.from_bytes(found[0], 'little')
-                                                                if isinstance(found[0], bytes)
-                                                                else int(found[0])))
+    if found is None:
+        return {}
+    level = found[0]       # a byte in rclpy's DiagnosticStatus
+    return dict(found[1], level=str(level[0] if isinstance(level, bytes) else int(level)))
 
 
 def _save(probe: Any, node: FaultyNode) -> dict:
@@ -336,3 +336,30 @@ def test_core_fault_flood_over_dds(tmp_path: Path, domain: int, fault: str, reas
         probe.close()
         rc = node.stop()
     assert rc == 0, node.output()
+
+
+def test_a_step_that_raises_with_a_nan_covariance_restarts_at_once(monkeypatch) -> None:
+    """A step that broke off after spoiling P never set the core's flag: one error, a restart."""
+    import numpy as np
+
+    from kew_estimator.core.estimator import Estimator
+    from kew_estimator.core.events import IruSample
+    from kew_estimator.core.ordering import CoreGuard
+    from kew_estimator.core.params import load_params
+
+    params = load_params(REFERENCE)
+    guard = CoreGuard(lambda: Estimator(params), sample_period=params.iru.sample_period)
+    t = 100.0
+    for _ in range(20):
+        guard.process(IruSample(t, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+        t += 0.01
+
+    def spoiled(self: Estimator, *args: Any) -> None:
+        self.fs.P[0, 0] = np.nan
+        raise np.linalg.LinAlgError('Array must not contain infs or NaNs')
+
+    monkeypatch.setattr(Estimator, '_step', spoiled)
+    guard.process(IruSample(t, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    assert guard.restarts == 1
+    assert guard.estimator.stats.resets[-1][1] == 'non_finite_state'
+    assert guard.estimator.stats.rejected['estimator_error'] == 1
