@@ -349,11 +349,13 @@ def _interval_rows(z: np.ndarray, u: np.ndarray, dt: float, mass: float,
     dmat = np.empty((8, nr * 6))
     fm = np.empty((nr, 6))
     mis = _misalignments_present(z)
+    # rows are passed with their index, not as views: a view per row and call costs
+    # more than some of the row's arithmetic
     for b in range(z.shape[0]):
         if _factors_changed(z, b):
-            _thrust_terms(z[b], u, geo[1], geo[2], mis, base, dmat)
-        _forces_moments(z[b], mis, base, dmat, fm)
-        _interval_row(z[b], fm, dt, mass, inertia, geo, out[b], cols)
+            _thrust_terms(z, b, u, geo[1], geo[2], mis, base, dmat)
+        _forces_moments(z, b, mis, base, dmat, fm)
+        _interval_row(z, b, fm, dt, mass, inertia, geo, out, cols)
 
 
 @jit
@@ -384,7 +386,7 @@ def _factors_changed(z: np.ndarray, b: int) -> bool:
 
 
 @jit
-def _thrust_terms(zb: np.ndarray, u: np.ndarray, C0: np.ndarray, C1: np.ndarray,
+def _thrust_terms(z: np.ndarray, b: int, u: np.ndarray, C0: np.ndarray, C1: np.ndarray,
                   mis: np.ndarray, base: np.ndarray, dmat: np.ndarray) -> None:
     """
     Form ``[F, M0]`` of each thrust integral, without misalignment and per misalignment.
@@ -393,11 +395,11 @@ def _thrust_terms(zb: np.ndarray, u: np.ndarray, C0: np.ndarray, C1: np.ndarray,
     misalignment ``m`` (row-major), both with the row's thrust-level factors.
     """
     nr = base.shape[0]
-    factors = zb.size >= 22
+    factors = z.shape[1] >= 22
     uk = np.empty((nr, 8))
     for r in range(nr):
         for i in range(8):
-            uk[r, i] = u[r, i] * zb[14 + i] if factors else u[r, i]
+            uk[r, i] = u[r, i] * z[b, 14 + i] if factors else u[r, i]
     # a loop, not a matrix product: a BLAS call costs more than these 144 terms
     for r in range(nr):
         for k in range(6):
@@ -416,26 +418,26 @@ def _thrust_terms(zb: np.ndarray, u: np.ndarray, C0: np.ndarray, C1: np.ndarray,
 
 
 @jit
-def _forces_moments(zb: np.ndarray, mis: np.ndarray, base: np.ndarray, dmat: np.ndarray,
-                    fm: np.ndarray) -> None:
-    """``fm = base + sum_m zb[6 + m] dmat[m]``: [F, M0] of each thrust integral of the row."""
+def _forces_moments(z: np.ndarray, b: int, mis: np.ndarray, base: np.ndarray,
+                    dmat: np.ndarray, fm: np.ndarray) -> None:
+    """``fm = base + sum_m z[b, 6 + m] dmat[m]``: [F, M0] of each thrust integral of row b."""
     nr = base.shape[0]
     fm_flat = fm.reshape(nr * 6)
     for r in range(nr):
         for k in range(6):
             fm[r, k] = base[r, k]
     for m in mis:
-        zm = zb[6 + m]
+        zm = z[b, 6 + m]
         for j in range(nr * 6):
             fm_flat[j] += zm * dmat[m, j]
 
 
 @jit
-def _interval_row(zb: np.ndarray, fm: np.ndarray, dt: float, mass: float,
+def _interval_row(z: np.ndarray, b: int, fm: np.ndarray, dt: float, mass: float,
                   inertia: np.ndarray, geo: tuple[np.ndarray, np.ndarray, np.ndarray, float],
                   out: np.ndarray, cols: tuple[int, int, int, int]) -> None:
     """
-    One row of :func:`interval_model` from its forces and moments ``fm``.
+    Row ``b`` of :func:`interval_model` from its forces and moments ``fm``.
 
     The rates: ``w1 = w0 + int M/I + gyroscopic (trapezoidal)``, the mean rate
     ``w0 + (1/T) int (t1 - s) M/I ds + ...``; with the IRU lag, the lagged angular
@@ -448,11 +450,11 @@ def _interval_row(zb: np.ndarray, fm: np.ndarray, dt: float, mass: float,
     # the divisors as reciprocals (a division costs several multiplications)
     rx, ry, rz, rdt = 1.0 / ix, 1.0 / iy, 1.0 / iz, 1.0 / dt
     rxdt, rydt, rzdt, rmd = 1.0 / (ix * dt), 1.0 / (iy * dt), 1.0 / (iz * dt), 1.0 / (mass * dt)
-    gx, gy, gz = zb[3], zb[4], zb[5]
+    gx, gy, gz = z[b, 3], z[b, 4], z[b, 5]
     # moments about the true c.g.: M = M0 + F x cg, for both integrals
     mx0, my0, mz0 = _moment(fm, 0, gx, gy, gz)
     mx1, my1, mz1 = _moment(fm, 1, gx, gy, gz)
-    p0, q0, r0 = zb[0], zb[1], zb[2]
+    p0, q0, r0 = z[b, 0], z[b, 1], z[b, 2]
     g0x, g0y, g0z = cx * q0 * r0, cy * r0 * p0, cz * p0 * q0
     pa, qa, ra = p0 + mx0 * rx, q0 + my0 * ry, r0 + mz0 * rz
     g1x, g1y, g1z = cx * qa * ra, cy * ra * pa, cz * pa * qa
@@ -478,13 +480,13 @@ def _interval_row(zb: np.ndarray, fm: np.ndarray, dt: float, mass: float,
     wl = pm * lx + qm * ly + rm * lz
     ww = pm * pm + qm * qm + rm * rm
     c_w1, c_wm, c_f, c_imp = cols
-    out[c_f] = fm[fr, 0] * rmd + (ay * lz - az * ly) + pm * wl - lx * ww
-    out[c_f + 1] = fm[fr, 1] * rmd + (az * lx - ax * lz) + qm * wl - ly * ww
-    out[c_f + 2] = fm[fr, 2] * rmd + (ax * ly - ay * lx) + rm * wl - lz * ww
-    out[c_w1], out[c_w1 + 1], out[c_w1 + 2] = p1, q1, r1
-    out[c_wm], out[c_wm + 1], out[c_wm + 2] = pm, qm, rm
+    out[b, c_f] = fm[fr, 0] * rmd + (ay * lz - az * ly) + pm * wl - lx * ww
+    out[b, c_f + 1] = fm[fr, 1] * rmd + (az * lx - ax * lz) + qm * wl - ly * ww
+    out[b, c_f + 2] = fm[fr, 2] * rmd + (ax * ly - ay * lx) + rm * wl - lz * ww
+    out[b, c_w1], out[b, c_w1 + 1], out[b, c_w1 + 2] = p1, q1, r1
+    out[b, c_wm], out[b, c_wm + 1], out[b, c_wm + 2] = pm, qm, rm
     if c_imp >= 0:
-        out[c_imp], out[c_imp + 1], out[c_imp + 2] = fm[0, 0], fm[0, 1], fm[0, 2]
+        out[b, c_imp], out[b, c_imp + 1], out[b, c_imp + 2] = fm[0, 0], fm[0, 1], fm[0, 2]
 
 
 @jit
