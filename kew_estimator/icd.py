@@ -28,6 +28,9 @@ CG_NAMES = ('x_cg', 'y_cg', 'z_cg')
 #: IRU measurement rows: mean body rate then mean specific force
 MEASUREMENT_NAMES = ('p', 'q', 'r', 'fx', 'fy', 'fz')
 
+#: the live node's name (ICD section 5.1)
+NODE_NAME = 'kew_estimator'
+
 # --- frames ----------------------------------------------------------------------------
 BODY_FRAME = 'kew_body'
 IRU_FRAME = 'kew_iru'

@@ -42,19 +42,14 @@ from typing import Any, Iterable, Mapping, Optional, Sequence
 import numpy as np
 
 from kew_estimator.core.params import IN_PLANE, ROLL_PLANE
+# the ICD's names, re-exported for the writers and the node
+from kew_estimator.icd import BODY_FRAME, TOPIC_CG, TOPIC_COVARIANCE, TOPIC_DIAGNOSTICS  # noqa: F401
+from kew_estimator.icd import MEASUREMENT_NAMES as INNOVATION_NAMES
+from kew_estimator.icd import T_F64_ARRAY, T_JOINT_STATE
+from kew_estimator.icd import TOPIC_INNOVATION, TOPIC_MISALIGNMENT, TOPIC_RATES
+from kew_estimator.icd import TOPIC_STATE, TOPIC_TORQUE
 
 from .stamps import ns_to_sec_nanosec, sec_to_ns
-
-BODY_FRAME = 'kew_body'
-TOPIC_CG = '/kew/estimate/cg'
-TOPIC_MISALIGNMENT = '/kew/estimate/misalignment/dvt{}'
-TOPIC_TORQUE = '/kew/estimate/disturbance_torque/dvt{}'
-TOPIC_STATE = '/kew/estimate/state'
-TOPIC_COVARIANCE = '/kew/estimate/covariance'
-TOPIC_RATES = '/kew/estimate/rates'
-TOPIC_INNOVATION = '/kew/estimate/innovation'
-TOPIC_DIAGNOSTICS = '/diagnostics'
-INNOVATION_NAMES = ('p', 'q', 'r', 'fx', 'fy', 'fz')
 
 T_TIME = 'builtin_interfaces/msg/Time'
 T_HEADER = 'std_msgs/msg/Header'
@@ -62,8 +57,6 @@ T_POINT = 'geometry_msgs/msg/Point'
 T_POINT_STAMPED = 'geometry_msgs/msg/PointStamped'
 T_VECTOR3 = 'geometry_msgs/msg/Vector3'
 T_VECTOR3_STAMPED = 'geometry_msgs/msg/Vector3Stamped'
-T_JOINT_STATE = 'sensor_msgs/msg/JointState'
-T_F64_ARRAY = 'std_msgs/msg/Float64MultiArray'
 T_LAYOUT = 'std_msgs/msg/MultiArrayLayout'
 T_DIM = 'std_msgs/msg/MultiArrayDimension'
 T_DIAG_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'

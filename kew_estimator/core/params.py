@@ -37,11 +37,10 @@ from typing import Any
 
 import yaml
 
-from kew_estimator.icd import ACS_NAMES, DIVERT_NAMES, IN_PLANE, ROLL_PLANE, VALVE_NAMES
+from kew_estimator.icd import ACS_NAMES, DIVERT_NAMES, IN_PLANE, NODE_NAME, ROLL_PLANE
+from kew_estimator.icd import VALVE_NAMES
 
 G0 = 9.80665
-#: the node name the shipped files and the offline commands use
-NODE_NAME = 'kew_estimator'
 #: bytes; the shipped files are under 8 kB
 MAX_FILE_BYTES = 256 * 1024
 #: nesting levels of a document (the shipped files need 5)

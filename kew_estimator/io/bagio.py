@@ -59,9 +59,7 @@ from kew_estimator.core.events import Event, ValveCommand
 from kew_estimator.core.ordering import Release, ReorderBuffer
 from kew_estimator.io.rostypes import jazzy_typestore
 
-TOPIC_IRU = '/kew/iru'
-TOPIC_VALVE = '/kew/valve_cmd'
-INPUT_TOPICS = {TOPIC_IRU: 'sensor_msgs/msg/Imu', TOPIC_VALVE: 'sensor_msgs/msg/JointState'}
+from kew_estimator.icd import INPUT_TOPICS, TOPIC_IRU, TOPIC_VALVE  # noqa: F401 - re-exported
 #: s, reorder window of the offline reader
 OFFLINE_REORDER_WINDOW = 5.0
 _NS = 1_000_000_000

@@ -76,7 +76,7 @@ from msg_adapters.stamps import flight_epoch
 from msg_adapters import (AdapterError, diagnostics_to_msg, EstimateMessages, import_types,
                           imu_to_event, iru_event, joint_state_to_event, valve_event)
 
-NODE_NAME = 'kew_estimator'
+from kew_estimator.icd import NODE_NAME
 #: Messages kept in the DDS history of each input before the executor takes them; the
 #: age bound (``node.max_queue_age``) sheds IRU samples long before this fills at 1 kHz.
 INPUT_DEPTH = 1000

@@ -20,11 +20,7 @@ from typing import Any, Optional, Sequence
 
 from kew_estimator.ros.args import split_ros_args
 
-#: Topics played by default and their ROS 2 message types (ICD section 5).
-INPUT_TOPICS = {
-    '/kew/iru': 'sensor_msgs/msg/Imu',
-    '/kew/valve_cmd': 'sensor_msgs/msg/JointState',
-}
+from kew_estimator.icd import INPUT_TOPICS  # noqa: F401 - the topics played by default
 
 
 class PlayError(RuntimeError):

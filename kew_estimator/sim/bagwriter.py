@@ -23,9 +23,8 @@ import numpy as np
 from kew_estimator.core.events import IruSample, ValveCommand
 from kew_estimator.sim.flight import SimResult
 
-IRU_TOPIC = '/kew/iru'
-VALVE_TOPIC = '/kew/valve_cmd'
-IRU_FRAME = 'kew_iru'
+from kew_estimator.icd import IRU_FRAME, TOPIC_IRU as IRU_TOPIC
+from kew_estimator.icd import TOPIC_VALVE as VALVE_TOPIC
 _NS = 1_000_000_000
 
 

@@ -14,7 +14,7 @@ from typing import Any, Mapping, Sequence
 
 from kew_estimator.icd import CG_NAMES, MISALIGNMENT_NAMES, RATE_NAMES
 
-NODE_NAME = 'kew_estimator'
+from kew_estimator.icd import NODE_NAME
 #: Every state name of ICD section 1 (tolerance and nominal keys must be one of these).
 ICD_STATES = RATE_NAMES + CG_NAMES + MISALIGNMENT_NAMES
 DEFAULT_SIGMA_FACTOR = 3.0
