@@ -107,7 +107,8 @@ def test_core_fault_offline(tmp_path: Path, fault: str, reason: str) -> None:
     msgs = flight_messages(20.0)
     summary, rc, peak, text = reduce(tmp_path / 'fault', msgs, fault)
     *_, clean_peak, _ = reduce(tmp_path / 'clean', msgs)
-    assert rc == 0, text
+    # a core that raised for most of the flight: written, but incomplete, with the reason
+    assert rc == (4 if fault == 'raise' else 0), text
     samples = summary['samples']
     assert samples['processed'] + samples['rejected'] == sent_iru(msgs)
     resets = summary['resets']['by_reason']
@@ -115,6 +116,7 @@ def test_core_fault_offline(tmp_path: Path, fault: str, reason: str) -> None:
     assert summary['diagnostics']['values']['restarts_by_guard'] == str(
         summary['resets']['count'])
     if fault == 'nan':
+        assert summary['complete'], summary['failure']
         # restarted after the step that left it: the sample itself was used
         assert 'estimator_error' not in summary['rejected_by_reason']
         assert samples['processed'] == sent_iru(msgs)
@@ -123,6 +125,9 @@ def test_core_fault_offline(tmp_path: Path, fault: str, reason: str) -> None:
         # nothing after the fault was used: the summary and stderr must say so
         assert samples['processed'] == AFTER
         assert summary['warnings'] and 'rejected' in text
+        assert not summary['complete']
+        assert summary['failure'].startswith('the filter stopped working')
+        assert 'outputs written and marked incomplete' in text
     # the faulted run holds no more than the clean one (each error, restart and reset
     # is a counter or a short record, not a growing store)
     assert peak - clean_peak < 60.0, (peak, clean_peak)

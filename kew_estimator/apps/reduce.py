@@ -426,6 +426,7 @@ class _Reduction:
         status = self.status(record)
         self.outputs.write_diagnostics([status], record.t)  # the state at the end of the record
         failure = None if self.truncation is None else str(self.truncation)
+        failure = failure or _stopped_working(est.stats, guard)
         summary = build_summary(est, record, params=params, bag=bag, complete=failure is None,
                                 failure=failure, t_start=self.t_start, status=status,
                                 isp_scale=isp_scale, truth_path=truth_path)
@@ -660,6 +661,23 @@ class _Progress:
     def close(self) -> None:
         """Clear the line."""
         self.line.close()
+
+
+def _stopped_working(stats: Any, guard: Any) -> Optional[str]:
+    """
+    Say why the filter stopped working, when the core raised for most of the flight.
+
+    The guard restarts a core that raises sample after sample, so the reduction goes on
+    to the end of the bag; but estimates that rest on a fraction of the flight are not
+    the flight's, and the result is then marked incomplete with this reason.
+    """
+    errors = int(stats.rejected.get('estimator_error', 0))
+    total = int(stats.processed) + int(sum(stats.rejected.values()))
+    if total == 0 or errors <= 0.5 * total:
+        return None
+    last = getattr(guard, 'last_error', '') or 'an exception'
+    return (f'the filter stopped working: {errors} of {total} IRU samples raised in the '
+            f'core (last: {last})')
 
 
 def _rejection_warnings(processed: int, rejected: dict[str, int]) -> list[str]:
