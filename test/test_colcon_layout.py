@@ -13,9 +13,10 @@ A copy of the source tree is built with ``colcon build`` in a temporary workspac
 same and checks that the node answers on DDS, and that the install holds the package
 manifest and parameter files, with no ``node`` on any ``bin/`` directory.
 
-The installed copy compiles its own numba kernels (their cache sits beside its sources):
-the fixture does that once, timed, before anything waits on the node, so that the
-node's first start is not what a DDS timeout has to cover.
+The installed copy loads or compiles its own numba kernels (their cache sits beside its
+sources; the fixture gives it the source tree's, which numba takes where the source file
+is the same): the fixture does that once, timed, before anything waits on the node, so
+that the node's first start is not what a DDS timeout has to cover.
 """
 from __future__ import annotations
 
@@ -71,6 +72,7 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
     params = ws / 'install' / 'kew_estimator' / 'share' / 'kew_estimator' / 'config' \
         / 'reference.yaml'
+    _copy_kernel_cache(ws)
     t0 = time.monotonic()
     warm = subprocess.run([sys.executable, '-c', WARM_UP.format(params=str(params))],
                           env=_install_env(ws, 0), capture_output=True, text=True,
@@ -79,6 +81,23 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     print(f'installed copy: kernels compiled in {warm.stdout.strip()} s '
           f'({time.monotonic() - t0:.1f} s with the interpreter start)')
     return ws
+
+
+def _copy_kernel_cache(ws: Path) -> None:
+    """
+    Give the installed copy the source tree's compiled kernels, where it has them.
+
+    numba keys a cached kernel by its source file's name, size and modification time,
+    which the install keeps; a kernel it cannot use is compiled again, as without this.
+    """
+    site = next((ws / 'install' / 'kew_estimator' / 'lib').glob('python*/site-packages'))
+    for cache in (REPO / 'kew_estimator').rglob('__pycache__'):
+        target = site / cache.relative_to(REPO)
+        if not target.parent.is_dir():
+            continue
+        target.mkdir(exist_ok=True)
+        for f in [*cache.glob('*.nbi'), *cache.glob('*.nbc'), *cache.glob('kernels.sha256')]:
+            shutil.copy2(f, target / f.name)
 
 
 def _install_env(ws: Path, domain: int) -> dict[str, str]:
